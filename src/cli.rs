@@ -1,0 +1,247 @@
+//! The `ejecta` command line: a thin layer that parses arguments and calls the library.
+//!
+//! Every failure prints one line, `error: ...`, naming what is wrong, and exits non-zero.
+
+use crate::hugoniot::{self, HugoniotState};
+use crate::materials::{Material, MaterialLibrary};
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// SPH simulations of hypervelocity impacts and the analysis of their ejecta.
+#[derive(Parser, Debug)]
+#[command(name = "ejecta", version, about)]
+pub struct Cli {
+    /// Extra materials: a TOML file of [[material]] tables (repeatable).
+    #[arg(long, global = true, value_name = "FILE")]
+    materials: Vec<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Pressure and sound speed of a material at given densities and energies (CSV).
+    Eos {
+        /// Material name (see `ejecta materials`).
+        material: String,
+        /// Densities in kg/m^3, comma-separated.
+        #[arg(
+            long = "rho-kg-m3",
+            value_name = "R[,R...]",
+            value_delimiter = ',',
+            required = true,
+            allow_negative_numbers = true
+        )]
+        rho: Vec<f64>,
+        /// Specific internal energies in MJ/kg, comma-separated (one, or one per density).
+        #[arg(
+            long = "u-mj-kg",
+            value_name = "U[,U...]",
+            value_delimiter = ',',
+            required = true,
+            allow_negative_numbers = true
+        )]
+        u: Vec<f64>,
+    },
+    /// Shocked states on the Hugoniot of a material at rest (CSV).
+    Hugoniot {
+        /// Material name (see `ejecta materials`).
+        material: String,
+        /// Particle velocities in km/s.
+        #[arg(
+            long = "up-km-s",
+            value_delimiter = ',',
+            allow_negative_numbers = true,
+            group = "input"
+        )]
+        up: Vec<f64>,
+        /// Shock pressures in GPa (solves the inverse u_pH(P)).
+        #[arg(
+            long = "p-gpa",
+            value_delimiter = ',',
+            allow_negative_numbers = true,
+            group = "input"
+        )]
+        p: Vec<f64>,
+        /// Same-material planar impact speeds in km/s (u_p = v/2).
+        #[arg(
+            long = "impact-km-s",
+            value_delimiter = ',',
+            allow_negative_numbers = true,
+            group = "input"
+        )]
+        impact: Vec<f64>,
+        /// Initial density in kg/m^3 (default: the material's rho0; needed for a gas).
+        #[arg(long = "rho0-kg-m3")]
+        rho0: Option<f64>,
+    },
+    /// List the known materials and their parameters.
+    Materials,
+}
+
+/// Parses the process arguments and runs; the exit code says whether it worked.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                print!("{e}");
+                return ExitCode::SUCCESS;
+            }
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                eprint!("{e}");
+                return ExitCode::from(2);
+            }
+            // One line: clap's first line names the argument and the problem.
+            let text = e.render().to_string();
+            eprintln!(
+                "{}",
+                text.lines().next().unwrap_or("error: bad command line")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let mut lib = MaterialLibrary::builtin();
+    for path in &cli.materials {
+        lib.load_file(path)?;
+    }
+    let mut out = std::io::stdout().lock();
+    match cli.command {
+        Command::Eos { material, rho, u } => eos_table(&mut out, lib.get(&material)?, &rho, &u),
+        Command::Hugoniot {
+            material,
+            up,
+            p,
+            impact,
+            rho0,
+        } => hugoniot_table(&mut out, lib.get(&material)?, rho0, &up, &p, &impact),
+        Command::Materials => materials_table(&mut out, &lib),
+    }
+}
+
+fn eos_table(out: &mut impl Write, m: &Material, rho: &[f64], u_mj: &[f64]) -> Result<()> {
+    if u_mj.len() != 1 && u_mj.len() != rho.len() {
+        bail!(
+            "--u-mj-kg has {} values; give one, or one per density ({} in --rho-kg-m3)",
+            u_mj.len(),
+            rho.len()
+        );
+    }
+    for &r in rho {
+        if !(r.is_finite() && r > 0.0) {
+            bail!("--rho-kg-m3: density must be positive, got {r}");
+        }
+    }
+    for &u in u_mj {
+        if !(u.is_finite() && u >= 0.0) {
+            bail!("--u-mj-kg: specific energy must be >= 0, got {u}");
+        }
+    }
+    writeln!(out, "rho_kg_m3,u_j_kg,p_pa,c_m_s")?;
+    for (k, &r) in rho.iter().enumerate() {
+        let u = u_mj[if u_mj.len() == 1 { 0 } else { k }] * 1e6;
+        let (p, c) = m.eos.pressure_and_sound_speed(r, u);
+        writeln!(out, "{r},{u},{p:.6e},{c:.6}")?;
+    }
+    Ok(())
+}
+
+fn hugoniot_table(
+    out: &mut impl Write,
+    m: &Material,
+    rho0: Option<f64>,
+    up_km_s: &[f64],
+    p_gpa: &[f64],
+    impact_km_s: &[f64],
+) -> Result<()> {
+    let rho0 = match (rho0, m.rho0()) {
+        (Some(r), _) => r,
+        (None, Some(r)) => r,
+        (None, None) => bail!(
+            "material '{}' has no reference density: give --rho0-kg-m3",
+            m.name
+        ),
+    };
+    let states: Vec<HugoniotState> = if !up_km_s.is_empty() {
+        up_km_s
+            .iter()
+            .map(|&v| {
+                hugoniot::state_from_particle_velocity(&m.eos, rho0, v * 1e3).context("--up-km-s")
+            })
+            .collect::<Result<_>>()?
+    } else if !p_gpa.is_empty() {
+        p_gpa
+            .iter()
+            .map(|&p| hugoniot::state_from_pressure(&m.eos, rho0, p * 1e9).context("--p-gpa"))
+            .collect::<Result<_>>()?
+    } else if !impact_km_s.is_empty() {
+        impact_km_s
+            .iter()
+            .map(|&v| hugoniot::planar_impact(&m.eos, rho0, v * 1e3).context("--impact-km-s"))
+            .collect::<Result<_>>()?
+    } else {
+        bail!("give one of --up-km-s, --p-gpa or --impact-km-s");
+    };
+    writeln!(out, "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg")?;
+    for s in states {
+        writeln!(
+            out,
+            "{:.6},{:.6},{:.6},{:.3},{:.6}",
+            s.up / 1e3,
+            s.us / 1e3,
+            s.p / 1e9,
+            s.rho,
+            s.u / 1e6
+        )?;
+    }
+    Ok(())
+}
+
+fn materials_table(out: &mut impl Write, lib: &MaterialLibrary) -> Result<()> {
+    use ejecta_kernels::eos::Eos;
+    writeln!(
+        out,
+        "name,eos,rho0_kg_m3,a,b,A_gpa,B_gpa,E0_mj_kg,alpha,beta,Eiv_mj_kg,Ecv_mj_kg,c_min_m_s,gamma,source"
+    )?;
+    for m in lib.iter() {
+        match m.eos {
+            Eos::Tillotson(t) => writeln!(
+                out,
+                "{},tillotson,{},{},{},{},{},{},{},{},{},{},{:.1},,\"{}\"",
+                m.name,
+                t.rho0,
+                t.a,
+                t.b,
+                t.big_a / 1e9,
+                t.big_b / 1e9,
+                t.e0 / 1e6,
+                t.alpha,
+                t.beta,
+                t.e_iv / 1e6,
+                t.e_cv / 1e6,
+                t.c2_min.sqrt(),
+                m.source
+            )?,
+            Eos::IdealGas(g) => writeln!(
+                out,
+                "{},ideal_gas,,,,,,,,,,,,{},\"{}\"",
+                m.name, g.gamma, m.source
+            )?,
+        }
+    }
+    Ok(())
+}

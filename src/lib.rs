@@ -1,0 +1,11 @@
+//! `ejecta`: a SIMD-optimized 3D SPH solver for hypervelocity impacts and the analysis
+//! of their ejecta, after Okamoto et al. (2020), JGR Planets 125, e2019JE006246.
+//!
+//! The flow of the crate: [`materials`] and [`hugoniot`] (calculators) feed the solver
+//! stages; the hot math lives in the `ejecta-kernels` crate. The [`cli`] module is a
+//! thin layer over the library.
+#![deny(missing_docs)]
+
+pub mod cli;
+pub mod hugoniot;
+pub mod materials;
