@@ -2,8 +2,11 @@
 //!
 //! Every failure prints one line, `error: ...`, naming what is wrong, and exits non-zero.
 
+use crate::config::Config;
 use crate::hugoniot::{self, HugoniotState};
 use crate::materials::{Material, MaterialLibrary};
+use crate::run::{self, RunOptions};
+use crate::setup::Setup;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use std::io::Write;
@@ -80,6 +83,23 @@ enum Command {
     },
     /// List the known materials and their parameters.
     Materials,
+    /// Simulate a config: writes RUN/config.toml and RUN/log.csv.
+    Run {
+        /// The run config (TOML), e.g. configs/oblique45-v3.56-n1e4.toml.
+        config: PathBuf,
+        /// The run directory.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Replace an existing run directory.
+        #[arg(long)]
+        force: bool,
+        /// Stop at this simulated time (us).
+        #[arg(long = "until-us", value_name = "T", allow_negative_numbers = true)]
+        until_us: Option<f64>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
 }
 
 /// Parses the process arguments and runs; the exit code says whether it worked.
@@ -130,7 +150,95 @@ fn run(cli: Cli) -> Result<()> {
             rho0,
         } => hugoniot_table(&mut out, lib.get(&material)?, rho0, &up, &p, &impact),
         Command::Materials => materials_table(&mut out, &lib),
+        Command::Run {
+            config,
+            out: dir,
+            force,
+            until_us,
+            threads,
+        } => {
+            set_threads(threads)?;
+            let (cfg, lib) = Config::load(&config, &lib)?;
+            if let Some(t) = until_us
+                && !t.is_finite()
+            {
+                bail!("--until-us must be a finite time, got {t}");
+            }
+            run_with_progress(
+                &cfg,
+                &lib,
+                RunOptions {
+                    out: dir,
+                    force,
+                    until_us,
+                },
+            )
+        }
     }
+}
+
+fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        if n == 0 {
+            bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("--threads")?;
+    }
+    Ok(())
+}
+
+fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> Result<()> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    let setup = Setup::from_config(cfg, lib);
+    let counts = setup.count();
+    let n: usize = counts.iter().sum();
+    eprintln!(
+        "{}: {} particles ({}), lattice a = {:.4} mm, t = {} .. {} us",
+        opts.out.display(),
+        n,
+        setup
+            .bodies
+            .iter()
+            .zip(&counts)
+            .map(|(b, c)| format!("{} {c}", b.name))
+            .collect::<Vec<_>>()
+            .join(", "),
+        setup.spacing * 1e3,
+        cfg.run.t_start_us,
+        opts.until_us
+            .map_or(cfg.run.t_end_us, |u| u.min(cfg.run.t_end_us)),
+    );
+    let bar = ProgressBar::new(1_000_000);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {msg} | {elapsed_precise} ETA {eta_precise}")
+            .expect("valid template"),
+    );
+    let summary = run::run(cfg, lib, &opts, |pr| {
+        let frac = (pr.t - pr.t_span.0) / (pr.t_span.1 - pr.t_span.0);
+        bar.set_position((frac.clamp(0.0, 1.0) * 1e6) as u64);
+        bar.set_message(format!(
+            "t = {:.4} us, step {}, dt = {:.2} ns, {:.2e} particle-steps/s",
+            pr.t * 1e6,
+            pr.step,
+            pr.dt * 1e9,
+            pr.particle_steps_per_s
+        ));
+    });
+    bar.finish_and_clear();
+    let s = summary?;
+    let drift = (s.last.e_tot() - s.first.e_tot()) / s.first.e_tot();
+    eprintln!(
+        "done: {} steps in {:.1} s ({:.3e} particle-steps/s), energy drift {:+.3e}, log {}",
+        s.steps,
+        s.wall_s,
+        (s.steps as f64 * s.particles as f64) / s.wall_s,
+        drift,
+        opts.out.join("log.csv").display()
+    );
+    Ok(())
 }
 
 fn eos_table(out: &mut impl Write, m: &Material, rho: &[f64], u_mj: &[f64]) -> Result<()> {

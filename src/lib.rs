@@ -7,5 +7,12 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod config;
 pub mod hugoniot;
 pub mod materials;
+pub mod neighbours;
+pub mod order;
+pub mod particles;
+pub mod run;
+pub mod setup;
+pub mod solver;

@@ -1,0 +1,559 @@
+//! Run configuration: TOML in labelled units (`_mm`, `_km_s`, `_us`, `_gpa`, `_mj_kg`),
+//! every key known (`deny_unknown_fields`), every value validated with an error that
+//! names the key.
+//!
+//! A config describes either the paper's impact geometry in an `[impact]` table, or a
+//! list of general `[[body]]` tables on a lattice of given spacing (the verification
+//! cases), or both. Materials are named from the built-in library, a `--materials` file,
+//! or inline `[[material]]` tables.
+
+use crate::materials::{MaterialLibrary, MaterialSpec};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// What is wrong with a config.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not TOML, an unknown key, or a value of the wrong type.
+    #[error("config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with the line.
+        message: String,
+    },
+    /// A value out of range.
+    #[error("config key {key}: {reason}")]
+    Invalid {
+        /// The key, dotted (`impact.angle_deg`).
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// A material problem.
+    #[error(transparent)]
+    Material(#[from] crate::materials::MaterialError),
+}
+
+fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+/// A whole run.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Times.
+    pub run: RunSection,
+    /// SPH parameters.
+    #[serde(default)]
+    pub sph: SphSection,
+    /// Output cadence.
+    #[serde(default)]
+    pub output: OutputSection,
+    /// The paper's impact geometry (projectile sphere on a half-sphere target).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impact: Option<ImpactSection>,
+    /// Lattice spacing for `[[body]]` lists (an `[impact]` derives it from `n_imp`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<LatticeSection>,
+    /// General bodies.
+    #[serde(default, rename = "body", skip_serializing_if = "Vec::is_empty")]
+    pub bodies: Vec<BodySpec>,
+    /// Inline materials (added to the built-in library, replacing by name).
+    #[serde(default, rename = "material", skip_serializing_if = "Vec::is_empty")]
+    pub materials: Vec<MaterialSpec>,
+}
+
+/// `[run]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Start time (us); the paper starts at -0.2 us (first contact is t = 0).
+    #[serde(default = "default_t_start")]
+    pub t_start_us: f64,
+    /// End time (us).
+    pub t_end_us: f64,
+}
+
+fn default_t_start() -> f64 {
+    -0.2
+}
+
+/// `[sph]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SphSection {
+    /// `h0 = eta (m/rho)^(1/3)`.
+    pub eta: f64,
+    /// Lower clamp of `h` in units of each particle's `h0`.
+    pub h_min_factor: f64,
+    /// Upper clamp of `h` in units of `h0`.
+    pub h_max_factor: f64,
+    /// Viscosity `alpha` (paper `a1`).
+    pub alpha: f64,
+    /// Viscosity `beta` (paper `a2`).
+    pub beta: f64,
+    /// Courant number.
+    pub c_cfl: f64,
+    /// Acceleration time-step coefficient.
+    pub c_acc: f64,
+    /// Pressures below this (GPa) are raised to it before the force (no tension).
+    pub pressure_floor_gpa: f64,
+    /// Speed above which a particle above `z = 0` moving up counts as ejecta (km/s).
+    pub ejecta_speed_km_s: f64,
+    /// Particles per neighbour block (a multiple of the SIMD lane count).
+    pub block_size: usize,
+    /// Steps between Morton re-sorts.
+    pub sort_interval: usize,
+}
+
+impl Default for SphSection {
+    fn default() -> Self {
+        Self {
+            eta: 1.2,
+            h_min_factor: 0.5,
+            h_max_factor: 3.0,
+            alpha: 1.0,
+            beta: 2.0,
+            c_cfl: 0.3,
+            c_acc: 0.25,
+            pressure_floor_gpa: 0.0,
+            ejecta_speed_km_s: 0.5,
+            block_size: 32,
+            sort_interval: 10,
+        }
+    }
+}
+
+/// `[output]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputSection {
+    /// Simulated time between snapshots (us); the camera's frame interval.
+    pub snapshot_interval_us: f64,
+}
+
+impl Default for OutputSection {
+    fn default() -> Self {
+        Self {
+            snapshot_interval_us: 0.2,
+        }
+    }
+}
+
+/// `[impact]`: the geometry of the paper's section 2.2.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ImpactSection {
+    /// Projectile material.
+    #[serde(default = "default_material")]
+    pub projectile_material: String,
+    /// Target material.
+    #[serde(default = "default_material")]
+    pub target_material: String,
+    /// Projectile radius (mm).
+    #[serde(default = "default_rp")]
+    pub projectile_radius_mm: f64,
+    /// Target half-sphere radius (mm).
+    #[serde(default = "default_rt")]
+    pub target_radius_mm: f64,
+    /// Impact speed (km/s).
+    pub speed_km_s: f64,
+    /// Impact angle from the surface (degrees, in (0, 90]).
+    pub angle_deg: f64,
+    /// Particles in the projectile; sets the lattice `a = (4 V_p / n_imp)^(1/3)`.
+    pub n_imp: f64,
+    /// Centre of the target's flat face (mm); default origin (90 deg) or `(-d_p, 0, 0)`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_centre_mm: Option<[f64; 3]>,
+}
+
+fn default_material() -> String {
+    "polycarbonate".into()
+}
+fn default_rp() -> f64 {
+    2.4
+}
+fn default_rt() -> f64 {
+    12.0
+}
+
+/// `[lattice]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LatticeSection {
+    /// FCC cube side `a` (mm); four particles per cube.
+    pub spacing_mm: f64,
+}
+
+/// The shape of a body.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Shape {
+    /// Ball of `radius_mm` about `centre_mm`.
+    Sphere,
+    /// Lower half of a ball: flat face up at `centre_mm`.
+    HalfSphere,
+    /// Axis-aligned box from `min_mm` to `max_mm`.
+    Box,
+}
+
+/// `[[body]]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BodySpec {
+    /// Label (used in messages).
+    pub name: String,
+    /// Shape.
+    pub shape: Shape,
+    /// Material name.
+    pub material: String,
+    /// Centre (sphere, half-sphere), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre_mm: Option<[f64; 3]>,
+    /// Radius (sphere, half-sphere), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_mm: Option<f64>,
+    /// Lower corner (box), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_mm: Option<[f64; 3]>,
+    /// Upper corner (box), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_mm: Option<[f64; 3]>,
+    /// A lattice site (mm); default: the centre (sphere), `a/4` below the flat face
+    /// (half-sphere), `a/4` inside the lower corner (box).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice_origin_mm: Option<[f64; 3]>,
+    /// Initial velocity (km/s).
+    #[serde(default)]
+    pub velocity_km_s: [f64; 3],
+    /// Initial specific internal energy (MJ/kg).
+    #[serde(default)]
+    pub u_mj_kg: f64,
+    /// Initial density (kg/m^3); default the material's `rho0` (required for a gas).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rho_kg_m3: Option<f64>,
+}
+
+impl Config {
+    /// Reads and validates a config file; the built-in materials plus `extra` are known.
+    pub fn load(
+        path: &Path,
+        library: &MaterialLibrary,
+    ) -> Result<(Config, MaterialLibrary), ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path, library)
+    }
+
+    /// Parses and validates config text (`path` is for messages).
+    pub fn parse(
+        text: &str,
+        path: &Path,
+        library: &MaterialLibrary,
+    ) -> Result<(Config, MaterialLibrary), ConfigError> {
+        let mut cfg: Config = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start].lines().count().max(1));
+            let message = e.message().trim().replace('\n', " ");
+            ConfigError::Parse {
+                path: path.to_owned(),
+                message: match line {
+                    Some(l) => format!("line {l}: {message}"),
+                    None => message,
+                },
+            }
+        })?;
+        let mut lib = library.clone();
+        lib.add_specs(&cfg.materials)?;
+        cfg.validate(&lib)?;
+        Ok((cfg, lib))
+    }
+
+    /// Checks every value and fills the derived defaults (the target centre).
+    pub fn validate(&mut self, lib: &MaterialLibrary) -> Result<(), ConfigError> {
+        let finite = |key: &str, v: f64| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(invalid(key, format!("must be a finite number, got {v}")))
+            }
+        };
+        let positive = |key: &str, v: f64| {
+            if finite(key, v)? > 0.0 {
+                Ok(v)
+            } else {
+                Err(invalid(key, format!("must be positive, got {v}")))
+            }
+        };
+        finite("run.t_start_us", self.run.t_start_us)?;
+        finite("run.t_end_us", self.run.t_end_us)?;
+        if self.run.t_end_us <= self.run.t_start_us {
+            return Err(invalid(
+                "run.t_end_us",
+                format!(
+                    "must be after run.t_start_us ({} <= {})",
+                    self.run.t_end_us, self.run.t_start_us
+                ),
+            ));
+        }
+        let s = &self.sph;
+        positive("sph.eta", s.eta)?;
+        positive("sph.h_min_factor", s.h_min_factor)?;
+        positive("sph.h_max_factor", s.h_max_factor)?;
+        if s.h_min_factor > 1.0 || s.h_max_factor < 1.0 {
+            return Err(invalid(
+                "sph.h_min_factor",
+                "the clamp [h_min_factor, h_max_factor] must contain 1",
+            ));
+        }
+        for (k, v) in [
+            ("sph.alpha", s.alpha),
+            ("sph.beta", s.beta),
+            ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s),
+        ] {
+            if finite(k, v)? < 0.0 {
+                return Err(invalid(k, format!("must be >= 0, got {v}")));
+            }
+        }
+        positive("sph.c_cfl", s.c_cfl)?;
+        positive("sph.c_acc", s.c_acc)?;
+        finite("sph.pressure_floor_gpa", s.pressure_floor_gpa)?;
+        let lanes = ejecta_kernels::simd::LANES;
+        if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) {
+            return Err(invalid(
+                "sph.block_size",
+                format!(
+                    "must be a positive multiple of {lanes}, got {}",
+                    s.block_size
+                ),
+            ));
+        }
+        if s.sort_interval == 0 {
+            return Err(invalid("sph.sort_interval", "must be at least 1"));
+        }
+        positive(
+            "output.snapshot_interval_us",
+            self.output.snapshot_interval_us,
+        )?;
+        if self.impact.is_none() && self.bodies.is_empty() {
+            return Err(invalid(
+                "impact",
+                "the config needs an [impact] table or at least one [[body]]",
+            ));
+        }
+        if let Some(imp) = &mut self.impact {
+            lib.get(&imp.projectile_material)
+                .map_err(|e| invalid("impact.projectile_material", e.to_string()))?;
+            lib.get(&imp.target_material)
+                .map_err(|e| invalid("impact.target_material", e.to_string()))?;
+            positive("impact.projectile_radius_mm", imp.projectile_radius_mm)?;
+            positive("impact.target_radius_mm", imp.target_radius_mm)?;
+            positive("impact.speed_km_s", imp.speed_km_s)?;
+            let angle = finite("impact.angle_deg", imp.angle_deg)?;
+            if !(angle > 0.0 && angle <= 90.0) {
+                return Err(invalid(
+                    "impact.angle_deg",
+                    format!("must be in (0, 90], got {angle}"),
+                ));
+            }
+            if finite("impact.n_imp", imp.n_imp)? < 100.0 {
+                return Err(invalid(
+                    "impact.n_imp",
+                    format!("must be at least 100, got {}", imp.n_imp),
+                ));
+            }
+            for (k, p) in lib
+                .get(&imp.projectile_material)
+                .iter()
+                .chain(lib.get(&imp.target_material).iter())
+                .enumerate()
+            {
+                if p.rho0().is_none() {
+                    let key = if k == 0 {
+                        "impact.projectile_material"
+                    } else {
+                        "impact.target_material"
+                    };
+                    return Err(invalid(
+                        key,
+                        format!("'{}' has no reference density (a gas)", p.name),
+                    ));
+                }
+            }
+            let centre = imp.target_centre_mm.unwrap_or(if angle == 90.0 {
+                [0.0; 3]
+            } else {
+                [-2.0 * imp.projectile_radius_mm, 0.0, 0.0]
+            });
+            for (axis, v) in centre.iter().enumerate() {
+                finite(&format!("impact.target_centre_mm[{axis}]"), *v)?;
+            }
+            imp.target_centre_mm = Some(centre);
+        }
+        if !self.bodies.is_empty() {
+            match &self.lattice {
+                Some(l) => {
+                    positive("lattice.spacing_mm", l.spacing_mm)?;
+                }
+                None if self.impact.is_none() => {
+                    return Err(invalid(
+                        "lattice.spacing_mm",
+                        "[[body]] lists need a [lattice] spacing_mm",
+                    ));
+                }
+                None => {}
+            }
+        }
+        for (k, b) in self.bodies.iter().enumerate() {
+            let key = |f: &str| format!("body[{k}].{f}");
+            let m = lib
+                .get(&b.material)
+                .map_err(|e| invalid(key("material"), e.to_string()))?;
+            if b.rho_kg_m3.is_none() && m.rho0().is_none() {
+                return Err(invalid(
+                    key("rho_kg_m3"),
+                    format!("is required: material '{}' is a gas", m.name),
+                ));
+            }
+            if let Some(r) = b.rho_kg_m3 {
+                positive(&key("rho_kg_m3"), r)?;
+            }
+            if finite(&key("u_mj_kg"), b.u_mj_kg)? < 0.0 {
+                return Err(invalid(
+                    key("u_mj_kg"),
+                    format!("must be >= 0, got {}", b.u_mj_kg),
+                ));
+            }
+            for (axis, v) in b.velocity_km_s.iter().enumerate() {
+                finite(&key(&format!("velocity_km_s[{axis}]")), *v)?;
+            }
+            match b.shape {
+                Shape::Sphere | Shape::HalfSphere => {
+                    let r = b
+                        .radius_mm
+                        .ok_or_else(|| invalid(key("radius_mm"), "is required for this shape"))?;
+                    positive(&key("radius_mm"), r)?;
+                    if b.centre_mm.is_none() {
+                        return Err(invalid(key("centre_mm"), "is required for this shape"));
+                    }
+                }
+                Shape::Box => {
+                    let lo = b
+                        .min_mm
+                        .ok_or_else(|| invalid(key("min_mm"), "is required for a box"))?;
+                    let hi = b
+                        .max_mm
+                        .ok_or_else(|| invalid(key("max_mm"), "is required for a box"))?;
+                    for axis in 0..3 {
+                        if finite(&key("min_mm"), lo[axis])? >= finite(&key("max_mm"), hi[axis])? {
+                            return Err(invalid(
+                                key("max_mm"),
+                                format!("must exceed min_mm on axis {axis}"),
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The resolved config as TOML (every default written out).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serializes")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, Path::new("test.toml"), &MaterialLibrary::builtin()).map(|(c, _)| c)
+    }
+
+    const IMPACT: &str =
+        "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = 45\nn_imp = 1e4\n";
+
+    #[test]
+    fn impact_defaults_resolve() {
+        let c = parse(IMPACT).unwrap();
+        assert_eq!(c.run.t_start_us, -0.2);
+        let imp = c.impact.as_ref().unwrap();
+        assert_eq!(imp.target_centre_mm, Some([-4.8, 0.0, 0.0]));
+        assert_eq!(imp.projectile_material, "polycarbonate");
+        // The resolved config parses back to itself.
+        assert_eq!(parse(&c.to_toml()).unwrap(), c);
+        let v = parse(&IMPACT.replace("45", "90")).unwrap();
+        assert_eq!(v.impact.unwrap().target_centre_mm, Some([0.0; 3]));
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let cases = [
+            (
+                IMPACT.replace("n_imp = 1e4", "n_imp = 1e4\nradius = 3"),
+                "radius",
+            ),
+            (
+                IMPACT.replace("angle_deg = 45", "angle_deg = 0"),
+                "impact.angle_deg",
+            ),
+            (
+                IMPACT.replace("angle_deg = 45", "angle_deg = 120"),
+                "impact.angle_deg",
+            ),
+            (IMPACT.replace("n_imp = 1e4", "n_imp = 10"), "impact.n_imp"),
+            (
+                IMPACT.replace("t_end_us = 4.8", "t_end_us = -1"),
+                "run.t_end_us",
+            ),
+            (
+                IMPACT.replace(
+                    "speed_km_s = 3.56",
+                    "speed_km_s = 3.56\nprojectile_radius_mm = -1",
+                ),
+                "impact.projectile_radius_mm",
+            ),
+            (
+                IMPACT.replace(
+                    "speed_km_s = 3.56",
+                    "speed_km_s = 3.56\ntarget_material = \"cheese\"",
+                ),
+                "impact.target_material",
+            ),
+            ("[run]\nt_end_us = 1\n".to_string(), "impact"),
+        ];
+        for (text, key) in cases {
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(e.contains(key), "error {e:?} does not name {key}");
+        }
+    }
+
+    #[test]
+    fn bodies_need_a_lattice_and_valid_shapes() {
+        let base = "[run]\nt_start_us = 0\nt_end_us = 1\n[[body]]\nname = \"slab\"\nshape = \"box\"\nmaterial = \"polycarbonate\"\nmin_mm = [0, 0, 0]\nmax_mm = [1, 1, 1]\n";
+        let e = parse(base).unwrap_err().to_string();
+        assert!(e.contains("lattice.spacing_mm"), "{e}");
+        let ok = format!("{base}[lattice]\nspacing_mm = 0.1\n");
+        parse(&ok).unwrap();
+        let e = parse(&ok.replace("max_mm = [1, 1, 1]", "max_mm = [1, -1, 1]"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("body[0].max_mm"), "{e}");
+    }
+}

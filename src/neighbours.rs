@@ -1,0 +1,288 @@
+//! Neighbour search without per-particle lists.
+//!
+//! Consecutive runs of at most `B` particles in Morton order form blocks; each block has
+//! a bounding box and its largest `h`. A block pair list (CSR) gives, for each block,
+//! every block `J` whose box lies within `hmax_I + hmax_J` of its own: the largest
+//! `2 h_ij = h_i + h_j` any of their pairs can have, so no pair within reach is missed.
+//! Candidate blocks are found by descending a binary tree of merged boxes built over the
+//! blocks in Morton order, so the search is `O(n log n)` and follows the particles
+//! wherever they fly (no fixed grid).
+
+use rayon::prelude::*;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Node {
+    lo: [f32; 3],
+    hi: [f32; 3],
+    hmax: f32,
+}
+
+impl Node {
+    fn merge(a: &Node, b: &Node) -> Node {
+        Node {
+            lo: [
+                a.lo[0].min(b.lo[0]),
+                a.lo[1].min(b.lo[1]),
+                a.lo[2].min(b.lo[2]),
+            ],
+            hi: [
+                a.hi[0].max(b.hi[0]),
+                a.hi[1].max(b.hi[1]),
+                a.hi[2].max(b.hi[2]),
+            ],
+            hmax: a.hmax.max(b.hmax),
+        }
+    }
+
+    /// Squared distance between two boxes (0 if they overlap).
+    fn dist2(&self, o: &Node) -> f32 {
+        let mut d2 = 0.0;
+        for k in 0..3 {
+            let gap = (o.lo[k] - self.hi[k]).max(self.lo[k] - o.hi[k]).max(0.0);
+            d2 += gap * gap;
+        }
+        d2
+    }
+
+    fn reaches(&self, o: &Node) -> bool {
+        let reach = self.hmax + o.hmax;
+        self.dist2(o) < reach * reach
+    }
+}
+
+/// Blocks and their pair list.
+#[derive(Clone, Debug, Default)]
+pub struct BlockPairs {
+    /// Particles per block (the last block may be shorter).
+    pub block_size: usize,
+    /// Number of particles.
+    pub n: usize,
+    /// CSR offsets into [`BlockPairs::list`], one per block plus one.
+    pub offsets: Vec<u32>,
+    /// Neighbour block indices.
+    pub list: Vec<u32>,
+    levels: Vec<Vec<Node>>,
+}
+
+impl BlockPairs {
+    /// Number of blocks.
+    pub fn n_blocks(&self) -> usize {
+        self.n.div_ceil(self.block_size.max(1))
+    }
+
+    /// Particle index range of block `b`.
+    pub fn range(&self, b: usize) -> std::ops::Range<usize> {
+        b * self.block_size..((b + 1) * self.block_size).min(self.n)
+    }
+
+    /// Neighbour blocks of block `b` (itself included).
+    pub fn neighbours(&self, b: usize) -> &[u32] {
+        &self.list[self.offsets[b] as usize..self.offsets[b + 1] as usize]
+    }
+
+    /// Rebuilds blocks, tree and pair list for particles already in Morton order.
+    /// Runs in parallel (rayon) over blocks.
+    pub fn build_parallel(
+        &mut self,
+        x: &[f32],
+        y: &[f32],
+        z: &[f32],
+        h: &[f32],
+        block_size: usize,
+    ) {
+        self.block_size = block_size;
+        self.n = x.len();
+        let nb = self.n_blocks();
+        let leaves: Vec<Node> = (0..nb)
+            .into_par_iter()
+            .map(|b| {
+                let r = self.range(b);
+                let mut nd = Node {
+                    lo: [f32::MAX; 3],
+                    hi: [f32::MIN; 3],
+                    hmax: 0.0,
+                };
+                for k in r {
+                    let p = [x[k], y[k], z[k]];
+                    for (a, &v) in p.iter().enumerate() {
+                        nd.lo[a] = nd.lo[a].min(v);
+                        nd.hi[a] = nd.hi[a].max(v);
+                    }
+                    nd.hmax = nd.hmax.max(h[k]);
+                }
+                nd
+            })
+            .collect();
+        self.levels.clear();
+        self.levels.push(leaves);
+        while self.levels.last().is_some_and(|l| l.len() > 1) {
+            let prev = self.levels.last().unwrap();
+            let next: Vec<Node> = prev
+                .chunks(2)
+                .map(|c| {
+                    if c.len() == 2 {
+                        Node::merge(&c[0], &c[1])
+                    } else {
+                        c[0]
+                    }
+                })
+                .collect();
+            self.levels.push(next);
+        }
+        let levels = &self.levels;
+        let lists: Vec<Vec<u32>> = (0..nb)
+            .into_par_iter()
+            .map(|b| {
+                let me = levels[0][b];
+                let mut out = Vec::new();
+                let mut stack = vec![(levels.len() - 1, 0usize)];
+                while let Some((lvl, idx)) = stack.pop() {
+                    let node = &levels[lvl][idx];
+                    if !me.reaches(node) {
+                        continue;
+                    }
+                    if lvl == 0 {
+                        out.push(idx as u32);
+                        continue;
+                    }
+                    let below = &levels[lvl - 1];
+                    for child in [2 * idx, 2 * idx + 1] {
+                        if child < below.len() {
+                            stack.push((lvl - 1, child));
+                        }
+                    }
+                }
+                out.sort_unstable();
+                out
+            })
+            .collect();
+        self.offsets.clear();
+        self.offsets.push(0);
+        self.list.clear();
+        for l in &lists {
+            self.list.extend_from_slice(l);
+            self.offsets.push(self.list.len() as u32);
+        }
+    }
+
+    /// Number of candidate (i, j) particle pairs the lists make the pair loop visit.
+    pub fn candidate_pairs(&self) -> u64 {
+        (0..self.n_blocks())
+            .map(|b| {
+                let ni = self.range(b).len() as u64;
+                self.neighbours(b)
+                    .iter()
+                    .map(|&j| ni * self.range(j as usize).len() as u64)
+                    .sum::<u64>()
+            })
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::order::Orderer;
+    use crate::particles::Particles;
+    use std::collections::BTreeSet;
+
+    /// Every pair within `h_i + h_j` from the block lists, as (id_i, id_j).
+    fn pairs_from_blocks(p: &Particles, bp: &BlockPairs) -> BTreeSet<(u32, u32)> {
+        let mut s = BTreeSet::new();
+        for b in 0..bp.n_blocks() {
+            for i in bp.range(b) {
+                for &jb in bp.neighbours(b) {
+                    for j in bp.range(jb as usize) {
+                        let d2 = (p.x[i] - p.x[j]).powi(2)
+                            + (p.y[i] - p.y[j]).powi(2)
+                            + (p.z[i] - p.z[j]).powi(2);
+                        let reach = p.h[i] + p.h[j];
+                        if i != j && d2 < reach * reach {
+                            s.insert((p.id[i], p.id[j]));
+                        }
+                    }
+                }
+            }
+        }
+        s
+    }
+
+    fn brute_force(p: &Particles) -> BTreeSet<(u32, u32)> {
+        let mut s = BTreeSet::new();
+        for i in 0..p.len() {
+            for j in 0..p.len() {
+                let d2 = (p.x[i] - p.x[j]).powi(2)
+                    + (p.y[i] - p.y[j]).powi(2)
+                    + (p.z[i] - p.z[j]).powi(2);
+                let reach = p.h[i] + p.h[j];
+                if i != j && d2 < reach * reach {
+                    s.insert((p.id[i], p.id[j]));
+                }
+            }
+        }
+        s
+    }
+
+    fn check(mut p: Particles, block_size: usize) {
+        Orderer::default().sort(&mut p);
+        let mut bp = BlockPairs::default();
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, block_size);
+        let want = brute_force(&p);
+        assert!(!want.is_empty());
+        assert_eq!(pairs_from_blocks(&p, &bp), want);
+    }
+
+    #[test]
+    fn random_particles_with_varying_h() {
+        let mut state = 99u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let n = 3000;
+        let mut p = Particles::zeroed(n);
+        for k in 0..n {
+            // A dense clump plus a sparse halo (like ejecta), h from 0.01 to 0.1.
+            let spread = if k % 5 == 0 { 4.0 } else { 1.0 };
+            p.x[k] = (rnd() - 0.5) * spread;
+            p.y[k] = (rnd() - 0.5) * spread;
+            p.z[k] = (rnd() - 0.5) * spread;
+            p.h[k] = 0.01 + 0.09 * rnd();
+            p.id[k] = k as u32;
+        }
+        check(p.clone(), 16);
+        check(p, 64);
+    }
+
+    #[test]
+    fn lattice_particles() {
+        let a = 1.0f32;
+        let mut p = Particles::zeroed(0);
+        let mut id = 0;
+        for k in 0..16 {
+            for j in 0..16 {
+                for i in 0..16 {
+                    if (i + j + k) % 2 == 0 {
+                        p.x.push(i as f32 * 0.5 * a);
+                        p.y.push(j as f32 * 0.5 * a);
+                        p.z.push(k as f32 * 0.5 * a);
+                        // h grows along x: 0.5 to 1 lattice planes.
+                        p.h.push(0.6 * a * (1.0 + i as f32 / 16.0));
+                        p.id.push(id);
+                        id += 1;
+                    }
+                }
+            }
+        }
+        let n = p.x.len();
+        let mut full = Particles::zeroed(n);
+        full.x = p.x;
+        full.y = p.y;
+        full.z = p.z;
+        full.h = p.h;
+        full.id = p.id;
+        check(full, 32);
+    }
+}

@@ -1,0 +1,201 @@
+//! The particle store: a structure of arrays, one `Vec` per field, kept in Morton order.
+//!
+//! One table ([`FIELDS`]) names every field with its type, unit and whether snapshots
+//! carry it; the same macro generates the struct, the table, and the permutation that
+//! re-sorts every field at once. Adding a field is one line.
+
+use bytemuck::Pod;
+use rayon::prelude::*;
+
+/// Element type of a field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dtype {
+    /// 32-bit float.
+    F32,
+    /// 32-bit unsigned.
+    U32,
+    /// 8-bit unsigned.
+    U8,
+}
+
+impl Dtype {
+    /// Name as in numpy (`<f4`, `<u4`, `u1`).
+    pub fn numpy(self) -> &'static str {
+        match self {
+            Dtype::F32 => "<f4",
+            Dtype::U32 => "<u4",
+            Dtype::U8 => "u1",
+        }
+    }
+    /// Short name (`f32`, `u32`, `u8`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::F32 => "f32",
+            Dtype::U32 => "u32",
+            Dtype::U8 => "u8",
+        }
+    }
+    /// Bytes per element.
+    pub fn size(self) -> usize {
+        match self {
+            Dtype::F32 | Dtype::U32 => 4,
+            Dtype::U8 => 1,
+        }
+    }
+}
+
+/// Rust types that can be particle fields.
+pub trait FieldType: Pod + Default + Send + Sync {
+    /// The matching [`Dtype`].
+    const DTYPE: Dtype;
+}
+impl FieldType for f32 {
+    const DTYPE: Dtype = Dtype::F32;
+}
+impl FieldType for u32 {
+    const DTYPE: Dtype = Dtype::U32;
+}
+impl FieldType for u8 {
+    const DTYPE: Dtype = Dtype::U8;
+}
+
+/// One row of the field table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FieldInfo {
+    /// Name (the physics symbol).
+    pub name: &'static str,
+    /// Element type.
+    pub dtype: Dtype,
+    /// SI unit.
+    pub unit: &'static str,
+    /// Whether snapshots carry it.
+    pub in_snapshot: bool,
+}
+
+macro_rules! particle_fields {
+    ($( $name:ident : $ty:ty, $unit:literal, $snap:literal, $doc:literal; )*) => {
+        /// All particles, one `Vec` per field (see [`FIELDS`]).
+        #[derive(Clone, Debug, Default, PartialEq)]
+        pub struct Particles {
+            $( #[doc = $doc] pub $name: Vec<$ty>, )*
+        }
+
+        /// The field table: name, type, unit, snapshot flag, in declaration order.
+        pub const FIELDS: &[FieldInfo] = &[
+            $( FieldInfo { name: stringify!($name), dtype: <$ty as FieldType>::DTYPE, unit: $unit, in_snapshot: $snap }, )*
+        ];
+
+        impl Particles {
+            /// `n` particles with every field zero.
+            pub fn zeroed(n: usize) -> Self {
+                Self { $( $name: vec![<$ty>::default(); n], )* }
+            }
+
+            /// Reorders every field so that new index `k` holds old index `perm[k]`,
+            /// through one reusable scratch buffer.
+            pub fn permute(&mut self, perm: &[u32], scratch: &mut Vec<u32>) {
+                $( permute_field(&mut self.$name, perm, scratch); )*
+            }
+
+            /// The bytes of field `name`, in the store's current order.
+            pub fn field_bytes(&self, name: &str) -> Option<&[u8]> {
+                match name {
+                    $( stringify!($name) => Some(bytemuck::cast_slice(&self.$name)), )*
+                    _ => None,
+                }
+            }
+
+            /// Mutable bytes of field `name`.
+            pub fn field_bytes_mut(&mut self, name: &str) -> Option<&mut [u8]> {
+                match name {
+                    $( stringify!($name) => Some(bytemuck::cast_slice_mut(&mut self.$name)), )*
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+particle_fields! {
+    x: f32, "m", true, "Position x (m).";
+    y: f32, "m", true, "Position y (m).";
+    z: f32, "m", true, "Position z (m).";
+    vx: f32, "m/s", true, "Velocity x (m/s).";
+    vy: f32, "m/s", true, "Velocity y (m/s).";
+    vz: f32, "m/s", true, "Velocity z (m/s).";
+    ax: f32, "m/s^2", true, "Acceleration x (m/s^2).";
+    ay: f32, "m/s^2", true, "Acceleration y (m/s^2).";
+    az: f32, "m/s^2", true, "Acceleration z (m/s^2).";
+    rho: f32, "kg/m^3", true, "Density (kg/m^3).";
+    drho: f32, "kg/m^3/s", true, "Density rate (kg/m^3/s).";
+    u: f32, "J/kg", true, "Specific internal energy (J/kg).";
+    du: f32, "J/kg/s", true, "Energy rate (J/kg/s).";
+    h: f32, "m", true, "Smoothing length (m).";
+    p: f32, "Pa", true, "Pressure from the EOS, before the tension floor (Pa).";
+    c: f32, "m/s", true, "Sound speed (m/s).";
+    p_peak: f32, "Pa", true, "Highest pressure reached so far (Pa).";
+    m: f32, "kg", true, "Mass (kg).";
+    h0: f32, "m", true, "Initial smoothing length; the clamp of h is relative to it (m).";
+    mu_max: f32, "m/s", true, "max_j |mu_ij| of the last force evaluation (m/s).";
+    vx_half: f32, "m/s", false, "Half-step velocity x of the integrator (m/s).";
+    vy_half: f32, "m/s", false, "Half-step velocity y (m/s).";
+    vz_half: f32, "m/s", false, "Half-step velocity z (m/s).";
+    u_half: f32, "J/kg", false, "Half-step energy (J/kg).";
+    rho_half: f32, "kg/m^3", false, "Half-step density (kg/m^3).";
+    h_half: f32, "m", false, "Half-step smoothing length (m).";
+    p_rho2: f32, "m^5/(kg s^2)", false, "P/rho^2 with the floored pressure, for the pair loop.";
+    id: u32, "", true, "Particle id: its index in creation order (and in snapshots).";
+    mat: u8, "", true, "Material index into the run's material list.";
+}
+
+fn permute_field<T: FieldType>(field: &mut [T], perm: &[u32], scratch: &mut Vec<u32>) {
+    let n = field.len();
+    debug_assert_eq!(perm.len(), n);
+    // Every field type is at most 4 bytes with alignment <= 4, so a u32 buffer of n
+    // elements holds n of them.
+    scratch.resize(n, 0);
+    let tmp: &mut [T] = &mut bytemuck::cast_slice_mut::<u32, T>(scratch.as_mut_slice())[..n];
+    tmp.par_iter_mut()
+        .zip(perm.par_iter())
+        .for_each(|(t, &p)| *t = field[p as usize]);
+    field.copy_from_slice(tmp);
+}
+
+impl Particles {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Bytes held per particle by the store (every field).
+    pub fn bytes_per_particle() -> usize {
+        FIELDS.iter().map(|f| f.dtype.size()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn permute_reorders_every_field() {
+        let mut p = Particles::zeroed(5);
+        for k in 0..5 {
+            p.x[k] = k as f32;
+            p.id[k] = 10 + k as u32;
+            p.mat[k] = k as u8;
+        }
+        let perm = [4u32, 2, 0, 1, 3];
+        p.permute(&perm, &mut Vec::new());
+        assert_eq!(p.x, vec![4.0, 2.0, 0.0, 1.0, 3.0]);
+        assert_eq!(p.id, vec![14, 12, 10, 11, 13]);
+        assert_eq!(p.mat, vec![4, 2, 0, 1, 3]);
+        assert_eq!(FIELDS.len(), 29);
+        assert!(FIELDS.iter().all(|f| p.field_bytes(f.name).is_some()));
+    }
+}
