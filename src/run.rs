@@ -135,15 +135,28 @@ pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
     std::fs::write(&path, cfg.to_toml()).map_err(io(&path))
 }
 
-/// Runs `cfg` into `opts.out`, calling `progress` after every step.
+/// Receives a run's progress (a progress bar, a log, or nothing).
+pub trait Reporter {
+    /// The run directory is ready and the setup resolved; `counts` per body.
+    fn start(&mut self, _setup: &Setup, _counts: &[usize]) {}
+    /// After every step.
+    fn step(&mut self, _progress: &Progress) {}
+}
+
+/// A reporter that reports nothing.
+pub struct Quiet;
+impl Reporter for Quiet {}
+
+/// Runs `cfg` into `opts.out`, reporting to `reporter`.
 pub fn run(
     cfg: &Config,
     lib: &MaterialLibrary,
     opts: &RunOptions,
-    mut progress: impl FnMut(&Progress),
+    reporter: &mut dyn Reporter,
 ) -> Result<RunSummary, RunError> {
     prepare_dir(cfg, opts)?;
     let setup = Setup::from_config(cfg, lib);
+    reporter.start(&setup, &setup.count());
     let start = Instant::now();
     let mut solver = Solver::new(&setup, &cfg.sph);
     let log_path = opts.out.join("log.csv");
@@ -181,7 +194,7 @@ pub fn run(
             start.elapsed().as_secs_f64(),
         )?;
         let wall = loop_start.elapsed().as_secs_f64().max(1e-9);
-        progress(&Progress {
+        reporter.step(&Progress {
             step: solver.step,
             t: solver.t,
             t_span: (setup.t_start, t_end),

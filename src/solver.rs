@@ -552,3 +552,28 @@ impl PairSource<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::materials::MaterialLibrary;
+    use std::path::Path;
+
+    #[test]
+    fn a_nan_stops_the_run_naming_step_id_and_field() {
+        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+        let (cfg, lib) =
+            Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+        s.advance(1.0).unwrap();
+        let k = s.p.id.iter().position(|&id| id == 77).unwrap();
+        s.p.u[k] = f32::NAN;
+        let e = s.advance(1.0).unwrap_err();
+        assert_eq!(e.step, 2);
+        assert!(e.field == "u" || e.field == "p", "field {}", e.field);
+        // The NaN spreads to neighbours within the step; the first reported is in
+        // storage order, so check the message form rather than the exact id.
+        assert!(e.to_string().contains("at step 2"), "{e}");
+    }
+}
