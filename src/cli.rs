@@ -100,6 +100,23 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// Measure whole-step throughput and memory of a config (name=value lines).
+    Bench {
+        /// The run config (TOML).
+        config: PathBuf,
+        /// Timed steps.
+        #[arg(long, default_value_t = 10)]
+        steps: u64,
+        /// Untimed steps first.
+        #[arg(long, default_value_t = 2)]
+        warmup: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print one JSON object instead.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Parses the process arguments and runs; the exit code says whether it worked.
@@ -173,6 +190,31 @@ fn run(cli: Cli) -> Result<()> {
                     until_us,
                 },
             )
+        }
+        Command::Bench {
+            config,
+            steps,
+            warmup,
+            threads,
+            json,
+        } => {
+            set_threads(threads)?;
+            let (cfg, lib) = Config::load(&config, &lib)?;
+            if steps == 0 {
+                bail!("--steps must be at least 1");
+            }
+            let report = crate::bench::bench(&cfg, &lib, warmup, steps);
+            let lines = report.lines();
+            if json {
+                let body: Vec<String> =
+                    lines.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();
+                writeln!(out, "{{{}}}", body.join(", "))?;
+            } else {
+                for (k, v) in lines {
+                    writeln!(out, "{k}={v}")?;
+                }
+            }
+            Ok(())
         }
     }
 }

@@ -131,7 +131,7 @@ impl Default for SphSection {
             c_acc: 0.25,
             pressure_floor_gpa: 0.0,
             ejecta_speed_km_s: 0.5,
-            block_size: 32,
+            block_size: 128,
             sort_interval: 10,
         }
     }
@@ -333,11 +333,12 @@ impl Config {
         positive("sph.c_acc", s.c_acc)?;
         finite("sph.pressure_floor_gpa", s.pressure_floor_gpa)?;
         let lanes = ejecta_kernels::simd::LANES;
-        if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) {
+        let most = lanes * crate::solver::MAX_BLOCK_VECTORS;
+        if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) || s.block_size > most {
             return Err(invalid(
                 "sph.block_size",
                 format!(
-                    "must be a positive multiple of {lanes}, got {}",
+                    "must be a multiple of {lanes} from {lanes} to {most}, got {}",
                     s.block_size
                 ),
             ));

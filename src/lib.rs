@@ -6,6 +6,7 @@
 //! thin layer over the library.
 #![deny(missing_docs)]
 
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod hugoniot;

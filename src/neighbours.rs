@@ -1,7 +1,10 @@
 //! Neighbour search without per-particle lists.
 //!
-//! Consecutive runs of at most `B` particles in Morton order form blocks; each block has
-//! a bounding box and its largest `h`. A block pair list (CSR) gives, for each block,
+//! Blocks are the leaves of the octree implied by the sorted Morton keys: maximal runs of
+//! at most `B` particles sharing a key prefix, so each block is a compact cell (fixed
+//! runs of `B` straddle jumps of the Z curve and make boxes ~3x larger: measured lane
+//! efficiency 4% against 9%+ with cells). The partition is made at each re-sort; every
+//! block's bounding box and largest `h` are recomputed each step from the positions. A block pair list (CSR) gives, for each block,
 //! every block `J` whose box lies within `hmax_I + hmax_J` of its own: the largest
 //! `2 h_ij = h_i + h_j` any of their pairs can have, so no pair within reach is missed.
 //! Candidate blocks are found by descending a binary tree of merged boxes built over the
@@ -53,10 +56,12 @@ impl Node {
 /// Blocks and their pair list.
 #[derive(Clone, Debug, Default)]
 pub struct BlockPairs {
-    /// Particles per block (the last block may be shorter).
+    /// Largest block.
     pub block_size: usize,
     /// Number of particles.
     pub n: usize,
+    /// First particle of each block, plus `n` at the end.
+    pub starts: Vec<u32>,
     /// CSR offsets into [`BlockPairs::list`], one per block plus one.
     pub offsets: Vec<u32>,
     /// Neighbour block indices.
@@ -67,12 +72,51 @@ pub struct BlockPairs {
 impl BlockPairs {
     /// Number of blocks.
     pub fn n_blocks(&self) -> usize {
-        self.n.div_ceil(self.block_size.max(1))
+        self.starts.len().saturating_sub(1)
     }
 
     /// Particle index range of block `b`.
     pub fn range(&self, b: usize) -> std::ops::Range<usize> {
-        b * self.block_size..((b + 1) * self.block_size).min(self.n)
+        self.starts[b] as usize..self.starts[b + 1] as usize
+    }
+
+    /// Partitions particles with sorted Morton `keys` into octree cells of at most
+    /// `block_size` particles.
+    pub fn partition(&mut self, keys: &[u64], block_size: usize) {
+        fn split(keys: &[u64], s: usize, e: usize, level: u32, cap: usize, out: &mut Vec<u32>) {
+            if e - s <= cap {
+                out.push(s as u32);
+                return;
+            }
+            if level == 0 {
+                // Identical keys: chunk them.
+                out.extend((s..e).step_by(cap).map(|k| k as u32));
+                return;
+            }
+            let shift = 3 * (level - 1);
+            let mut a = s;
+            for child in 0..8u64 {
+                let b = a + keys[a..e].partition_point(|&k| (k >> shift) & 7 <= child);
+                if b > a {
+                    split(keys, a, b, level - 1, cap, out);
+                }
+                a = b;
+            }
+        }
+        self.block_size = block_size;
+        self.n = keys.len();
+        self.starts.clear();
+        if self.n > 0 {
+            split(
+                keys,
+                0,
+                self.n,
+                ejecta_kernels::morton::BITS_PER_AXIS,
+                block_size,
+                &mut self.starts,
+            );
+        }
+        self.starts.push(self.n as u32);
     }
 
     /// Neighbour blocks of block `b` (itself included).
@@ -80,18 +124,15 @@ impl BlockPairs {
         &self.list[self.offsets[b] as usize..self.offsets[b + 1] as usize]
     }
 
-    /// Rebuilds blocks, tree and pair list for particles already in Morton order.
+    /// Recomputes the blocks' boxes, the tree and the pair list from the current
+    /// positions, on the partition of the last [`BlockPairs::partition`].
     /// Runs in parallel (rayon) over blocks.
-    pub fn build_parallel(
-        &mut self,
-        x: &[f32],
-        y: &[f32],
-        z: &[f32],
-        h: &[f32],
-        block_size: usize,
-    ) {
-        self.block_size = block_size;
-        self.n = x.len();
+    pub fn build_parallel(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) {
+        assert_eq!(
+            self.n,
+            x.len(),
+            "partition() must follow a change of particle count"
+        );
         let nb = self.n_blocks();
         let leaves: Vec<Node> = (0..nb)
             .into_par_iter()
@@ -224,12 +265,25 @@ mod tests {
     }
 
     fn check(mut p: Particles, block_size: usize) {
-        Orderer::default().sort(&mut p);
+        let mut ord = Orderer::default();
+        ord.sort(&mut p);
         let mut bp = BlockPairs::default();
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, block_size);
+        bp.partition(ord.keys(), block_size);
+        assert!(
+            (0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty())
+        );
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
         let want = brute_force(&p);
         assert!(!want.is_empty());
         assert_eq!(pairs_from_blocks(&p, &bp), want);
+        // Move the particles (as between re-sorts): the stale partition still finds
+        // every pair, because boxes follow the particles.
+        for k in 0..p.len() {
+            p.x[k] += 0.3 * (k as f32 * 0.7).sin() * p.h[k];
+            p.z[k] -= 0.3 * (k as f32 * 1.3).cos() * p.h[k];
+        }
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
+        assert_eq!(pairs_from_blocks(&p, &bp), brute_force(&p));
     }
 
     #[test]

@@ -106,6 +106,11 @@ impl Orderer {
         p.permute(&self.perm, &mut self.scratch);
     }
 
+    /// The Morton keys of the last sort, in the store's order.
+    pub fn keys(&self) -> &[u64] {
+        &self.keys
+    }
+
     /// Bytes held per particle by the sort buffers.
     pub fn bytes_per_particle() -> usize {
         2 * 8 + 3 * 4

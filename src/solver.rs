@@ -28,9 +28,10 @@ use ejecta_kernels::pair::{
 use ejecta_kernels::simd::{LANES, Vf, load, store, tail_mask};
 use ejecta_kernels::timestep::Timestep;
 use rayon::prelude::*;
+use std::time::Instant;
 
 /// Largest supported block, in SIMD vectors of i-particles.
-pub const MAX_BLOCK_VECTORS: usize = 8;
+pub const MAX_BLOCK_VECTORS: usize = 16;
 
 /// A run stopped by a non-finite value.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -118,6 +119,21 @@ impl Diagnostics {
     }
 }
 
+/// Wall time spent in each part of the step (s), accumulated since the solver started.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimings {
+    /// Morton re-sorts.
+    pub sort: f64,
+    /// Block and pair-list builds.
+    pub neighbours: f64,
+    /// The pair loop.
+    pub rates: f64,
+    /// EOS evaluations.
+    pub eos: f64,
+    /// Kicks, drift, time step, checks.
+    pub integrate: f64,
+}
+
 /// A running simulation.
 pub struct Solver {
     /// The particles, in Morton order.
@@ -132,6 +148,8 @@ pub struct Solver {
     pub step: u64,
     /// Neighbour blocks and lists of the last force evaluation.
     pub blocks: BlockPairs,
+    /// Where the time went.
+    pub timings: StepTimings,
     orderer: Orderer,
 }
 
@@ -158,9 +176,10 @@ impl Solver {
             t,
             step,
             blocks: BlockPairs::default(),
+            timings: StepTimings::default(),
             orderer: Orderer::default(),
         };
-        s.orderer.sort(&mut s.p);
+        s.sort();
         s.update_eos();
         s.compute_rates();
         s.update_peak_pressure();
@@ -169,6 +188,7 @@ impl Solver {
 
     /// Pressure, sound speed and the floored `P/rho^2` of every particle (SIMD, rayon).
     fn update_eos(&mut self) {
+        let clock = Instant::now();
         let p = &mut self.p;
         let eos = &self.eos;
         let floor = Vf::splat(self.params.pressure_floor);
@@ -208,6 +228,7 @@ impl Solver {
                     store(pv.max(floor) / (rho * rho), pr, s);
                 }
             });
+        self.timings.eos += clock.elapsed().as_secs_f64();
     }
 
     fn update_peak_pressure(&mut self) {
@@ -218,11 +239,27 @@ impl Solver {
             .for_each(|(pk, &p)| *pk = pk.max(p));
     }
 
-    /// Rebuilds the neighbour lists and evaluates drho/dt, dv/dt, du/dt, max |mu|.
-    fn compute_rates(&mut self) {
-        let bs = self.params.block_size;
+    /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
+    fn sort(&mut self) {
+        let clock = Instant::now();
+        self.orderer.sort(&mut self.p);
         self.blocks
-            .build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h, bs);
+            .partition(self.orderer.keys(), self.params.block_size);
+        self.timings.sort += clock.elapsed().as_secs_f64();
+    }
+
+    /// Rebuilds the block boxes and pair lists and evaluates drho/dt, dv/dt, du/dt and
+    /// max |mu| (SIMD over i-particles in lanes, rayon over blocks).
+    ///
+    /// Each i-vector (up to [`LANES`] particles of a block) has its own box; the
+    /// particles of the neighbour blocks are first tested against it in lanes, and only
+    /// those that can reach one of its particles are broadcast into the pair kernel.
+    fn compute_rates(&mut self) {
+        let clock = Instant::now();
+        self.blocks
+            .build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
+        self.timings.neighbours += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
         let p = &mut self.p;
         let blocks = &self.blocks;
         let visc = self.params.visc;
@@ -239,13 +276,14 @@ impl Solver {
             p_rho2: &p.p_rho2,
             c: &p.c,
         };
+        let starts = &blocks.starts;
         (
-            p.drho.par_chunks_mut(bs),
-            p.ax.par_chunks_mut(bs),
-            p.ay.par_chunks_mut(bs),
-            p.az.par_chunks_mut(bs),
-            p.du.par_chunks_mut(bs),
-            p.mu_max.par_chunks_mut(bs),
+            split_blocks(&mut p.drho, starts),
+            split_blocks(&mut p.ax, starts),
+            split_blocks(&mut p.ay, starts),
+            split_blocks(&mut p.az, starts),
+            split_blocks(&mut p.du, starts),
+            split_blocks(&mut p.mu_max, starts),
         )
             .into_par_iter()
             .enumerate()
@@ -255,16 +293,31 @@ impl Solver {
                 let mut iv = [PairLanes::default(); MAX_BLOCK_VECTORS];
                 let mut acc = [PairRatesLanes::default(); MAX_BLOCK_VECTORS];
                 let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
+                let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
                 for v in 0..nv {
                     let s = range.start + v * LANES;
                     iv[v] = src.lanes(s);
                     masks[v] = tail_mask(range.end - s);
+                    boxes[v] = VectorBox::of(&src, s, range.end.min(s + LANES));
                 }
                 for &jb in blocks.neighbours(b) {
-                    for j in blocks.range(jb as usize) {
-                        let jl = PairLanes::splat(&src.particle(j));
+                    let jr = blocks.range(jb as usize);
+                    for js in jr.clone().step_by(LANES) {
+                        let jmask = tail_mask(jr.end - js);
+                        let (jx, jy, jz) = (
+                            load(src.x, js, 0.0),
+                            load(src.y, js, 0.0),
+                            load(src.z, js, 0.0),
+                        );
+                        let jh = load(src.h, js, 0.0);
                         for v in 0..nv {
-                            accumulate_pair_simd(&iv[v], &jl, masks[v], visc, &mut acc[v]);
+                            let mut bits = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
+                            while bits != 0 {
+                                let k = bits.trailing_zeros() as usize;
+                                bits &= bits - 1;
+                                let jl = PairLanes::splat(&src.particle(js + k));
+                                accumulate_pair_simd(&iv[v], &jl, masks[v], visc, &mut acc[v]);
+                            }
                         }
                     }
                 }
@@ -278,6 +331,48 @@ impl Solver {
                     store(a.mu_max, mu, s);
                 }
             });
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// Pairs within reach (`r < h_i + h_j`, self pairs excluded) and the lane slots the
+    /// pair loop spends on them (i-vectors times the j that pass the box test), for the
+    /// lane efficiency. Scalar and slow: for benchmarks.
+    pub fn count_pairs(&self) -> (u64, u64) {
+        let p = &self.p;
+        let b = &self.blocks;
+        let src = PairSource::of(p);
+        (0..b.n_blocks())
+            .into_par_iter()
+            .map(|blk| {
+                let range = b.range(blk);
+                let mut hits = 0u64;
+                let mut slots = 0u64;
+                for s in range.clone().step_by(LANES) {
+                    let vb = VectorBox::of(&src, s, range.end.min(s + LANES));
+                    for &jb in b.neighbours(blk) {
+                        for j in b.range(jb as usize) {
+                            if vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
+                                slots += LANES as u64;
+                            }
+                        }
+                    }
+                }
+                for i in range {
+                    for &jb in b.neighbours(blk) {
+                        for j in b.range(jb as usize) {
+                            let d2 = (p.x[i] - p.x[j]).powi(2)
+                                + (p.y[i] - p.y[j]).powi(2)
+                                + (p.z[i] - p.z[j]).powi(2);
+                            let reach = p.h[i] + p.h[j];
+                            if i != j && d2 < reach * reach {
+                                hits += 1;
+                            }
+                        }
+                    }
+                }
+                (hits, slots)
+            })
+            .reduce(|| (0, 0), |a, c| (a.0 + c.0, a.1 + c.1))
     }
 
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
@@ -313,109 +408,124 @@ impl Solver {
 
     /// Advances one step of at most `dt_max` (s) and returns the step taken.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
+        let clock = Instant::now();
         let dt = self.timestep().min(dt_max);
+        if self.step.is_multiple_of(self.params.sort_interval) && self.step > 0 {
+            self.sort();
+        }
         let (hdt, fdt) = (0.5 * dt as f32, dt as f32);
         let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
-        if self.step.is_multiple_of(self.params.sort_interval) && self.step > 0 {
-            self.orderer.sort(&mut self.p);
-        }
+        // Element-wise passes over chunks: plain slice loops that the compiler vectorizes.
+        const CH: usize = 4096;
         {
             let p = &mut self.p;
             // Kick to the half step, drift, predict the full-step velocity.
+            for (x, v, vh, a) in [
+                (&mut p.x, &mut p.vx, &mut p.vx_half, &p.ax),
+                (&mut p.y, &mut p.vy, &mut p.vy_half, &p.ay),
+                (&mut p.z, &mut p.vz, &mut p.vz_half, &p.az),
+            ] {
+                (
+                    x.par_chunks_mut(CH),
+                    v.par_chunks_mut(CH),
+                    vh.par_chunks_mut(CH),
+                    a.par_chunks(CH),
+                )
+                    .into_par_iter()
+                    .for_each(|(x, v, vh, a)| {
+                        for k in 0..x.len() {
+                            vh[k] = v[k] + a[k] * hdt;
+                            x[k] += vh[k] * fdt;
+                            v[k] = vh[k] + a[k] * hdt;
+                        }
+                    });
+            }
             (
-                p.x.par_iter_mut(),
-                p.y.par_iter_mut(),
-                p.z.par_iter_mut(),
-                p.vx.par_iter_mut(),
-                p.vy.par_iter_mut(),
-                p.vz.par_iter_mut(),
-                p.vx_half.par_iter_mut(),
-                p.vy_half.par_iter_mut(),
-                p.vz_half.par_iter_mut(),
-                p.ax.par_iter(),
-                p.ay.par_iter(),
-                p.az.par_iter(),
+                p.u.par_chunks_mut(CH),
+                p.u_half.par_chunks_mut(CH),
+                p.du.par_chunks(CH),
             )
-                .into_par_iter()
-                .for_each(|(x, y, z, vx, vy, vz, hx, hy, hz, ax, ay, az)| {
-                    *hx = *vx + ax * hdt;
-                    *hy = *vy + ay * hdt;
-                    *hz = *vz + az * hdt;
-                    *x += *hx * fdt;
-                    *y += *hy * fdt;
-                    *z += *hz * fdt;
-                    *vx = *hx + ax * hdt;
-                    *vy = *hy + ay * hdt;
-                    *vz = *hz + az * hdt;
-                });
-            (p.u.par_iter_mut(), p.u_half.par_iter_mut(), p.du.par_iter())
                 .into_par_iter()
                 .for_each(|(u, uh, du)| {
-                    *uh = *u + du * hdt;
-                    *u = *uh + du * hdt;
+                    for k in 0..u.len() {
+                        uh[k] = u[k] + du[k] * hdt;
+                        u[k] = uh[k] + du[k] * hdt;
+                    }
                 });
             (
-                p.rho.par_iter_mut(),
-                p.rho_half.par_iter_mut(),
-                p.h.par_iter_mut(),
-                p.h_half.par_iter_mut(),
-                p.drho.par_iter(),
-                p.h0.par_iter(),
+                p.rho.par_chunks_mut(CH),
+                p.rho_half.par_chunks_mut(CH),
+                p.h.par_chunks_mut(CH),
+                p.h_half.par_chunks_mut(CH),
+                p.drho.par_chunks(CH),
+                p.h0.par_chunks(CH),
             )
                 .into_par_iter()
                 .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    let dh = -(*h / (3.0 * *rho)) * drho;
-                    *rh = *rho + drho * hdt;
-                    *hh = (*h + dh * hdt).clamp(hmin * h0, hmax * h0);
-                    *rho = *rh + drho * hdt;
-                    *h = (*hh + dh * hdt).clamp(hmin * h0, hmax * h0);
+                    for k in 0..rho.len() {
+                        let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
+                        rh[k] = rho[k] + drho[k] * hdt;
+                        hh[k] = (h[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+                        rho[k] = rh[k] + drho[k] * hdt;
+                        h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+                    }
                 });
         }
+        self.timings.integrate += clock.elapsed().as_secs_f64();
         self.update_eos();
         self.compute_rates();
+        let clock = Instant::now();
         {
             let p = &mut self.p;
+            for (v, vh, a) in [
+                (&mut p.vx, &p.vx_half, &p.ax),
+                (&mut p.vy, &p.vy_half, &p.ay),
+                (&mut p.vz, &p.vz_half, &p.az),
+            ] {
+                (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH))
+                    .into_par_iter()
+                    .for_each(|(v, vh, a)| {
+                        for k in 0..v.len() {
+                            v[k] = vh[k] + a[k] * hdt;
+                        }
+                    });
+            }
             (
-                p.vx.par_iter_mut(),
-                p.vy.par_iter_mut(),
-                p.vz.par_iter_mut(),
-                p.vx_half.par_iter(),
-                p.vy_half.par_iter(),
-                p.vz_half.par_iter(),
-                p.ax.par_iter(),
-                p.ay.par_iter(),
-                p.az.par_iter(),
+                p.u.par_chunks_mut(CH),
+                p.u_half.par_chunks(CH),
+                p.du.par_chunks(CH),
             )
                 .into_par_iter()
-                .for_each(|(vx, vy, vz, hx, hy, hz, ax, ay, az)| {
-                    *vx = hx + ax * hdt;
-                    *vy = hy + ay * hdt;
-                    *vz = hz + az * hdt;
+                .for_each(|(u, uh, du)| {
+                    for k in 0..u.len() {
+                        u[k] = uh[k] + du[k] * hdt;
+                    }
                 });
-            (p.u.par_iter_mut(), p.u_half.par_iter(), p.du.par_iter())
-                .into_par_iter()
-                .for_each(|(u, uh, du)| *u = uh + du * hdt);
             (
-                p.rho.par_iter_mut(),
-                p.rho_half.par_iter(),
-                p.h.par_iter_mut(),
-                p.h_half.par_iter(),
-                p.drho.par_iter(),
-                p.h0.par_iter(),
+                p.rho.par_chunks_mut(CH),
+                p.rho_half.par_chunks(CH),
+                p.h.par_chunks_mut(CH),
+                p.h_half.par_chunks(CH),
+                p.drho.par_chunks(CH),
+                p.h0.par_chunks(CH),
             )
                 .into_par_iter()
                 .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    // dh/dt at the predicted state, consistent with the kick of rho.
-                    let dh = -(*h / (3.0 * *rho)) * drho;
-                    *rho = rh + drho * hdt;
-                    *h = (hh + dh * hdt).clamp(hmin * h0, hmax * h0);
+                    for k in 0..rho.len() {
+                        // dh/dt at the predicted state, consistent with the kick of rho.
+                        let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
+                        rho[k] = rh[k] + drho[k] * hdt;
+                        h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+                    }
                 });
         }
         self.update_eos();
         self.update_peak_pressure();
         self.t += dt;
         self.step += 1;
-        self.check_finite()?;
+        let finite = self.check_finite();
+        self.timings.integrate += clock.elapsed().as_secs_f64();
+        finite?;
         Ok(dt)
     }
 
@@ -503,6 +613,65 @@ impl Solver {
     }
 }
 
+/// Splits `field` into the disjoint mutable slices of the blocks starting at `starts`.
+fn split_blocks<'a>(mut field: &'a mut [f32], starts: &[u32]) -> Vec<&'a mut [f32]> {
+    let mut out = Vec::with_capacity(starts.len().saturating_sub(1));
+    for w in starts.windows(2) {
+        let (head, tail) = field.split_at_mut((w[1] - w[0]) as usize);
+        out.push(head);
+        field = tail;
+    }
+    out
+}
+
+/// Bounding box and largest `h` of one i-vector.
+#[derive(Clone, Copy, Debug, Default)]
+struct VectorBox {
+    lo: [f32; 3],
+    hi: [f32; 3],
+    hmax: f32,
+}
+
+impl VectorBox {
+    fn of(src: &PairSource, s: usize, e: usize) -> Self {
+        let mut b = VectorBox {
+            lo: [f32::MAX; 3],
+            hi: [f32::MIN; 3],
+            hmax: 0.0,
+        };
+        for k in s..e {
+            for (a, v) in [src.x[k], src.y[k], src.z[k]].into_iter().enumerate() {
+                b.lo[a] = b.lo[a].min(v);
+                b.hi[a] = b.hi[a].max(v);
+            }
+            b.hmax = b.hmax.max(src.h[k]);
+        }
+        b
+    }
+
+    /// Lanes whose particle lies within `hmax + h_j` of the box: those that can reach
+    /// one of the vector's particles.
+    #[inline]
+    fn reaches(&self, x: Vf, y: Vf, z: Vf, h: Vf) -> Vf {
+        let gap = |v: Vf, a: usize| {
+            (Vf::splat(self.lo[a]) - v)
+                .max(v - Vf::splat(self.hi[a]))
+                .max(Vf::ZERO)
+        };
+        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
+        let reach = Vf::splat(self.hmax) + h;
+        (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)
+    }
+
+    /// Scalar twin of [`VectorBox::reaches`].
+    fn reaches_one(&self, x: f32, y: f32, z: f32, h: f32) -> bool {
+        let gap = |v: f32, a: usize| (self.lo[a] - v).max(v - self.hi[a]).max(0.0);
+        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
+        let reach = self.hmax + h;
+        gx * gx + gy * gy + gz * gz < reach * reach
+    }
+}
+
 /// Borrowed particle fields the pair loop reads.
 struct PairSource<'a> {
     x: &'a [f32],
@@ -518,7 +687,23 @@ struct PairSource<'a> {
     c: &'a [f32],
 }
 
-impl PairSource<'_> {
+impl<'a> PairSource<'a> {
+    fn of(p: &'a Particles) -> Self {
+        PairSource {
+            x: &p.x,
+            y: &p.y,
+            z: &p.z,
+            vx: &p.vx,
+            vy: &p.vy,
+            vz: &p.vz,
+            h: &p.h,
+            m: &p.m,
+            rho: &p.rho,
+            p_rho2: &p.p_rho2,
+            c: &p.c,
+        }
+    }
+
     fn particle(&self, j: usize) -> PairParticle {
         PairParticle {
             x: self.x[j],
