@@ -99,6 +99,34 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Continue the run in --out from its last complete snapshot.
+        #[arg(long, conflicts_with = "force")]
+        resume: bool,
+    },
+    /// Print a snapshot's header, per-material statistics, or particles.
+    Inspect {
+        /// A snapshot file (RUN/snapshots/snap_NNNNN.ejs).
+        file: PathBuf,
+        /// The header and column offsets as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Min / max / mean of every field per material.
+        #[arg(long)]
+        stats: bool,
+        /// Print these particles (ids, comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        ids: Vec<u32>,
+    },
+    /// Time series of particles across every snapshot of a run (CSV).
+    Track {
+        /// The run directory.
+        run: PathBuf,
+        /// Particle ids, comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        ids: Vec<u32>,
+        /// Fields, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "x,y,z,vx,vy,vz,p,rho")]
+        fields: Vec<String>,
     },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
@@ -144,6 +172,15 @@ pub fn main() -> ExitCode {
     };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // `ejecta ... | head` closing the pipe early is not an error.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -173,6 +210,7 @@ fn run(cli: Cli) -> Result<()> {
             force,
             until_us,
             threads,
+            resume,
         } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
@@ -188,8 +226,35 @@ fn run(cli: Cli) -> Result<()> {
                     out: dir,
                     force,
                     until_us,
+                    resume,
                 },
             )
+        }
+        Command::Inspect {
+            file,
+            json,
+            stats,
+            ids,
+        } => {
+            let snap = crate::snapshot::Snapshot::open(&file)?;
+            if json {
+                writeln!(
+                    out,
+                    "{}",
+                    serde_json::to_string_pretty(&crate::inspect::header_json(&snap))?
+                )?;
+            } else if stats {
+                crate::inspect::print_stats(&mut out, &snap)?;
+            } else if !ids.is_empty() {
+                crate::inspect::print_particles(&mut out, &snap, &ids)?;
+            } else {
+                crate::inspect::print_header(&mut out, &snap)?;
+            }
+            Ok(())
+        }
+        Command::Track { run, ids, fields } => {
+            crate::inspect::track(&mut out, &run, &ids, &fields)?;
+            Ok(())
         }
         Command::Bench {
             config,

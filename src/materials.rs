@@ -50,7 +50,7 @@ pub enum MaterialError {
         reason: String,
     },
     /// The materials file cannot be read.
-    #[error("cannot read materials file {path}: {source}")]
+    #[error("cannot read materials file {path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -7,8 +7,9 @@
 use crate::config::Config;
 use crate::materials::MaterialLibrary;
 use crate::setup::Setup;
+use crate::snapshot::{self, Snapshot};
 use crate::solver::{Diagnostics, NonFinite, Solver};
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -24,13 +25,19 @@ pub enum RunError {
     #[error("output directory {0} already exists (pass --force to replace it)")]
     Exists(PathBuf),
     /// File system trouble.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The path involved.
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
     },
+    /// A snapshot could not be written.
+    #[error("{0}")]
+    Snapshot(String),
+    /// The run cannot be resumed.
+    #[error("cannot resume: {0}")]
+    Resume(String),
     /// The solver met a NaN or an infinity.
     #[error("run stopped: {0}")]
     NonFinite(#[from] NonFinite),
@@ -52,6 +59,14 @@ pub struct RunOptions {
     pub force: bool,
     /// Stop at this simulated time (us) instead of the config's end.
     pub until_us: Option<f64>,
+    /// Continue from the run directory's last complete snapshot.
+    pub resume: bool,
+}
+
+fn write_snapshot(out: &Path, k: usize, solver: &Solver) -> Result<(), RunError> {
+    let path = out.join("snapshots").join(snapshot::snapshot_name(k));
+    snapshot::write(&path, &solver.p, solver.step, solver.t)
+        .map_err(|e| RunError::Snapshot(e.to_string()))
 }
 
 /// Progress after each step, for a progress bar.
@@ -130,9 +145,64 @@ pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
         }
         std::fs::remove_dir_all(&opts.out).map_err(io(&opts.out))?;
     }
-    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+    let snaps = opts.out.join("snapshots");
+    std::fs::create_dir_all(&snaps).map_err(io(&snaps))?;
     let path = opts.out.join("config.toml");
     std::fs::write(&path, cfg.to_toml()).map_err(io(&path))
+}
+
+/// Checks that `opts.out` is a run of `cfg` and returns its last complete snapshot.
+fn resume_point(
+    cfg: &Config,
+    lib: &MaterialLibrary,
+    opts: &RunOptions,
+) -> Result<(usize, Snapshot), RunError> {
+    let saved = opts.out.join("config.toml");
+    if !saved.exists() {
+        return Err(RunError::Resume(format!(
+            "{} is not a run directory (no config.toml)",
+            opts.out.display()
+        )));
+    }
+    let (old, _) = Config::load(&saved, lib).map_err(|e| RunError::Resume(e.to_string()))?;
+    if old != *cfg {
+        return Err(RunError::Resume(format!(
+            "the config differs from the run's {} (resume with the same config)",
+            saved.display()
+        )));
+    }
+    let snaps = snapshot::list_snapshots(&opts.out).map_err(|e| RunError::Resume(e.to_string()))?;
+    // The newest snapshot that opens: a damaged last file falls back to the one before.
+    for (k, path) in snaps.into_iter().rev() {
+        if let Ok(s) = Snapshot::open(&path) {
+            return Ok((k, s));
+        }
+    }
+    Err(RunError::Resume(format!(
+        "{} has no complete snapshot to resume from",
+        opts.out.display()
+    )))
+}
+
+/// Keeps the header and the rows of `log.csv` up to `step`, through a temporary file.
+fn truncate_log(path: &Path, step: u64) -> Result<(), RunError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let mut kept = String::new();
+    for (k, line) in text.lines().enumerate() {
+        let keep = k == 0
+            || line
+                .split(',')
+                .next()
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    let tmp = path.with_extension("csv.tmp");
+    std::fs::write(&tmp, kept).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
 }
 
 /// Receives a run's progress (a progress bar, a log, or nothing).
@@ -147,26 +217,71 @@ pub trait Reporter {
 pub struct Quiet;
 impl Reporter for Quiet {}
 
-/// Runs `cfg` into `opts.out`, reporting to `reporter`.
+/// Runs `cfg` into `opts.out`, reporting to `reporter`: snapshots every
+/// `output.snapshot_interval_us` (and at the end), one log row per step.
 pub fn run(
     cfg: &Config,
     lib: &MaterialLibrary,
     opts: &RunOptions,
     reporter: &mut dyn Reporter,
 ) -> Result<RunSummary, RunError> {
-    prepare_dir(cfg, opts)?;
     let setup = Setup::from_config(cfg, lib);
-    reporter.start(&setup, &setup.count());
     let start = Instant::now();
-    let mut solver = Solver::new(&setup, &cfg.sph);
     let log_path = opts.out.join("log.csv");
-    let mut log = Log {
-        w: BufWriter::new(File::create(&log_path).map_err(io(&log_path))?),
-        path: log_path,
+    let (mut solver, mut next_out, mut log) = if opts.resume {
+        let (k, snap) = resume_point(cfg, lib, opts)?;
+        reporter.start(&setup, &setup.count());
+        let p = snap
+            .to_particles()
+            .map_err(|e| RunError::Resume(e.to_string()))?;
+        let eos = setup.materials.iter().map(|m| m.eos).collect();
+        let params = crate::solver::Params::from_config(&cfg.sph);
+        let solver = Solver::resume(p, eos, params, snap.header.time_s, snap.header.step);
+        truncate_log(&log_path, solver.step)?;
+        let file = OpenOptions::new()
+            .append(true)
+            .open(&log_path)
+            .map_err(io(&log_path))?;
+        // The next output time after the snapshot (a stop between output times
+        // wrote its state under the index of the time it did not reach).
+        let interval = cfg.output.snapshot_interval_us * 1e-6;
+        let done = (solver.t - setup.t_start) / interval;
+        let next = if (done - done.round()).abs() < 1e-6 {
+            done.round() as usize + 1
+        } else {
+            done.ceil() as usize
+        };
+        debug_assert!(next >= k);
+        (
+            solver,
+            next,
+            Log {
+                w: BufWriter::new(file),
+                path: log_path,
+            },
+        )
+    } else {
+        prepare_dir(cfg, opts)?;
+        reporter.start(&setup, &setup.count());
+        let solver = Solver::new(&setup, &cfg.sph);
+        let file = File::create(&log_path).map_err(io(&log_path))?;
+        let mut log = Log {
+            w: BufWriter::new(file),
+            path: log_path,
+        };
+        writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
+        log.row(
+            0,
+            solver.t,
+            0.0,
+            &solver.diagnostics(),
+            start.elapsed().as_secs_f64(),
+        )?;
+        write_snapshot(&opts.out, 0, &solver)?;
+        (solver, 1, log)
     };
-    writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
     let first = solver.diagnostics();
-    log.row(0, solver.t, 0.0, &first, start.elapsed().as_secs_f64())?;
+    let interval = cfg.output.snapshot_interval_us * 1e-6;
     let t_end = opts
         .until_us
         .map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
@@ -174,9 +289,13 @@ pub fn run(
     let mut last = first;
     let loop_start = Instant::now();
     let mut steps_done = 0u64;
-    // Stop when within a relative 1e-9 of the end, so round-off cannot add a tiny step.
-    while solver.t < t_end - 1e-9 * (t_end - setup.t_start).abs() {
-        let result = solver.advance(t_end - solver.t);
+    // Times within a relative 1e-9 of the span count as reached, so round-off cannot
+    // add a sliver of a step.
+    let eps = 1e-9 * (setup.t_end - setup.t_start).abs();
+    let mut wrote_last = true;
+    while solver.t < t_end - eps {
+        let t_out = setup.t_start + next_out as f64 * interval;
+        let result = solver.advance(t_end.min(t_out) - solver.t);
         steps_done += 1;
         let dt = match result {
             Ok(dt) => dt,
@@ -193,6 +312,13 @@ pub fn run(
             &last,
             start.elapsed().as_secs_f64(),
         )?;
+        wrote_last = false;
+        if solver.t >= t_out - eps {
+            log.flush()?;
+            write_snapshot(&opts.out, next_out, &solver)?;
+            next_out += 1;
+            wrote_last = true;
+        }
         let wall = loop_start.elapsed().as_secs_f64().max(1e-9);
         reporter.step(&Progress {
             step: solver.step,
@@ -201,6 +327,10 @@ pub fn run(
             dt,
             particle_steps_per_s: (steps_done * n as u64) as f64 / wall,
         });
+    }
+    if !wrote_last {
+        // The end (or --until-us) between two output times: keep a resumable state.
+        write_snapshot(&opts.out, next_out, &solver)?;
     }
     log.flush()?;
     Ok(RunSummary {

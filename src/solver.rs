@@ -166,10 +166,18 @@ impl Solver {
         )
     }
 
-    /// Wraps an existing particle state (e.g. read back from a snapshot) at time `t`
-    /// and step `step`, and evaluates the rates.
-    pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
-        let mut s = Solver {
+    /// Wraps a particle state read back from a snapshot at time `t` and step `step`,
+    /// keeping its stored rates (they are the ones the uninterrupted run would use for
+    /// its next kick), so that a resumed run continues the same trajectory.
+    pub fn resume(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+        let mut s = Self::wrap(p, eos, params, t, step);
+        s.sort();
+        s.update_eos();
+        s
+    }
+
+    fn wrap(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+        Solver {
             p,
             eos,
             params,
@@ -178,7 +186,13 @@ impl Solver {
             blocks: BlockPairs::default(),
             timings: StepTimings::default(),
             orderer: Orderer::default(),
-        };
+        }
+    }
+
+    /// Wraps an initial particle state at time `t` and step `step`, and evaluates the
+    /// rates.
+    pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+        let mut s = Self::wrap(p, eos, params, t, step);
         s.sort();
         s.update_eos();
         s.compute_rates();

@@ -1,0 +1,183 @@
+//! `ejecta inspect` and `ejecta track`: reading snapshots through the memory map.
+
+use crate::particles::Dtype;
+use crate::snapshot::{self, Snapshot, SnapshotError};
+use std::io::Write;
+use std::path::Path;
+
+/// The header as JSON: keys `format_version`, `kind`, `n_particles`, `step`, `time_s`,
+/// `header_len`, and `fields` (`name`, `dtype` as numpy, `components`, `offset`,
+/// `len_bytes`), enough for `numpy.memmap` or any other reader.
+pub fn header_json(s: &Snapshot) -> serde_json::Value {
+    let h = &s.header;
+    serde_json::json!({
+        "path": s.path.display().to_string(),
+        "format_version": h.version,
+        "kind": "snapshot",
+        "n_particles": h.n_particles,
+        "step": h.step,
+        "time_s": h.time_s,
+        "header_len": h.header_len,
+        "fields": h.columns.iter().map(|c| serde_json::json!({
+            "name": c.name,
+            "dtype": c.dtype.numpy(),
+            "components": c.components,
+            "offset": c.offset,
+            "len_bytes": c.len_bytes,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Human-readable header.
+pub fn print_header(out: &mut impl Write, s: &Snapshot) -> std::io::Result<()> {
+    let h = &s.header;
+    writeln!(
+        out,
+        "{}: ejecta snapshot, format version {}",
+        s.path.display(),
+        h.version
+    )?;
+    writeln!(
+        out,
+        "step {}, t = {:.6} us, {} particles",
+        h.step,
+        h.time_s * 1e6,
+        h.n_particles
+    )?;
+    writeln!(
+        out,
+        "{:<10} {:<5} {:>12} {:>14}",
+        "field", "type", "offset", "bytes"
+    )?;
+    for c in &h.columns {
+        writeln!(
+            out,
+            "{:<10} {:<5} {:>12} {:>14}",
+            c.name,
+            c.dtype.name(),
+            c.offset,
+            c.len_bytes
+        )?;
+    }
+    Ok(())
+}
+
+/// Min / max / mean of every field per material (CSV).
+pub fn print_stats(out: &mut impl Write, s: &Snapshot) -> Result<(), SnapshotError> {
+    let mat = s.u8("mat")?;
+    let n_mat = mat.iter().copied().max().map_or(0, |m| m as usize + 1);
+    let w = |e: std::io::Error| SnapshotError::Io {
+        path: s.path.clone(),
+        source: e,
+    };
+    writeln!(out, "field,mat,count,min,max,mean").map_err(w)?;
+    for c in &s.header.columns {
+        for m in 0..n_mat {
+            let (mut lo, mut hi, mut sum, mut cnt) = (f64::MAX, f64::MIN, 0.0, 0u64);
+            for k in (0..mat.len()).filter(|&k| mat[k] as usize == m) {
+                let v = s.value(&c.name, k)?;
+                lo = lo.min(v);
+                hi = hi.max(v);
+                sum += v;
+                cnt += 1;
+            }
+            if cnt > 0 {
+                writeln!(
+                    out,
+                    "{},{m},{cnt},{lo:e},{hi:e},{:e}",
+                    c.name,
+                    sum / cnt as f64
+                )
+                .map_err(w)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Every field of the particles `ids` (CSV, one row per particle).
+pub fn print_particles(
+    out: &mut impl Write,
+    s: &Snapshot,
+    ids: &[u32],
+) -> Result<(), SnapshotError> {
+    let w = |e: std::io::Error| SnapshotError::Io {
+        path: s.path.clone(),
+        source: e,
+    };
+    let names: Vec<&str> = s.header.columns.iter().map(|c| c.name.as_str()).collect();
+    writeln!(out, "{}", names.join(",")).map_err(w)?;
+    for &id in ids {
+        check_id(s, id)?;
+        let row: Vec<String> = s
+            .header
+            .columns
+            .iter()
+            .map(|c| format_value(s, &c.name, c.dtype, id as usize))
+            .collect::<Result<_, _>>()?;
+        writeln!(out, "{}", row.join(",")).map_err(w)?;
+    }
+    Ok(())
+}
+
+fn check_id(s: &Snapshot, id: u32) -> Result<(), SnapshotError> {
+    if id as u64 >= s.header.n_particles {
+        return Err(SnapshotError::Field {
+            path: s.path.clone(),
+            problem: format!("no particle id {id} (ids are 0..{})", s.header.n_particles),
+        });
+    }
+    Ok(())
+}
+
+fn format_value(s: &Snapshot, name: &str, dtype: Dtype, k: usize) -> Result<String, SnapshotError> {
+    Ok(match dtype {
+        Dtype::F32 => format!("{:e}", s.f32(name)?[k]),
+        Dtype::U32 => s.u32(name)?[k].to_string(),
+        Dtype::U8 => s.u8(name)?[k].to_string(),
+    })
+}
+
+/// `t_us,snapshot,id,<fields>` for each particle in every snapshot of `run`, reading
+/// only the mapped pages that hold the values asked for.
+pub fn track(
+    out: &mut impl Write,
+    run: &Path,
+    ids: &[u32],
+    fields: &[String],
+) -> Result<usize, SnapshotError> {
+    let snaps = snapshot::list_snapshots(run)?;
+    if snaps.is_empty() {
+        return Err(SnapshotError::Format {
+            path: run.join("snapshots"),
+            problem: "no snapshots".into(),
+        });
+    }
+    let w = |e: std::io::Error| SnapshotError::Io {
+        path: run.to_owned(),
+        source: e,
+    };
+    writeln!(out, "t_us,snapshot,id,{}", fields.join(",")).map_err(w)?;
+    for (k, path) in &snaps {
+        let s = Snapshot::open(path)?;
+        let cols: Vec<(String, Dtype)> = fields
+            .iter()
+            .map(|f| s.column(f).map(|c| (c.name.clone(), c.dtype)))
+            .collect::<Result<_, _>>()?;
+        for &id in ids {
+            check_id(&s, id)?;
+            let vals: Vec<String> = cols
+                .iter()
+                .map(|(n, d)| format_value(&s, n, *d, id as usize))
+                .collect::<Result<_, _>>()?;
+            writeln!(
+                out,
+                "{:.6},{k},{id},{}",
+                s.header.time_s * 1e6,
+                vals.join(",")
+            )
+            .map_err(w)?;
+        }
+    }
+    Ok(snaps.len())
+}

@@ -1,0 +1,216 @@
+//! Snapshots as a user meets them: resume, bad files, zero-copy tracking.
+
+mod common;
+use common::{assert_one_line_error, ejecta, scratch};
+use ejecta::particles::Particles;
+use ejecta::snapshot::{self, Snapshot};
+use std::path::{Path, PathBuf};
+
+fn run_smoke(out: &Path, extra: &[&str]) {
+    let mut args = vec!["run", "configs/smoke.toml", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let r = ejecta(&args);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+fn last_snapshot(run: &Path) -> PathBuf {
+    snapshot::list_snapshots(run).unwrap().pop().unwrap().1
+}
+
+/// A smoke run stopped at 2.3 us (between output times) and resumed ends where the
+/// uninterrupted run ends. The resumed run re-sorts in another order, so sums are taken
+/// in another order: f32 round-off, amplified over ~150 steps of a shocked flow, is the
+/// only difference allowed (1e-3 of each field's range).
+#[test]
+fn resumed_run_matches_uninterrupted() {
+    let dir = scratch("resume");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_smoke(&a, &[]);
+    run_smoke(&b, &["--until-us", "2.3"]);
+    let stopped = Snapshot::open(&last_snapshot(&b)).unwrap();
+    assert!((stopped.header.time_s - 2.3e-6).abs() < 1e-12);
+    run_smoke(&b, &["--resume"]);
+    let (sa, sb) = (
+        snapshot::list_snapshots(&a).unwrap(),
+        snapshot::list_snapshots(&b).unwrap(),
+    );
+    assert_eq!(sa.len(), sb.len(), "same output times");
+    let (fa, fb) = (
+        Snapshot::open(&sa.last().unwrap().1).unwrap(),
+        Snapshot::open(&sb.last().unwrap().1).unwrap(),
+    );
+    assert_eq!(fa.header.time_s, fb.header.time_s);
+    for f in ["x", "z", "vx", "vz", "rho", "u", "p", "p_peak"] {
+        let (va, vb) = (fa.f32(f).unwrap(), fb.f32(f).unwrap());
+        let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = va
+            .iter()
+            .zip(vb)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst <= 1e-3 * range,
+            "{f}: differs by {worst} of range {range}"
+        );
+    }
+    // The log continues without gaps or repeats.
+    let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
+    let steps: Vec<u64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        steps.windows(2).all(|w| w[1] == w[0] + 1),
+        "log steps are consecutive"
+    );
+}
+
+fn fixture(dir: &Path) -> PathBuf {
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "-0.1"]);
+    last_snapshot(&run)
+}
+
+fn rewrite_checksum(bytes: &mut [u8]) {
+    let n_fields = u32::from_le_bytes(bytes[40..44].try_into().unwrap()) as usize;
+    let len = 48 + 40 * n_fields;
+    let sum = snapshot::fnv1a(&bytes[..len]);
+    bytes[len..len + 8].copy_from_slice(&sum.to_le_bytes());
+}
+
+#[test]
+fn bad_files_give_one_line_errors_naming_file_and_problem() {
+    let dir = scratch("bad_files");
+    let good = std::fs::read(fixture(&dir)).unwrap();
+    let mut cases: Vec<(&str, Vec<u8>, &str)> = Vec::new();
+    let mut b = good.clone();
+    b[..8].copy_from_slice(b"NOTASNAP");
+    cases.push(("magic", b, "bad magic"));
+    let mut b = good.clone();
+    b[8..12].copy_from_slice(&99u32.to_le_bytes());
+    cases.push(("version", b, "version 99"));
+    cases.push((
+        "truncated",
+        good[..good.len() - 100].to_vec(),
+        "past the end",
+    ));
+    let mut b = good.clone();
+    b[48 + 24..48 + 32].copy_from_slice(&(1u64 << 40).to_le_bytes()); // first column's offset
+    rewrite_checksum(&mut b);
+    cases.push(("offset", b, "past the end"));
+    let mut b = good.clone();
+    b[25] ^= 0x10; // a bit of the step number
+    cases.push(("flipped", b, "checksum"));
+    cases.push(("empty", Vec::new(), "empty"));
+    for (name, bytes, problem) in cases {
+        let path = dir.join(format!("{name}.ejs"));
+        std::fs::write(&path, bytes).unwrap();
+        let p = path.to_str().unwrap();
+        assert_one_line_error(&ejecta(&["inspect", p]), &[p, problem]);
+        assert_one_line_error(&ejecta(&["inspect", p, "--json"]), &[p, problem]);
+    }
+    let d = dir.to_str().unwrap();
+    assert_one_line_error(&ejecta(&["inspect", d]), &[d, "directory"]);
+    assert_one_line_error(
+        &ejecta(&["inspect", "/nonexistent/s.ejs"]),
+        &["/nonexistent/s.ejs", "No such file"],
+    );
+    // A snapshot that opens but lacks what is asked: clear too.
+    let good_path = dir.join("good.ejs");
+    std::fs::write(&good_path, &good).unwrap();
+    let g = good_path.to_str().unwrap();
+    assert_one_line_error(
+        &ejecta(&["inspect", g, "--ids", "99999999"]),
+        &[g, "no particle id 99999999"],
+    );
+}
+
+#[test]
+fn inspect_json_gives_offsets_a_reader_can_use() {
+    let dir = scratch("inspect_json");
+    let path = fixture(&dir);
+    let r = ejecta(&["inspect", path.to_str().unwrap(), "--json"]);
+    assert!(r.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    for key in [
+        "format_version",
+        "kind",
+        "n_particles",
+        "step",
+        "time_s",
+        "fields",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    // Read the z column from the offsets alone, as numpy.memmap would.
+    let bytes = std::fs::read(&path).unwrap();
+    let z = v["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["name"] == "z")
+        .unwrap();
+    assert_eq!(z["dtype"], "<f4");
+    let (off, len) = (
+        z["offset"].as_u64().unwrap() as usize,
+        z["len_bytes"].as_u64().unwrap() as usize,
+    );
+    let col: Vec<f32> = bytes[off..off + len]
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    assert_eq!(
+        col.as_slice(),
+        Snapshot::open(&path).unwrap().f32("z").unwrap()
+    );
+}
+
+/// Resident pages of the mapping of `path` in this process (from /proc/self/smaps).
+fn mapped_rss_kib(path: &Path) -> Option<u64> {
+    let smaps = std::fs::read_to_string("/proc/self/smaps").ok()?;
+    let name = path.canonicalize().ok()?.display().to_string();
+    let mut inside = false;
+    for line in smaps.lines() {
+        if line.contains('-')
+            && line.split_whitespace().count() >= 5
+            && !line.starts_with(char::is_uppercase)
+        {
+            inside = line.ends_with(&name);
+        } else if inside && line.starts_with("Rss:") {
+            return line.split_whitespace().nth(1)?.parse().ok();
+        }
+    }
+    None
+}
+
+/// Reading a few particles maps a few pages, not the file: the process's resident
+/// pages of the mapping (Linux maps up to 64 KiB around each fault) stay far below
+/// the file size (under a tenth; reading it whole would make it all resident).
+#[test]
+fn reading_a_few_particles_maps_a_few_pages() {
+    let dir = scratch("zero_copy");
+    let n = 300_000;
+    let mut p = Particles::zeroed(n);
+    for k in 0..n {
+        p.id[k] = k as u32;
+        p.vz[k] = k as f32;
+    }
+    let path = dir.join("big.ejs");
+    snapshot::write(&path, &p, 0, 0.0).unwrap();
+    let size_kib = std::fs::metadata(&path).unwrap().len() / 1024;
+    let s = Snapshot::open(&path).unwrap();
+    let mut sum = 0.0;
+    for id in [3usize, 150_000, 299_999] {
+        sum += s.f32("vz").unwrap()[id] + s.f32("p").unwrap()[id];
+    }
+    assert_eq!(sum, 3.0 + 150_000.0 + 299_999.0);
+    let Some(rss) = mapped_rss_kib(&path) else {
+        panic!("no /proc/self/smaps entry for the mapped snapshot");
+    };
+    eprintln!("snapshot {size_kib} KiB, resident after reading 6 values: {rss} KiB");
+    assert!(
+        rss * 10 < size_kib,
+        "resident {rss} KiB of a {size_kib} KiB file"
+    );
+}
