@@ -1,0 +1,158 @@
+//! Criterion micro-benchmarks: each SIMD kernel against its scalar twin on the same
+//! inputs, plus Morton encode + sort. Run: `cargo bench --bench kernels`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use ejecta::materials::MaterialLibrary;
+use ejecta::order::radix_sort;
+use ejecta_kernels::eos::Eos;
+use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
+use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
+use ejecta_kernels::pair::{
+    PairLanes, PairParticle, PairRates, PairRatesLanes, Viscosity, accumulate_pair,
+    accumulate_pair_simd,
+};
+use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
+use std::hint::black_box;
+
+const N: usize = 4096;
+
+fn inputs() -> (Vec<f32>, Vec<f32>) {
+    let r: Vec<f32> = (0..N).map(|k| (k as f32 * 0.618).fract() * 2.2).collect();
+    let h: Vec<f32> = (0..N)
+        .map(|k| 0.9 + (k as f32 * 0.414).fract() * 0.2)
+        .collect();
+    (r, h)
+}
+
+fn kernel(c: &mut Criterion) {
+    let (r, h) = inputs();
+    let mut g = c.benchmark_group("grad_factor_4096");
+    g.bench_function("scalar", |b| {
+        b.iter(|| {
+            black_box(
+                r.iter()
+                    .zip(&h)
+                    .map(|(&r, &h)| grad_factor(r, h))
+                    .sum::<f32>(),
+            )
+        })
+    });
+    g.bench_function("simd", |b| {
+        b.iter(|| {
+            let mut acc = Vf::ZERO;
+            for s in (0..N).step_by(LANES) {
+                acc += grad_factor_simd(load(&r, s, 0.0), load(&h, s, 1.0));
+            }
+            black_box(acc.to_array().iter().sum::<f32>())
+        })
+    });
+    g.finish();
+}
+
+fn tillotson(c: &mut Criterion) {
+    let Eos::Tillotson(t) = MaterialLibrary::builtin().get("polycarbonate").unwrap().eos else {
+        unreachable!()
+    };
+    let rho: Vec<f32> = (0..N)
+        .map(|k| 600.0 + (k as f32 * 0.618).fract() * 1800.0)
+        .collect();
+    let u: Vec<f32> = (0..N).map(|k| (k as f32 * 0.414).fract() * 3e6).collect();
+    let mut g = c.benchmark_group("tillotson_p_c_4096");
+    g.bench_function("scalar_f64", |b| {
+        b.iter(|| {
+            black_box(
+                rho.iter()
+                    .zip(&u)
+                    .map(|(&r, &e)| t.pressure_and_c2(r as f64, e as f64).1)
+                    .sum::<f64>(),
+            )
+        })
+    });
+    g.bench_function("simd", |b| {
+        b.iter(|| {
+            let mut acc = Vf::ZERO;
+            for s in (0..N).step_by(LANES) {
+                acc += t
+                    .pressure_and_sound_speed_simd(load(&rho, s, 1194.0), load(&u, s, 0.0))
+                    .1;
+            }
+            black_box(acc.to_array().iter().sum::<f32>())
+        })
+    });
+    g.finish();
+}
+
+/// One i-vector of LANES particles against 128 neighbours, all within reach.
+fn pair(c: &mut Criterion) {
+    let part = |k: usize| PairParticle {
+        x: (k as f32 * 0.618).fract() * 1e-4,
+        y: (k as f32 * 0.414).fract() * 1e-4,
+        z: (k as f32 * 0.732).fract() * 1e-4,
+        vx: (k as f32 * 0.3).sin() * 1e3,
+        vy: (k as f32 * 0.7).cos() * 1e3,
+        vz: -(k as f32 * 0.2).sin() * 1e3,
+        h: 1e-4,
+        m: 1e-9,
+        rho: 1200.0 + k as f32,
+        p_rho2: 1e9 / (1200.0f32 * 1200.0),
+        c: 3000.0,
+    };
+    let is: Vec<PairParticle> = (0..LANES).map(part).collect();
+    let js: Vec<PairParticle> = (100..228).map(part).collect();
+    let visc = Viscosity::default();
+    let mut g = c.benchmark_group("pair_16x128");
+    g.bench_function("scalar", |b| {
+        b.iter(|| {
+            let mut s = 0.0;
+            for i in &is {
+                let mut acc = PairRates::default();
+                for j in &js {
+                    accumulate_pair(i, j, visc, &mut acc);
+                }
+                s += acc.ax;
+            }
+            black_box(s)
+        })
+    });
+    let mut iv = PairLanes::default();
+    macro_rules! fill { ($($f:ident),*) => {$( iv.$f = Vf::new(std::array::from_fn(|k| is[k].$f)); )*}; }
+    fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
+    g.bench_function("simd", |b| {
+        b.iter(|| {
+            let mut acc = PairRatesLanes::default();
+            for j in &js {
+                accumulate_pair_simd(&iv, &PairLanes::splat(j), tail_mask(LANES), visc, &mut acc);
+            }
+            black_box(acc.ax.to_array().iter().sum::<f32>())
+        })
+    });
+    g.finish();
+}
+
+fn morton(c: &mut Criterion) {
+    let n = 1_000_000;
+    let x: Vec<f32> = (0..n).map(|k| (k as f32 * 0.618).fract()).collect();
+    let y: Vec<f32> = (0..n).map(|k| (k as f32 * 0.414).fract()).collect();
+    let z: Vec<f32> = (0..n).map(|k| (k as f32 * 0.732).fract()).collect();
+    let mut g = c.benchmark_group("morton_1e6");
+    g.sample_size(10);
+    g.bench_function("encode_and_radix_sort", |b| {
+        let mut keys = vec![0u64; n];
+        let (mut kt, mut vals, mut vt) = (Vec::new(), Vec::new(), Vec::new());
+        b.iter(|| {
+            keys_from_positions(&x, &y, &z, [0.0; 3], MAX_COORD as f32, &mut keys);
+            vals.clear();
+            vals.extend(0..n as u32);
+            radix_sort(&mut keys, &mut vals, &mut kt, &mut vt, 63);
+            black_box(vals[0])
+        })
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
+    targets = kernel, tillotson, pair, morton
+}
+criterion_main!(benches);
