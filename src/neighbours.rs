@@ -234,11 +234,7 @@ mod tests {
             for i in bp.range(b) {
                 for &jb in bp.neighbours(b) {
                     for j in bp.range(jb as usize) {
-                        let d2 = (p.x[i] - p.x[j]).powi(2)
-                            + (p.y[i] - p.y[j]).powi(2)
-                            + (p.z[i] - p.z[j]).powi(2);
-                        let reach = p.h[i] + p.h[j];
-                        if i != j && d2 < reach * reach {
+                        if p.within_reach(i, j) {
                             s.insert((p.id[i], p.id[j]));
                         }
                     }
@@ -252,11 +248,7 @@ mod tests {
         let mut s = BTreeSet::new();
         for i in 0..p.len() {
             for j in 0..p.len() {
-                let d2 = (p.x[i] - p.x[j]).powi(2)
-                    + (p.y[i] - p.y[j]).powi(2)
-                    + (p.z[i] - p.z[j]).powi(2);
-                let reach = p.h[i] + p.h[j];
-                if i != j && d2 < reach * reach {
+                if p.within_reach(i, j) {
                     s.insert((p.id[i], p.id[j]));
                 }
             }

@@ -172,6 +172,15 @@ impl Particles {
         self.x.is_empty()
     }
 
+    /// Whether `i != j` interact: `|r_i - r_j| < h_i + h_j` (= 2 h_ij, the kernel support).
+    pub fn within_reach(&self, i: usize, j: usize) -> bool {
+        let d2 = (self.x[i] - self.x[j]).powi(2)
+            + (self.y[i] - self.y[j]).powi(2)
+            + (self.z[i] - self.z[j]).powi(2);
+        let reach = self.h[i] + self.h[j];
+        i != j && d2 < reach * reach
+    }
+
     /// Bytes held per particle by the store (every field).
     pub fn bytes_per_particle() -> usize {
         FIELDS.iter().map(|f| f.dtype.size()).sum()

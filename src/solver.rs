@@ -374,11 +374,7 @@ impl Solver {
                 for i in range {
                     for &jb in b.neighbours(blk) {
                         for j in b.range(jb as usize) {
-                            let d2 = (p.x[i] - p.x[j]).powi(2)
-                                + (p.y[i] - p.y[j]).powi(2)
-                                + (p.z[i] - p.z[j]).powi(2);
-                            let reach = p.h[i] + p.h[j];
-                            if i != j && d2 < reach * reach {
+                            if p.within_reach(i, j) {
                                 hits += 1;
                             }
                         }
@@ -429,19 +425,17 @@ impl Solver {
         }
         let (hdt, fdt) = (0.5 * dt as f32, dt as f32);
         let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
-        // Element-wise passes over chunks: plain slice loops that the compiler vectorizes.
-        const CH: usize = 4096;
         {
             let p = &mut self.p;
-            // Kick to the half step, drift, predict the full-step velocity.
+            // Kick to the half step and drift; then predict the full step from the old rates.
             for (x, v, vh, a) in [
-                (&mut p.x, &mut p.vx, &mut p.vx_half, &p.ax),
-                (&mut p.y, &mut p.vy, &mut p.vy_half, &p.ay),
-                (&mut p.z, &mut p.vz, &mut p.vz_half, &p.az),
+                (&mut p.x, &p.vx, &mut p.vx_half, &p.ax),
+                (&mut p.y, &p.vy, &mut p.vy_half, &p.ay),
+                (&mut p.z, &p.vz, &mut p.vz_half, &p.az),
             ] {
                 (
                     x.par_chunks_mut(CH),
-                    v.par_chunks_mut(CH),
+                    v.par_chunks(CH),
                     vh.par_chunks_mut(CH),
                     a.par_chunks(CH),
                 )
@@ -450,89 +444,42 @@ impl Solver {
                         for k in 0..x.len() {
                             vh[k] = v[k] + a[k] * hdt;
                             x[k] += vh[k] * fdt;
-                            v[k] = vh[k] + a[k] * hdt;
+                        }
+                    });
+            }
+            for (y, yh, rate) in [
+                (&p.u, &mut p.u_half, &p.du),
+                (&p.rho, &mut p.rho_half, &p.drho),
+            ] {
+                (y.par_chunks(CH), yh.par_chunks_mut(CH), rate.par_chunks(CH))
+                    .into_par_iter()
+                    .for_each(|(y, yh, r)| {
+                        for k in 0..y.len() {
+                            yh[k] = y[k] + r[k] * hdt;
                         }
                     });
             }
             (
-                p.u.par_chunks_mut(CH),
-                p.u_half.par_chunks_mut(CH),
-                p.du.par_chunks(CH),
-            )
-                .into_par_iter()
-                .for_each(|(u, uh, du)| {
-                    for k in 0..u.len() {
-                        uh[k] = u[k] + du[k] * hdt;
-                        u[k] = uh[k] + du[k] * hdt;
-                    }
-                });
-            (
-                p.rho.par_chunks_mut(CH),
-                p.rho_half.par_chunks_mut(CH),
-                p.h.par_chunks_mut(CH),
+                p.h.par_chunks(CH),
                 p.h_half.par_chunks_mut(CH),
+                p.rho.par_chunks(CH),
                 p.drho.par_chunks(CH),
                 p.h0.par_chunks(CH),
             )
                 .into_par_iter()
-                .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    for k in 0..rho.len() {
+                .for_each(|(h, hh, rho, drho, h0)| {
+                    for k in 0..h.len() {
                         let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
-                        rh[k] = rho[k] + drho[k] * hdt;
                         hh[k] = (h[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
-                        rho[k] = rh[k] + drho[k] * hdt;
-                        h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
                     }
                 });
+            kick_from_half(p, hdt, hmin, hmax);
         }
         self.timings.integrate += clock.elapsed().as_secs_f64();
         self.update_eos();
         self.compute_rates();
         let clock = Instant::now();
-        {
-            let p = &mut self.p;
-            for (v, vh, a) in [
-                (&mut p.vx, &p.vx_half, &p.ax),
-                (&mut p.vy, &p.vy_half, &p.ay),
-                (&mut p.vz, &p.vz_half, &p.az),
-            ] {
-                (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH))
-                    .into_par_iter()
-                    .for_each(|(v, vh, a)| {
-                        for k in 0..v.len() {
-                            v[k] = vh[k] + a[k] * hdt;
-                        }
-                    });
-            }
-            (
-                p.u.par_chunks_mut(CH),
-                p.u_half.par_chunks(CH),
-                p.du.par_chunks(CH),
-            )
-                .into_par_iter()
-                .for_each(|(u, uh, du)| {
-                    for k in 0..u.len() {
-                        u[k] = uh[k] + du[k] * hdt;
-                    }
-                });
-            (
-                p.rho.par_chunks_mut(CH),
-                p.rho_half.par_chunks(CH),
-                p.h.par_chunks_mut(CH),
-                p.h_half.par_chunks(CH),
-                p.drho.par_chunks(CH),
-                p.h0.par_chunks(CH),
-            )
-                .into_par_iter()
-                .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    for k in 0..rho.len() {
-                        // dh/dt at the predicted state, consistent with the kick of rho.
-                        let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
-                        rho[k] = rh[k] + drho[k] * hdt;
-                        h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
-                    }
-                });
-        }
+        kick_from_half(&mut self.p, hdt, hmin, hmax);
         self.update_eos();
         self.update_peak_pressure();
         self.t += dt;
@@ -625,6 +572,54 @@ impl Solver {
         }
         Ok(())
     }
+}
+
+/// Chunk length of the element-wise passes: plain slice loops the compiler vectorizes.
+const CH: usize = 4096;
+
+/// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt` at
+/// the current `h, rho`: the prediction (old rates) and the closing kick (new rates).
+fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32) {
+    for (v, vh, a) in [
+        (&mut p.vx, &p.vx_half, &p.ax),
+        (&mut p.vy, &p.vy_half, &p.ay),
+        (&mut p.vz, &p.vz_half, &p.az),
+    ] {
+        (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH))
+            .into_par_iter()
+            .for_each(|(v, vh, a)| {
+                for k in 0..v.len() {
+                    v[k] = vh[k] + a[k] * hdt;
+                }
+            });
+    }
+    (
+        p.u.par_chunks_mut(CH),
+        p.u_half.par_chunks(CH),
+        p.du.par_chunks(CH),
+    )
+        .into_par_iter()
+        .for_each(|(u, uh, du)| {
+            for k in 0..u.len() {
+                u[k] = uh[k] + du[k] * hdt;
+            }
+        });
+    (
+        p.rho.par_chunks_mut(CH),
+        p.rho_half.par_chunks(CH),
+        p.h.par_chunks_mut(CH),
+        p.h_half.par_chunks(CH),
+        p.drho.par_chunks(CH),
+        p.h0.par_chunks(CH),
+    )
+        .into_par_iter()
+        .for_each(|(rho, rh, h, hh, drho, h0)| {
+            for k in 0..rho.len() {
+                let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
+                rho[k] = rh[k] + drho[k] * hdt;
+                h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+            }
+        });
 }
 
 /// Splits `field` into the disjoint mutable slices of the blocks starting at `starts`.
