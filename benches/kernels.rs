@@ -8,8 +8,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::pair::{
-    PairLanes, PairParticle, PairRates, PairRatesLanes, Viscosity, accumulate_pair,
-    accumulate_pair_simd,
+    PairLanes, PairParticle, PairRates, PairRatesLanes, Viscosity, accumulate_pair, accumulate_pair_simd,
 };
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
@@ -18,9 +17,7 @@ const N: usize = 4096;
 
 fn inputs() -> (Vec<f32>, Vec<f32>) {
     let r: Vec<f32> = (0..N).map(|k| (k as f32 * 0.618).fract() * 2.2).collect();
-    let h: Vec<f32> = (0..N)
-        .map(|k| 0.9 + (k as f32 * 0.414).fract() * 0.2)
-        .collect();
+    let h: Vec<f32> = (0..N).map(|k| 0.9 + (k as f32 * 0.414).fract() * 0.2).collect();
     (r, h)
 }
 
@@ -28,14 +25,7 @@ fn kernel(c: &mut Criterion) {
     let (r, h) = inputs();
     let mut g = c.benchmark_group("grad_factor_4096");
     g.bench_function("scalar", |b| {
-        b.iter(|| {
-            black_box(
-                r.iter()
-                    .zip(&h)
-                    .map(|(&r, &h)| grad_factor(r, h))
-                    .sum::<f32>(),
-            )
-        })
+        b.iter(|| black_box(r.iter().zip(&h).map(|(&r, &h)| grad_factor(r, h)).sum::<f32>()))
     });
     g.bench_function("simd", |b| {
         b.iter(|| {
@@ -50,31 +40,18 @@ fn kernel(c: &mut Criterion) {
 }
 
 fn tillotson(c: &mut Criterion) {
-    let Eos::Tillotson(t) = MaterialLibrary::builtin().get("polycarbonate").unwrap().eos else {
-        unreachable!()
-    };
-    let rho: Vec<f32> = (0..N)
-        .map(|k| 600.0 + (k as f32 * 0.618).fract() * 1800.0)
-        .collect();
+    let Eos::Tillotson(t) = MaterialLibrary::builtin().get("polycarbonate").unwrap().eos else { unreachable!() };
+    let rho: Vec<f32> = (0..N).map(|k| 600.0 + (k as f32 * 0.618).fract() * 1800.0).collect();
     let u: Vec<f32> = (0..N).map(|k| (k as f32 * 0.414).fract() * 3e6).collect();
     let mut g = c.benchmark_group("tillotson_p_c_4096");
     g.bench_function("scalar_f64", |b| {
-        b.iter(|| {
-            black_box(
-                rho.iter()
-                    .zip(&u)
-                    .map(|(&r, &e)| t.pressure_and_c2(r as f64, e as f64).1)
-                    .sum::<f64>(),
-            )
-        })
+        b.iter(|| black_box(rho.iter().zip(&u).map(|(&r, &e)| t.pressure_and_c2(r as f64, e as f64).1).sum::<f64>()))
     });
     g.bench_function("simd", |b| {
         b.iter(|| {
             let mut acc = Vf::ZERO;
             for s in (0..N).step_by(LANES) {
-                acc += t
-                    .pressure_and_sound_speed_simd(load(&rho, s, 1194.0), load(&u, s, 0.0))
-                    .1;
+                acc += t.pressure_and_sound_speed_simd(load(&rho, s, 1194.0), load(&u, s, 0.0)).1;
             }
             black_box(acc.to_array().iter().sum::<f32>())
         })

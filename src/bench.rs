@@ -47,11 +47,9 @@ pub fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|v| v.parse::<f64>().ok())
-            })
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
         })
         .map_or(0.0, |kib| kib / 1024.0)
 }
@@ -73,14 +71,12 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
     let mut s = Solver::new(&setup, &cfg.sph);
     let setup_s = clock.elapsed().as_secs_f64();
     for _ in 0..warmup {
-        s.advance(f64::INFINITY)
-            .expect("benchmark steps stay finite");
+        s.advance(f64::INFINITY).expect("benchmark steps stay finite");
     }
     let before = s.timings;
     let clock = Instant::now();
     for _ in 0..steps {
-        s.advance(f64::INFINITY)
-            .expect("benchmark steps stay finite");
+        s.advance(f64::INFINITY).expect("benchmark steps stay finite");
     }
     let wall_s = clock.elapsed().as_secs_f64();
     let timings = minus(s.timings, before);
@@ -115,23 +111,11 @@ impl BenchReport {
             ("threads".into(), self.threads.to_string()),
             ("setup_s".into(), format!("{:.3}", self.setup_s)),
             ("wall_s".into(), format!("{:.3}", self.wall_s)),
-            (
-                "particle_steps_per_s".into(),
-                format!("{:.4e}", self.particle_steps_per_s),
-            ),
+            ("particle_steps_per_s".into(), format!("{:.4e}", self.particle_steps_per_s)),
             ("ns_per_pair".into(), format!("{:.3}", self.ns_per_pair)),
-            (
-                "pairs_per_particle".into(),
-                format!("{:.2}", self.pairs_per_particle),
-            ),
-            (
-                "lane_efficiency".into(),
-                format!("{:.4}", self.lane_efficiency),
-            ),
-            (
-                "bytes_per_particle".into(),
-                format!("{:.1}", self.bytes_per_particle),
-            ),
+            ("pairs_per_particle".into(), format!("{:.2}", self.pairs_per_particle)),
+            ("lane_efficiency".into(), format!("{:.4}", self.lane_efficiency)),
+            ("bytes_per_particle".into(), format!("{:.1}", self.bytes_per_particle)),
             ("peak_rss_mib".into(), format!("{:.1}", self.peak_rss_mib)),
             ("step_s".into(), per_step(self.wall_s)),
             ("rates_s_per_step".into(), per_step(t.rates)),

@@ -54,28 +54,13 @@ enum Command {
         /// Material name (see `ejecta materials`).
         material: String,
         /// Particle velocities in km/s.
-        #[arg(
-            long = "up-km-s",
-            value_delimiter = ',',
-            allow_negative_numbers = true,
-            group = "input"
-        )]
+        #[arg(long = "up-km-s", value_delimiter = ',', allow_negative_numbers = true, group = "input")]
         up: Vec<f64>,
         /// Shock pressures in GPa (solves the inverse u_pH(P)).
-        #[arg(
-            long = "p-gpa",
-            value_delimiter = ',',
-            allow_negative_numbers = true,
-            group = "input"
-        )]
+        #[arg(long = "p-gpa", value_delimiter = ',', allow_negative_numbers = true, group = "input")]
         p: Vec<f64>,
         /// Same-material planar impact speeds in km/s (u_p = v/2).
-        #[arg(
-            long = "impact-km-s",
-            value_delimiter = ',',
-            allow_negative_numbers = true,
-            group = "input"
-        )]
+        #[arg(long = "impact-km-s", value_delimiter = ',', allow_negative_numbers = true, group = "input")]
         impact: Vec<f64>,
         /// Initial density in kg/m^3 (default: the material's rho0; needed for a gas).
         #[arg(long = "rho0-kg-m3")]
@@ -103,9 +88,9 @@ enum Command {
         #[arg(long, conflicts_with = "force")]
         resume: bool,
     },
-    /// Print a snapshot's header, per-material statistics, or particles.
+    /// Print a snapshot's or history's header, statistics, or particles.
     Inspect {
-        /// A snapshot file (RUN/snapshots/snap_NNNNN.ejs).
+        /// A snapshot (RUN/snapshots/snap_NNNNN.ejs) or history (RUN/history.ejh) file.
         file: PathBuf,
         /// The header and column offsets as JSON.
         #[arg(long)]
@@ -127,6 +112,9 @@ enum Command {
         /// Fields, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "x,y,z,vx,vy,vz,p,rho")]
         fields: Vec<String>,
+        /// Read RUN/history.ejh (every frame) instead of the snapshots.
+        #[arg(long)]
+        history: bool,
     },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
@@ -163,10 +151,7 @@ pub fn main() -> ExitCode {
             }
             // One line: clap's first line names the argument and the problem.
             let text = e.render().to_string();
-            eprintln!(
-                "{}",
-                text.lines().next().unwrap_or("error: bad command line")
-            );
+            eprintln!("{}", text.lines().next().unwrap_or("error: bad command line"));
             return ExitCode::from(2);
         }
     };
@@ -175,8 +160,7 @@ pub fn main() -> ExitCode {
         // `ejecta ... | head` closing the pipe early is not an error.
         Err(e)
             if e.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+                c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
             }) =>
         {
             ExitCode::SUCCESS
@@ -196,22 +180,11 @@ fn run(cli: Cli) -> Result<()> {
     let mut out = std::io::stdout().lock();
     match cli.command {
         Command::Eos { material, rho, u } => eos_table(&mut out, lib.get(&material)?, &rho, &u),
-        Command::Hugoniot {
-            material,
-            up,
-            p,
-            impact,
-            rho0,
-        } => hugoniot_table(&mut out, lib.get(&material)?, rho0, &up, &p, &impact),
+        Command::Hugoniot { material, up, p, impact, rho0 } => {
+            hugoniot_table(&mut out, lib.get(&material)?, rho0, &up, &p, &impact)
+        }
         Command::Materials => materials_table(&mut out, &lib),
-        Command::Run {
-            config,
-            out: dir,
-            force,
-            until_us,
-            threads,
-            resume,
-        } => {
+        Command::Run { config, out: dir, force, until_us, threads, resume } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if let Some(t) = until_us
@@ -219,30 +192,29 @@ fn run(cli: Cli) -> Result<()> {
             {
                 bail!("--until-us must be a finite time, got {t}");
             }
-            run_with_progress(
-                &cfg,
-                &lib,
-                RunOptions {
-                    out: dir,
-                    force,
-                    until_us,
-                    resume,
-                },
-            )
+            run_with_progress(&cfg, &lib, RunOptions { out: dir, force, until_us, resume })
         }
-        Command::Inspect {
-            file,
-            json,
-            stats,
-            ids,
-        } => {
+        Command::Inspect { file, json, stats, ids } if crate::inspect::is_history(&file) => {
+            let h = crate::history::History::open(&file)?;
+            if json {
+                writeln!(out, "{}", serde_json::to_string_pretty(&crate::inspect::history_json(&h))?)?;
+            } else if stats {
+                bail!(
+                    "{}: --stats is for snapshots; a history has per-frame values (use track --history)",
+                    file.display()
+                );
+            } else if !ids.is_empty() {
+                let fields: Vec<String> = crate::history::FIELDS.iter().map(|s| s.to_string()).collect();
+                crate::inspect::track_history(&mut out, &h, &ids, &fields)?;
+            } else {
+                crate::inspect::print_history(&mut out, &h)?;
+            }
+            Ok(())
+        }
+        Command::Inspect { file, json, stats, ids } => {
             let snap = crate::snapshot::Snapshot::open(&file)?;
             if json {
-                writeln!(
-                    out,
-                    "{}",
-                    serde_json::to_string_pretty(&crate::inspect::header_json(&snap))?
-                )?;
+                writeln!(out, "{}", serde_json::to_string_pretty(&crate::inspect::header_json(&snap))?)?;
             } else if stats {
                 crate::inspect::print_stats(&mut out, &snap)?;
             } else if !ids.is_empty() {
@@ -252,17 +224,16 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Track { run, ids, fields } => {
-            crate::inspect::track(&mut out, &run, &ids, &fields)?;
+        Command::Track { run, ids, fields, history } => {
+            if history {
+                let h = crate::history::History::open(&run.join("history.ejh"))?;
+                crate::inspect::track_history(&mut out, &h, &ids, &fields)?;
+            } else {
+                crate::inspect::track(&mut out, &run, &ids, &fields)?;
+            }
             Ok(())
         }
-        Command::Bench {
-            config,
-            steps,
-            warmup,
-            threads,
-            json,
-        } => {
+        Command::Bench { config, steps, warmup, threads, json } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if steps == 0 {
@@ -271,8 +242,7 @@ fn run(cli: Cli) -> Result<()> {
             let report = crate::bench::bench(&cfg, &lib, warmup, steps);
             let lines = report.lines();
             if json {
-                let body: Vec<String> =
-                    lines.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();
+                let body: Vec<String> = lines.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();
                 writeln!(out, "{{{}}}", body.join(", "))?;
             } else {
                 for (k, v) in lines {
@@ -289,10 +259,7 @@ fn set_threads(threads: Option<usize>) -> Result<()> {
         if n == 0 {
             bail!("--threads must be at least 1");
         }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .context("--threads")?;
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("--threads")?;
     }
     Ok(())
 }
@@ -307,15 +274,8 @@ struct BarReporter {
 impl run::Reporter for BarReporter {
     fn start(&mut self, setup: &Setup, counts: &[usize]) {
         let n: usize = counts.iter().sum();
-        let bodies: Vec<String> = setup
-            .bodies
-            .iter()
-            .zip(counts)
-            .map(|(b, c)| format!("{} {c}", b.name))
-            .collect();
-        let t_end = self
-            .until_us
-            .map_or(setup.t_end * 1e6, |u| u.min(setup.t_end * 1e6));
+        let bodies: Vec<String> = setup.bodies.iter().zip(counts).map(|(b, c)| format!("{} {c}", b.name)).collect();
+        let t_end = self.until_us.map_or(setup.t_end * 1e6, |u| u.min(setup.t_end * 1e6));
         self.bar.println(format!(
             "{}: {n} particles ({}), lattice a = {:.4} mm, t = {} .. {} us",
             self.out.display(),
@@ -343,14 +303,9 @@ fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> R
     use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
     let bar = ProgressBar::with_draw_target(Some(1_000_000), ProgressDrawTarget::stderr());
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {msg} | {elapsed_precise} ETA {eta_precise}")
-            .expect("valid template"),
+        ProgressStyle::with_template("{bar:30} {msg} | {elapsed_precise} ETA {eta_precise}").expect("valid template"),
     );
-    let mut reporter = BarReporter {
-        bar,
-        out: opts.out.clone(),
-        until_us: opts.until_us,
-    };
+    let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us };
     let summary = run::run(cfg, lib, &opts, &mut reporter);
     reporter.bar.finish_and_clear();
     let s = summary?;
@@ -368,11 +323,7 @@ fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> R
 
 fn eos_table(out: &mut impl Write, m: &Material, rho: &[f64], u_mj: &[f64]) -> Result<()> {
     if u_mj.len() != 1 && u_mj.len() != rho.len() {
-        bail!(
-            "--u-mj-kg has {} values; give one, or one per density ({} in --rho-kg-m3)",
-            u_mj.len(),
-            rho.len()
-        );
+        bail!("--u-mj-kg has {} values; give one, or one per density ({} in --rho-kg-m3)", u_mj.len(), rho.len());
     }
     for &r in rho {
         if !(r.is_finite() && r > 0.0) {
@@ -404,17 +355,12 @@ fn hugoniot_table(
     let rho0 = match (rho0, m.rho0()) {
         (Some(r), _) => r,
         (None, Some(r)) => r,
-        (None, None) => bail!(
-            "material '{}' has no reference density: give --rho0-kg-m3",
-            m.name
-        ),
+        (None, None) => bail!("material '{}' has no reference density: give --rho0-kg-m3", m.name),
     };
     let states: Vec<HugoniotState> = if !up_km_s.is_empty() {
         up_km_s
             .iter()
-            .map(|&v| {
-                hugoniot::state_from_particle_velocity(&m.eos, rho0, v * 1e3).context("--up-km-s")
-            })
+            .map(|&v| hugoniot::state_from_particle_velocity(&m.eos, rho0, v * 1e3).context("--up-km-s"))
             .collect::<Result<_>>()?
     } else if !p_gpa.is_empty() {
         p_gpa
@@ -431,15 +377,7 @@ fn hugoniot_table(
     };
     writeln!(out, "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg")?;
     for s in states {
-        writeln!(
-            out,
-            "{:.6},{:.6},{:.6},{:.3},{:.6}",
-            s.up / 1e3,
-            s.us / 1e3,
-            s.p / 1e9,
-            s.rho,
-            s.u / 1e6
-        )?;
+        writeln!(out, "{:.6},{:.6},{:.6},{:.3},{:.6}", s.up / 1e3, s.us / 1e3, s.p / 1e9, s.rho, s.u / 1e6)?;
     }
     Ok(())
 }
@@ -469,11 +407,7 @@ fn materials_table(out: &mut impl Write, lib: &MaterialLibrary) -> Result<()> {
                 t.c2_min.sqrt(),
                 m.source
             )?,
-            Eos::IdealGas(g) => writeln!(
-                out,
-                "{},ideal_gas,,,,,,,,,,,,{},\"{}\"",
-                m.name, g.gamma, m.source
-            )?,
+            Eos::IdealGas(g) => writeln!(out, "{},ideal_gas,,,,,,,,,,,,{},\"{}\"", m.name, g.gamma, m.source)?,
         }
     }
     Ok(())

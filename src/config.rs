@@ -44,10 +44,7 @@ pub enum ConfigError {
 }
 
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
-    ConfigError::Invalid {
-        key: key.into(),
-        reason: reason.into(),
-    }
+    ConfigError::Invalid { key: key.into(), reason: reason.into() }
 }
 
 /// A whole run.
@@ -143,12 +140,55 @@ impl Default for SphSection {
 pub struct OutputSection {
     /// Simulated time between snapshots (us); the camera's frame interval.
     pub snapshot_interval_us: f64,
+    /// The particle histories (`history.ejh`).
+    pub history: HistorySection,
 }
 
 impl Default for OutputSection {
     fn default() -> Self {
+        Self { snapshot_interval_us: 0.2, history: HistorySection::default() }
+    }
+}
+
+/// `[output.history]`: which particles get a frame every `every_steps` steps. The
+/// selection is made on the initial state: `ids` if given, else every particle that
+/// passes the optional `body`, `material` and box filters, then every `stride`-th.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct HistorySection {
+    /// Steps between frames; 0 writes no history.
+    pub every_steps: u64,
+    /// Explicit particle ids (overrides the filters).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub ids: Vec<u32>,
+    /// Only particles of this body (`projectile`, `target`, or a `[[body]]` name).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub body: Option<String>,
+    /// Only particles of this material.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub material: Option<String>,
+    /// `[[x0, x1], [y0, y1], [z0, z1]]` in mm (inf allowed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub box_mm: Option<[[f64; 2]; 3]>,
+    /// The same box in lattice layers (a/2, the spacing of lattice planes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub box_layers: Option<[[f64; 2]; 3]>,
+    /// Keep every `stride`-th selected particle.
+    pub stride: usize,
+}
+
+impl Default for HistorySection {
+    /// The X-Z cross-section (the lattice plane y = 0) down to 15 layers below the
+    /// surface: the near-surface particles of the paper's Figs. 15 and S16.
+    fn default() -> Self {
         Self {
-            snapshot_interval_us: 0.2,
+            every_steps: 1,
+            ids: Vec::new(),
+            body: None,
+            material: None,
+            box_mm: None,
+            box_layers: Some([[f64::NEG_INFINITY, f64::INFINITY], [-0.5, 0.5], [-15.0, f64::INFINITY]]),
+            stride: 1,
         }
     }
 }
@@ -249,23 +289,13 @@ pub struct BodySpec {
 
 impl Config {
     /// Reads and validates a config file; the built-in materials plus `extra` are known.
-    pub fn load(
-        path: &Path,
-        library: &MaterialLibrary,
-    ) -> Result<(Config, MaterialLibrary), ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+    pub fn load(path: &Path, library: &MaterialLibrary) -> Result<(Config, MaterialLibrary), ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
         Self::parse(&text, path, library)
     }
 
     /// Parses and validates config text (`path` is for messages).
-    pub fn parse(
-        text: &str,
-        path: &Path,
-        library: &MaterialLibrary,
-    ) -> Result<(Config, MaterialLibrary), ConfigError> {
+    pub fn parse(text: &str, path: &Path, library: &MaterialLibrary) -> Result<(Config, MaterialLibrary), ConfigError> {
         let mut cfg: Config = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|s| text[..s.start].lines().count().max(1));
             let message = e.message().trim().replace('\n', " ");
@@ -286,28 +316,17 @@ impl Config {
     /// Checks every value and fills the derived defaults (the target centre).
     pub fn validate(&mut self, lib: &MaterialLibrary) -> Result<(), ConfigError> {
         let finite = |key: &str, v: f64| {
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(invalid(key, format!("must be a finite number, got {v}")))
-            }
+            if v.is_finite() { Ok(v) } else { Err(invalid(key, format!("must be a finite number, got {v}"))) }
         };
         let positive = |key: &str, v: f64| {
-            if finite(key, v)? > 0.0 {
-                Ok(v)
-            } else {
-                Err(invalid(key, format!("must be positive, got {v}")))
-            }
+            if finite(key, v)? > 0.0 { Ok(v) } else { Err(invalid(key, format!("must be positive, got {v}"))) }
         };
         finite("run.t_start_us", self.run.t_start_us)?;
         finite("run.t_end_us", self.run.t_end_us)?;
         if self.run.t_end_us <= self.run.t_start_us {
             return Err(invalid(
                 "run.t_end_us",
-                format!(
-                    "must be after run.t_start_us ({} <= {})",
-                    self.run.t_end_us, self.run.t_start_us
-                ),
+                format!("must be after run.t_start_us ({} <= {})", self.run.t_end_us, self.run.t_start_us),
             ));
         }
         let s = &self.sph;
@@ -315,16 +334,9 @@ impl Config {
         positive("sph.h_min_factor", s.h_min_factor)?;
         positive("sph.h_max_factor", s.h_max_factor)?;
         if s.h_min_factor > 1.0 || s.h_max_factor < 1.0 {
-            return Err(invalid(
-                "sph.h_min_factor",
-                "the clamp [h_min_factor, h_max_factor] must contain 1",
-            ));
+            return Err(invalid("sph.h_min_factor", "the clamp [h_min_factor, h_max_factor] must contain 1"));
         }
-        for (k, v) in [
-            ("sph.alpha", s.alpha),
-            ("sph.beta", s.beta),
-            ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s),
-        ] {
+        for (k, v) in [("sph.alpha", s.alpha), ("sph.beta", s.beta), ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s)] {
             if finite(k, v)? < 0.0 {
                 return Err(invalid(k, format!("must be >= 0, got {v}")));
             }
@@ -337,62 +349,61 @@ impl Config {
         if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) || s.block_size > most {
             return Err(invalid(
                 "sph.block_size",
-                format!(
-                    "must be a multiple of {lanes} from {lanes} to {most}, got {}",
-                    s.block_size
-                ),
+                format!("must be a multiple of {lanes} from {lanes} to {most}, got {}", s.block_size),
             ));
         }
         if s.sort_interval == 0 {
             return Err(invalid("sph.sort_interval", "must be at least 1"));
         }
-        positive(
-            "output.snapshot_interval_us",
-            self.output.snapshot_interval_us,
-        )?;
+        positive("output.snapshot_interval_us", self.output.snapshot_interval_us)?;
+        let hist = &self.output.history;
+        if hist.stride == 0 {
+            return Err(invalid("output.history.stride", "must be at least 1"));
+        }
+        if hist.box_mm.is_some() && hist.box_layers.is_some() {
+            return Err(invalid("output.history.box_mm", "give box_mm or box_layers, not both"));
+        }
+        for (key, b) in [("output.history.box_mm", hist.box_mm), ("output.history.box_layers", hist.box_layers)] {
+            for r in b.iter().flatten() {
+                if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
+                    return Err(invalid(key, format!("each range must be [low, high] with low <= high, got {r:?}")));
+                }
+            }
+        }
+        if let Some(m) = &hist.material {
+            lib.get(m).map_err(|e| invalid("output.history.material", e.to_string()))?;
+        }
+        if let Some(b) = &hist.body {
+            let mut names: Vec<&str> = self.bodies.iter().map(|b| b.name.as_str()).collect();
+            if self.impact.is_some() {
+                names.extend(["projectile", "target"]);
+            }
+            if !names.contains(&b.as_str()) {
+                return Err(invalid("output.history.body", format!("no body '{b}' (bodies: {})", names.join(", "))));
+            }
+        }
         if self.impact.is_none() && self.bodies.is_empty() {
-            return Err(invalid(
-                "impact",
-                "the config needs an [impact] table or at least one [[body]]",
-            ));
+            return Err(invalid("impact", "the config needs an [impact] table or at least one [[body]]"));
         }
         if let Some(imp) = &mut self.impact {
-            lib.get(&imp.projectile_material)
-                .map_err(|e| invalid("impact.projectile_material", e.to_string()))?;
-            lib.get(&imp.target_material)
-                .map_err(|e| invalid("impact.target_material", e.to_string()))?;
+            lib.get(&imp.projectile_material).map_err(|e| invalid("impact.projectile_material", e.to_string()))?;
+            lib.get(&imp.target_material).map_err(|e| invalid("impact.target_material", e.to_string()))?;
             positive("impact.projectile_radius_mm", imp.projectile_radius_mm)?;
             positive("impact.target_radius_mm", imp.target_radius_mm)?;
             positive("impact.speed_km_s", imp.speed_km_s)?;
             let angle = finite("impact.angle_deg", imp.angle_deg)?;
             if !(angle > 0.0 && angle <= 90.0) {
-                return Err(invalid(
-                    "impact.angle_deg",
-                    format!("must be in (0, 90], got {angle}"),
-                ));
+                return Err(invalid("impact.angle_deg", format!("must be in (0, 90], got {angle}")));
             }
             if finite("impact.n_imp", imp.n_imp)? < 100.0 {
-                return Err(invalid(
-                    "impact.n_imp",
-                    format!("must be at least 100, got {}", imp.n_imp),
-                ));
+                return Err(invalid("impact.n_imp", format!("must be at least 100, got {}", imp.n_imp)));
             }
-            for (k, p) in lib
-                .get(&imp.projectile_material)
-                .iter()
-                .chain(lib.get(&imp.target_material).iter())
-                .enumerate()
+            for (k, p) in
+                lib.get(&imp.projectile_material).iter().chain(lib.get(&imp.target_material).iter()).enumerate()
             {
                 if p.rho0().is_none() {
-                    let key = if k == 0 {
-                        "impact.projectile_material"
-                    } else {
-                        "impact.target_material"
-                    };
-                    return Err(invalid(
-                        key,
-                        format!("'{}' has no reference density (a gas)", p.name),
-                    ));
+                    let key = if k == 0 { "impact.projectile_material" } else { "impact.target_material" };
+                    return Err(invalid(key, format!("'{}' has no reference density (a gas)", p.name)));
                 }
             }
             let centre = imp.target_centre_mm.unwrap_or(if angle == 90.0 {
@@ -411,60 +422,40 @@ impl Config {
                     positive("lattice.spacing_mm", l.spacing_mm)?;
                 }
                 None if self.impact.is_none() => {
-                    return Err(invalid(
-                        "lattice.spacing_mm",
-                        "[[body]] lists need a [lattice] spacing_mm",
-                    ));
+                    return Err(invalid("lattice.spacing_mm", "[[body]] lists need a [lattice] spacing_mm"));
                 }
                 None => {}
             }
         }
         for (k, b) in self.bodies.iter().enumerate() {
             let key = |f: &str| format!("body[{k}].{f}");
-            let m = lib
-                .get(&b.material)
-                .map_err(|e| invalid(key("material"), e.to_string()))?;
+            let m = lib.get(&b.material).map_err(|e| invalid(key("material"), e.to_string()))?;
             if b.rho_kg_m3.is_none() && m.rho0().is_none() {
-                return Err(invalid(
-                    key("rho_kg_m3"),
-                    format!("is required: material '{}' is a gas", m.name),
-                ));
+                return Err(invalid(key("rho_kg_m3"), format!("is required: material '{}' is a gas", m.name)));
             }
             if let Some(r) = b.rho_kg_m3 {
                 positive(&key("rho_kg_m3"), r)?;
             }
             if finite(&key("u_mj_kg"), b.u_mj_kg)? < 0.0 {
-                return Err(invalid(
-                    key("u_mj_kg"),
-                    format!("must be >= 0, got {}", b.u_mj_kg),
-                ));
+                return Err(invalid(key("u_mj_kg"), format!("must be >= 0, got {}", b.u_mj_kg)));
             }
             for (axis, v) in b.velocity_km_s.iter().enumerate() {
                 finite(&key(&format!("velocity_km_s[{axis}]")), *v)?;
             }
             match b.shape {
                 Shape::Sphere | Shape::HalfSphere => {
-                    let r = b
-                        .radius_mm
-                        .ok_or_else(|| invalid(key("radius_mm"), "is required for this shape"))?;
+                    let r = b.radius_mm.ok_or_else(|| invalid(key("radius_mm"), "is required for this shape"))?;
                     positive(&key("radius_mm"), r)?;
                     if b.centre_mm.is_none() {
                         return Err(invalid(key("centre_mm"), "is required for this shape"));
                     }
                 }
                 Shape::Box => {
-                    let lo = b
-                        .min_mm
-                        .ok_or_else(|| invalid(key("min_mm"), "is required for a box"))?;
-                    let hi = b
-                        .max_mm
-                        .ok_or_else(|| invalid(key("max_mm"), "is required for a box"))?;
+                    let lo = b.min_mm.ok_or_else(|| invalid(key("min_mm"), "is required for a box"))?;
+                    let hi = b.max_mm.ok_or_else(|| invalid(key("max_mm"), "is required for a box"))?;
                     for axis in 0..3 {
                         if finite(&key("min_mm"), lo[axis])? >= finite(&key("max_mm"), hi[axis])? {
-                            return Err(invalid(
-                                key("max_mm"),
-                                format!("must exceed min_mm on axis {axis}"),
-                            ));
+                            return Err(invalid(key("max_mm"), format!("must exceed min_mm on axis {axis}")));
                         }
                     }
                 }
@@ -487,8 +478,7 @@ mod tests {
         Config::parse(text, Path::new("test.toml"), &MaterialLibrary::builtin()).map(|(c, _)| c)
     }
 
-    const IMPACT: &str =
-        "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = 45\nn_imp = 1e4\n";
+    const IMPACT: &str = "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = 45\nn_imp = 1e4\n";
 
     #[test]
     fn impact_defaults_resolve() {
@@ -506,35 +496,17 @@ mod tests {
     #[test]
     fn errors_name_the_key() {
         let cases = [
-            (
-                IMPACT.replace("n_imp = 1e4", "n_imp = 1e4\nradius = 3"),
-                "radius",
-            ),
-            (
-                IMPACT.replace("angle_deg = 45", "angle_deg = 0"),
-                "impact.angle_deg",
-            ),
-            (
-                IMPACT.replace("angle_deg = 45", "angle_deg = 120"),
-                "impact.angle_deg",
-            ),
+            (IMPACT.replace("n_imp = 1e4", "n_imp = 1e4\nradius = 3"), "radius"),
+            (IMPACT.replace("angle_deg = 45", "angle_deg = 0"), "impact.angle_deg"),
+            (IMPACT.replace("angle_deg = 45", "angle_deg = 120"), "impact.angle_deg"),
             (IMPACT.replace("n_imp = 1e4", "n_imp = 10"), "impact.n_imp"),
+            (IMPACT.replace("t_end_us = 4.8", "t_end_us = -1"), "run.t_end_us"),
             (
-                IMPACT.replace("t_end_us = 4.8", "t_end_us = -1"),
-                "run.t_end_us",
-            ),
-            (
-                IMPACT.replace(
-                    "speed_km_s = 3.56",
-                    "speed_km_s = 3.56\nprojectile_radius_mm = -1",
-                ),
+                IMPACT.replace("speed_km_s = 3.56", "speed_km_s = 3.56\nprojectile_radius_mm = -1"),
                 "impact.projectile_radius_mm",
             ),
             (
-                IMPACT.replace(
-                    "speed_km_s = 3.56",
-                    "speed_km_s = 3.56\ntarget_material = \"cheese\"",
-                ),
+                IMPACT.replace("speed_km_s = 3.56", "speed_km_s = 3.56\ntarget_material = \"cheese\""),
                 "impact.target_material",
             ),
             ("[run]\nt_end_us = 1\n".to_string(), "impact"),
@@ -552,9 +524,7 @@ mod tests {
         assert!(e.contains("lattice.spacing_mm"), "{e}");
         let ok = format!("{base}[lattice]\nspacing_mm = 0.1\n");
         parse(&ok).unwrap();
-        let e = parse(&ok.replace("max_mm = [1, 1, 1]", "max_mm = [1, -1, 1]"))
-            .unwrap_err()
-            .to_string();
+        let e = parse(&ok.replace("max_mm = [1, 1, 1]", "max_mm = [1, -1, 1]")).unwrap_err().to_string();
         assert!(e.contains("body[0].max_mm"), "{e}");
     }
 }

@@ -43,9 +43,7 @@ pub enum HugoniotError {
         value: f64,
     },
     /// No root was bracketed in the search range.
-    #[error(
-        "no Hugoniot state found for {what} = {value} (searched rho/rho0 up to {max_compression})"
-    )]
+    #[error("no Hugoniot state found for {what} = {value} (searched rho/rho0 up to {max_compression})")]
     NotBracketed {
         /// Which input.
         what: &'static str,
@@ -62,19 +60,11 @@ const SCAN_POINTS: usize = 800;
 const BISECTIONS: usize = 200;
 
 fn check(what: &'static str, value: f64) -> Result<f64, HugoniotError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(value)
-    } else {
-        Err(HugoniotError::BadInput { what, value })
-    }
+    if value.is_finite() && value > 0.0 { Ok(value) } else { Err(HugoniotError::BadInput { what, value }) }
 }
 
 /// The shocked state for particle velocity `up` (m/s), from rest at density `rho0`.
-pub fn state_from_particle_velocity(
-    eos: &Eos,
-    rho0: f64,
-    up: f64,
-) -> Result<HugoniotState, HugoniotError> {
+pub fn state_from_particle_velocity(eos: &Eos, rho0: f64, up: f64) -> Result<HugoniotState, HugoniotError> {
     let rho0 = check("reference density", rho0)?;
     let up = check("particle velocity", up)?;
     let u = 0.5 * up * up;
@@ -110,13 +100,7 @@ pub fn state_from_particle_velocity(
     let mu = 0.5 * (a + b);
     let rho = rho0 * (1.0 + mu);
     let us = up * rho / (rho - rho0);
-    Ok(HugoniotState {
-        up,
-        us,
-        p: rho0 * us * up,
-        rho,
-        u,
-    })
+    Ok(HugoniotState { up, us, p: rho0 * us * up, rho, u })
 }
 
 /// Same-material planar impact at speed `v`: the state at `u_p = v/2`.
@@ -128,11 +112,7 @@ pub fn planar_impact(eos: &Eos, rho0: f64, v: f64) -> Result<HugoniotState, Hugo
 /// The inverse `u_pH(P)`: the shocked state whose pressure is `p` (Pa).
 pub fn state_from_pressure(eos: &Eos, rho0: f64, p: f64) -> Result<HugoniotState, HugoniotError> {
     let p = check("pressure", p)?;
-    let not_found = HugoniotError::NotBracketed {
-        what: "pressure",
-        value: p,
-        max_compression: 1.0 + MU_MAX,
-    };
+    let not_found = HugoniotError::NotBracketed { what: "pressure", value: p, max_compression: 1.0 + MU_MAX };
     // P(u_p) is increasing; grow the upper bracket by decades from 1 mm/s.
     let (mut lo, mut hi) = (1e-3, 1e-3);
     loop {
@@ -154,11 +134,7 @@ pub fn state_from_pressure(eos: &Eos, rho0: f64, p: f64) -> Result<HugoniotState
         if m <= lo || m >= hi {
             break;
         }
-        if state_from_particle_velocity(eos, rho0, m)?.p < p {
-            lo = m
-        } else {
-            hi = m
-        }
+        if state_from_particle_velocity(eos, rho0, m)?.p < p { lo = m } else { hi = m }
     }
     state_from_particle_velocity(eos, rho0, 0.5 * (lo + hi))
 }
@@ -170,10 +146,7 @@ mod tests {
     use ejecta_kernels::eos::IdealGas;
 
     fn polycarbonate() -> (Eos, f64) {
-        let m = MaterialLibrary::builtin()
-            .get("polycarbonate")
-            .unwrap()
-            .clone();
+        let m = MaterialLibrary::builtin().get("polycarbonate").unwrap().clone();
         (m.eos, m.rho0().unwrap())
     }
 
@@ -184,11 +157,7 @@ mod tests {
             let s = state_from_particle_velocity(&eos, rho0, up).unwrap();
             // Mass and momentum by construction; the EOS must agree with the momentum P.
             let p_eos = eos.pressure_from_density_energy(s.rho, s.u);
-            assert!(
-                (p_eos - s.p).abs() < 1e-9 * s.p,
-                "up={up}: P_eos {p_eos} vs {}",
-                s.p
-            );
+            assert!((p_eos - s.p).abs() < 1e-9 * s.p, "up={up}: P_eos {p_eos} vs {}", s.p);
             assert!((s.rho * (s.us - s.up) - rho0 * s.us).abs() < 1e-9 * rho0 * s.us);
             assert!(s.us > s.up && s.rho > rho0);
         }
@@ -211,11 +180,7 @@ mod tests {
             let eos = Eos::IdealGas(IdealGas { gamma });
             let s = state_from_particle_velocity(&eos, 1.0, 100.0).unwrap();
             let want = (gamma + 1.0) / (gamma - 1.0);
-            assert!(
-                (s.rho - want).abs() < 1e-9 * want,
-                "gamma={gamma}: {} vs {want}",
-                s.rho
-            );
+            assert!((s.rho - want).abs() < 1e-9 * want, "gamma={gamma}: {} vs {want}", s.rho);
             // U_s = (gamma + 1)/2 u_p for a strong shock into cold gas.
             assert!((s.us - 0.5 * (gamma + 1.0) * 100.0).abs() < 1e-7 * s.us);
         }
@@ -229,25 +194,15 @@ mod tests {
         for &up in &[500.0, 1000.0, 2000.0, 3000.0] {
             let s = state_from_particle_velocity(&eos, rho0, up).unwrap();
             let lasl = 2330.0 + 1.57 * up;
-            assert!(
-                (s.us / lasl - 1.0).abs() < 0.15,
-                "up={up}: Us {} vs LASL {lasl}",
-                s.us
-            );
+            assert!((s.us / lasl - 1.0).abs() < 0.15, "up={up}: Us {} vs LASL {lasl}", s.us);
         }
     }
 
     #[test]
     fn bad_input_is_an_error() {
         let (eos, rho0) = polycarbonate();
-        assert!(matches!(
-            state_from_particle_velocity(&eos, rho0, -1.0),
-            Err(HugoniotError::BadInput { .. })
-        ));
-        assert!(matches!(
-            state_from_pressure(&eos, rho0, f64::NAN),
-            Err(HugoniotError::BadInput { .. })
-        ));
+        assert!(matches!(state_from_particle_velocity(&eos, rho0, -1.0), Err(HugoniotError::BadInput { .. })));
+        assert!(matches!(state_from_pressure(&eos, rho0, f64::NAN), Err(HugoniotError::BadInput { .. })));
         assert!(state_from_pressure(&eos, rho0, 1e30).is_err());
     }
 }

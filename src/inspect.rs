@@ -1,5 +1,6 @@
 //! `ejecta inspect` and `ejecta track`: reading snapshots through the memory map.
 
+use crate::history::History;
 use crate::particles::Dtype;
 use crate::snapshot::{self, Snapshot, SnapshotError};
 use std::io::Write;
@@ -31,33 +32,11 @@ pub fn header_json(s: &Snapshot) -> serde_json::Value {
 /// Human-readable header.
 pub fn print_header(out: &mut impl Write, s: &Snapshot) -> std::io::Result<()> {
     let h = &s.header;
-    writeln!(
-        out,
-        "{}: ejecta snapshot, format version {}",
-        s.path.display(),
-        h.version
-    )?;
-    writeln!(
-        out,
-        "step {}, t = {:.6} us, {} particles",
-        h.step,
-        h.time_s * 1e6,
-        h.n_particles
-    )?;
-    writeln!(
-        out,
-        "{:<10} {:<5} {:>12} {:>14}",
-        "field", "type", "offset", "bytes"
-    )?;
+    writeln!(out, "{}: ejecta snapshot, format version {}", s.path.display(), h.version)?;
+    writeln!(out, "step {}, t = {:.6} us, {} particles", h.step, h.time_s * 1e6, h.n_particles)?;
+    writeln!(out, "{:<10} {:<5} {:>12} {:>14}", "field", "type", "offset", "bytes")?;
     for c in &h.columns {
-        writeln!(
-            out,
-            "{:<10} {:<5} {:>12} {:>14}",
-            c.name,
-            c.dtype.name(),
-            c.offset,
-            c.len_bytes
-        )?;
+        writeln!(out, "{:<10} {:<5} {:>12} {:>14}", c.name, c.dtype.name(), c.offset, c.len_bytes)?;
     }
     Ok(())
 }
@@ -66,10 +45,7 @@ pub fn print_header(out: &mut impl Write, s: &Snapshot) -> std::io::Result<()> {
 pub fn print_stats(out: &mut impl Write, s: &Snapshot) -> Result<(), SnapshotError> {
     let mat = s.u8("mat")?;
     let n_mat = mat.iter().copied().max().map_or(0, |m| m as usize + 1);
-    let w = |e: std::io::Error| SnapshotError::Io {
-        path: s.path.clone(),
-        source: e,
-    };
+    let w = |e: std::io::Error| SnapshotError::Io { path: s.path.clone(), source: e };
     writeln!(out, "field,mat,count,min,max,mean").map_err(w)?;
     for c in &s.header.columns {
         for m in 0..n_mat {
@@ -82,13 +58,7 @@ pub fn print_stats(out: &mut impl Write, s: &Snapshot) -> Result<(), SnapshotErr
                 cnt += 1;
             }
             if cnt > 0 {
-                writeln!(
-                    out,
-                    "{},{m},{cnt},{lo:e},{hi:e},{:e}",
-                    c.name,
-                    sum / cnt as f64
-                )
-                .map_err(w)?;
+                writeln!(out, "{},{m},{cnt},{lo:e},{hi:e},{:e}", c.name, sum / cnt as f64).map_err(w)?;
             }
         }
     }
@@ -96,15 +66,8 @@ pub fn print_stats(out: &mut impl Write, s: &Snapshot) -> Result<(), SnapshotErr
 }
 
 /// Every field of the particles `ids` (CSV, one row per particle).
-pub fn print_particles(
-    out: &mut impl Write,
-    s: &Snapshot,
-    ids: &[u32],
-) -> Result<(), SnapshotError> {
-    let w = |e: std::io::Error| SnapshotError::Io {
-        path: s.path.clone(),
-        source: e,
-    };
+pub fn print_particles(out: &mut impl Write, s: &Snapshot, ids: &[u32]) -> Result<(), SnapshotError> {
+    let w = |e: std::io::Error| SnapshotError::Io { path: s.path.clone(), source: e };
     let names: Vec<&str> = s.header.columns.iter().map(|c| c.name.as_str()).collect();
     writeln!(out, "{}", names.join(",")).map_err(w)?;
     for &id in ids {
@@ -140,44 +103,99 @@ fn format_value(s: &Snapshot, name: &str, dtype: Dtype, k: usize) -> Result<Stri
 
 /// `t_us,snapshot,id,<fields>` for each particle in every snapshot of `run`, reading
 /// only the mapped pages that hold the values asked for.
-pub fn track(
-    out: &mut impl Write,
-    run: &Path,
-    ids: &[u32],
-    fields: &[String],
-) -> Result<usize, SnapshotError> {
+pub fn track(out: &mut impl Write, run: &Path, ids: &[u32], fields: &[String]) -> Result<usize, SnapshotError> {
     let snaps = snapshot::list_snapshots(run)?;
     if snaps.is_empty() {
-        return Err(SnapshotError::Format {
-            path: run.join("snapshots"),
-            problem: "no snapshots".into(),
-        });
+        return Err(SnapshotError::Format { path: run.join("snapshots"), problem: "no snapshots".into() });
     }
-    let w = |e: std::io::Error| SnapshotError::Io {
-        path: run.to_owned(),
-        source: e,
-    };
+    let w = |e: std::io::Error| SnapshotError::Io { path: run.to_owned(), source: e };
     writeln!(out, "t_us,snapshot,id,{}", fields.join(",")).map_err(w)?;
     for (k, path) in &snaps {
         let s = Snapshot::open(path)?;
-        let cols: Vec<(String, Dtype)> = fields
-            .iter()
-            .map(|f| s.column(f).map(|c| (c.name.clone(), c.dtype)))
-            .collect::<Result<_, _>>()?;
+        let cols: Vec<(String, Dtype)> =
+            fields.iter().map(|f| s.column(f).map(|c| (c.name.clone(), c.dtype))).collect::<Result<_, _>>()?;
         for &id in ids {
             check_id(&s, id)?;
-            let vals: Vec<String> = cols
-                .iter()
-                .map(|(n, d)| format_value(&s, n, *d, id as usize))
-                .collect::<Result<_, _>>()?;
-            writeln!(
-                out,
-                "{:.6},{k},{id},{}",
-                s.header.time_s * 1e6,
-                vals.join(",")
-            )
-            .map_err(w)?;
+            let vals: Vec<String> =
+                cols.iter().map(|(n, d)| format_value(&s, n, *d, id as usize)).collect::<Result<_, _>>()?;
+            writeln!(out, "{:.6},{k},{id},{}", s.header.time_s * 1e6, vals.join(",")).map_err(w)?;
         }
     }
     Ok(snaps.len())
+}
+
+/// Whether `path` starts with the history magic (anything else is read as a snapshot,
+/// whose reader reports a bad magic).
+pub fn is_history(path: &Path) -> bool {
+    use std::io::Read;
+    let mut m = [0u8; 8];
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut m)).is_ok() && &m == crate::history::MAGIC
+}
+
+/// A history header as JSON: as for snapshots, with `kind = "history"`, the ids'
+/// offset, the first frame's offset, `frame_bytes` and `n_frames`; field offsets are
+/// relative to the start of a frame (whose first 16 bytes are `step: u64, time_s: f64`).
+pub fn history_json(h: &History) -> serde_json::Value {
+    serde_json::json!({
+        "path": h.path.display().to_string(),
+        "format_version": h.header.version,
+        "kind": "history",
+        "n_particles": h.header.n_particles,
+        "every_steps": h.header.step,
+        "step": h.n_frames().checked_sub(1).map(|k| h.frame_time(k).0),
+        "time_s": h.n_frames().checked_sub(1).map(|k| h.frame_time(k).1),
+        "ids_offset": h.ids_offset(),
+        "frames_offset": h.frames_at,
+        "frame_bytes": h.frame_bytes,
+        "n_frames": h.n_frames(),
+        "ids": h.ids(),
+        "fields": h.header.columns.iter().map(|c| serde_json::json!({
+            "name": c.name,
+            "dtype": c.dtype.numpy(),
+            "components": c.components,
+            "offset": c.offset,
+            "len_bytes": c.len_bytes,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Human-readable history header.
+pub fn print_history(out: &mut impl Write, h: &History) -> std::io::Result<()> {
+    writeln!(out, "{}: ejecta history, format version {}", h.path.display(), h.header.version)?;
+    writeln!(
+        out,
+        "{} particles, a frame every {} steps, {} complete frames of {} bytes from offset {}",
+        h.header.n_particles,
+        h.header.step,
+        h.n_frames(),
+        h.frame_bytes,
+        h.frames_at
+    )?;
+    if let Some(k) = h.n_frames().checked_sub(1) {
+        let (step, t) = h.frame_time(k);
+        writeln!(out, "last frame: step {step}, t = {:.6} us", t * 1e6)?;
+    }
+    writeln!(out, "fields: {}", h.header.columns.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "))
+}
+
+/// `t_us,step,id,<fields>` for particles of a history, every frame.
+pub fn track_history(out: &mut impl Write, h: &History, ids: &[u32], fields: &[String]) -> Result<(), SnapshotError> {
+    let w = |e: std::io::Error| SnapshotError::Io { path: h.path.clone(), source: e };
+    let idx: Vec<usize> = ids.iter().map(|&id| h.index_of(id)).collect::<Result<_, _>>()?;
+    if let Some(f) = fields.iter().find(|f| !crate::history::FIELDS.contains(&f.as_str())) {
+        return Err(SnapshotError::Field {
+            path: h.path.clone(),
+            problem: format!("no field '{f}' in the history (fields: {})", crate::history::FIELDS.join(", ")),
+        });
+    }
+    writeln!(out, "t_us,step,id,{}", fields.join(",")).map_err(w)?;
+    for k in 0..h.n_frames() {
+        let (step, t) = h.frame_time(k);
+        let cols: Vec<&[f32]> = fields.iter().map(|f| h.values(k, f)).collect::<Result<_, _>>()?;
+        for (&id, &i) in ids.iter().zip(&idx) {
+            let vals: Vec<String> = cols.iter().map(|c| format!("{:e}", c[i])).collect();
+            writeln!(out, "{:.6},{step},{id},{}", t * 1e6, vals.join(",")).map_err(w)?;
+        }
+    }
+    Ok(())
 }

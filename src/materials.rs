@@ -144,35 +144,19 @@ struct MaterialsFile {
 impl MaterialSpec {
     /// Validates the spec and converts it to SI.
     pub fn build(&self) -> Result<Material, MaterialError> {
-        let invalid = |key: &'static str, reason: String| MaterialError::Invalid {
-            material: self.name.clone(),
-            key,
-            reason,
-        };
-        let need =
-            |key: &'static str, v: Option<f64>| v.ok_or_else(|| invalid(key, "is missing".into()));
+        let invalid =
+            |key: &'static str, reason: String| MaterialError::Invalid { material: self.name.clone(), key, reason };
+        let need = |key: &'static str, v: Option<f64>| v.ok_or_else(|| invalid(key, "is missing".into()));
         let finite = |key: &'static str, v: f64| {
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(invalid(key, format!("must be finite, got {v}")))
-            }
+            if v.is_finite() { Ok(v) } else { Err(invalid(key, format!("must be finite, got {v}"))) }
         };
         let positive = |key: &'static str, v: Option<f64>| {
             let v = finite(key, need(key, v)?)?;
-            if v > 0.0 {
-                Ok(v)
-            } else {
-                Err(invalid(key, format!("must be positive, got {v}")))
-            }
+            if v > 0.0 { Ok(v) } else { Err(invalid(key, format!("must be positive, got {v}"))) }
         };
         let non_negative = |key: &'static str, v: Option<f64>| {
             let v = finite(key, need(key, v)?)?;
-            if v >= 0.0 {
-                Ok(v)
-            } else {
-                Err(invalid(key, format!("must be >= 0, got {v}")))
-            }
+            if v >= 0.0 { Ok(v) } else { Err(invalid(key, format!("must be >= 0, got {v}"))) }
         };
         if self.name.trim().is_empty() {
             return Err(invalid("name", "must not be empty".into()));
@@ -180,10 +164,7 @@ impl MaterialSpec {
         let eos = match self.eos.as_str() {
             "tillotson" => {
                 if self.gamma.is_some() {
-                    return Err(invalid(
-                        "gamma",
-                        "belongs to eos = \"ideal_gas\", not tillotson".into(),
-                    ));
+                    return Err(invalid("gamma", "belongs to eos = \"ideal_gas\", not tillotson".into()));
                 }
                 let rho0 = positive("rho0_kg_m3", self.rho0_kg_m3)?;
                 let big_a = positive("A_gpa", self.A_gpa)? * 1e9;
@@ -221,36 +202,16 @@ impl MaterialSpec {
                 Eos::IdealGas(IdealGas { gamma })
             }
             other => {
-                return Err(invalid(
-                    "eos",
-                    format!("must be \"tillotson\" or \"ideal_gas\", got \"{other}\""),
-                ));
+                return Err(invalid("eos", format!("must be \"tillotson\" or \"ideal_gas\", got \"{other}\"")));
             }
         };
-        Ok(Material {
-            name: self.name.clone(),
-            eos,
-            source: self.source.clone().unwrap_or_default(),
-        })
+        Ok(Material { name: self.name.clone(), eos, source: self.source.clone().unwrap_or_default() })
     }
 }
 
 /// Built-in Tillotson sets: (name, source, rho0, a, b, A GPa, B GPa, E0, alpha, beta, Eiv, Ecv),
 /// energies in MJ/kg.
-type Row = (
-    &'static str,
-    &'static str,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-    f64,
-);
+type Row = (&'static str, &'static str, f64, f64, f64, f64, f64, f64, f64, f64, f64, f64);
 const BUILTIN: [Row; 5] = [
     (
         "polycarbonate",
@@ -335,28 +296,26 @@ impl MaterialLibrary {
     pub fn builtin() -> Self {
         let materials = BUILTIN
             .iter()
-            .map(
-                |&(name, source, rho0, a, b, big_a, big_b, e0, alpha, beta, e_iv, e_cv)| {
-                    MaterialSpec {
-                        name: name.into(),
-                        eos: "tillotson".into(),
-                        source: Some(source.into()),
-                        rho0_kg_m3: Some(rho0),
-                        a: Some(a),
-                        b: Some(b),
-                        A_gpa: Some(big_a),
-                        B_gpa: Some(big_b),
-                        E0_mj_kg: Some(e0),
-                        alpha: Some(alpha),
-                        beta: Some(beta),
-                        Eiv_mj_kg: Some(e_iv),
-                        Ecv_mj_kg: Some(e_cv),
-                        ..Default::default()
-                    }
-                    .build()
-                    .expect("built-in materials are valid")
-                },
-            )
+            .map(|&(name, source, rho0, a, b, big_a, big_b, e0, alpha, beta, e_iv, e_cv)| {
+                MaterialSpec {
+                    name: name.into(),
+                    eos: "tillotson".into(),
+                    source: Some(source.into()),
+                    rho0_kg_m3: Some(rho0),
+                    a: Some(a),
+                    b: Some(b),
+                    A_gpa: Some(big_a),
+                    B_gpa: Some(big_b),
+                    E0_mj_kg: Some(e0),
+                    alpha: Some(alpha),
+                    beta: Some(beta),
+                    Eiv_mj_kg: Some(e_iv),
+                    Ecv_mj_kg: Some(e_cv),
+                    ..Default::default()
+                }
+                .build()
+                .expect("built-in materials are valid")
+            })
             .collect();
         Self { materials }
     }
@@ -375,14 +334,10 @@ impl MaterialLibrary {
 
     /// Adds the materials of a TOML file of `[[material]]` tables.
     pub fn load_file(&mut self, path: &Path) -> Result<(), MaterialError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MaterialError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let file: MaterialsFile = toml::from_str(&text).map_err(|e| MaterialError::Parse {
-            path: path.to_owned(),
-            message: e.message().to_owned(),
-        })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| MaterialError::Io { path: path.to_owned(), source })?;
+        let file: MaterialsFile = toml::from_str(&text)
+            .map_err(|e| MaterialError::Parse { path: path.to_owned(), message: e.message().to_owned() })?;
         self.add_specs(&file.material)
     }
 
@@ -391,10 +346,7 @@ impl MaterialLibrary {
         self.materials
             .iter()
             .find(|m| m.name == name)
-            .ok_or_else(|| MaterialError::Unknown {
-                name: name.into(),
-                known: self.names().join(", "),
-            })
+            .ok_or_else(|| MaterialError::Unknown { name: name.into(), known: self.names().join(", ") })
     }
 
     /// All names, in order.
@@ -415,37 +367,19 @@ mod tests {
     #[test]
     fn builtins_are_valid_and_polycarbonate_matches_table_1() {
         let lib = MaterialLibrary::builtin();
-        assert_eq!(
-            lib.names(),
-            ["polycarbonate", "basalt", "granite", "iron", "water_ice"]
-        );
-        let Eos::Tillotson(t) = lib.get("polycarbonate").unwrap().eos else {
-            panic!("not tillotson")
-        };
-        assert_eq!(
-            (t.rho0, t.a, t.b, t.big_a, t.big_b),
-            (1194.0, 0.5, 1.0, 9.2e9, 6.9e9)
-        );
-        assert_eq!(
-            (t.e0, t.alpha, t.beta, t.e_iv, t.e_cv),
-            (2.0e6, 5.0, 5.0, 0.28e6, 1.3e6)
-        );
+        assert_eq!(lib.names(), ["polycarbonate", "basalt", "granite", "iron", "water_ice"]);
+        let Eos::Tillotson(t) = lib.get("polycarbonate").unwrap().eos else { panic!("not tillotson") };
+        assert_eq!((t.rho0, t.a, t.b, t.big_a, t.big_b), (1194.0, 0.5, 1.0, 9.2e9, 6.9e9));
+        assert_eq!((t.e0, t.alpha, t.beta, t.e_iv, t.e_cv), (2.0e6, 5.0, 5.0, 0.28e6, 1.3e6));
         assert_eq!(t.c2_min, t.big_a / t.rho0);
     }
 
     #[test]
     fn errors_name_the_material_and_key() {
-        let mut spec = MaterialSpec {
-            name: "rock".into(),
-            eos: "tillotson".into(),
-            rho0_kg_m3: Some(-1.0),
-            ..Default::default()
-        };
+        let mut spec =
+            MaterialSpec { name: "rock".into(), eos: "tillotson".into(), rho0_kg_m3: Some(-1.0), ..Default::default() };
         let e = spec.build().unwrap_err().to_string();
-        assert!(
-            e.contains("'rock'") && e.contains("rho0_kg_m3") && e.contains("positive"),
-            "{e}"
-        );
+        assert!(e.contains("'rock'") && e.contains("rho0_kg_m3") && e.contains("positive"), "{e}");
         spec.rho0_kg_m3 = Some(2000.0);
         let e = spec.build().unwrap_err().to_string();
         assert!(e.contains("A_gpa") && e.contains("missing"), "{e}");
@@ -460,15 +394,9 @@ mod tests {
             }])
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("Eiv_mj_kg") && err.contains("below Ecv"),
-            "{err}"
-        );
+        assert!(err.contains("Eiv_mj_kg") && err.contains("below Ecv"), "{err}");
         let e = lib.get("unobtainium").unwrap_err().to_string();
-        assert!(
-            e.contains("unobtainium") && e.contains("polycarbonate"),
-            "{e}"
-        );
+        assert!(e.contains("unobtainium") && e.contains("polycarbonate"), "{e}");
     }
 
     fn tillotson_spec_like(name: &str) -> MaterialSpec {
@@ -502,19 +430,9 @@ mod tests {
         .unwrap();
         let mut lib = MaterialLibrary::builtin();
         lib.load_file(&path).unwrap();
-        assert_eq!(
-            lib.get("air").unwrap().eos,
-            Eos::IdealGas(IdealGas { gamma: 1.4 })
-        );
-        assert_eq!(
-            lib.get("basalt").unwrap().eos,
-            Eos::IdealGas(IdealGas { gamma: 1.3 })
-        );
-        std::fs::write(
-            &path,
-            "[[material]]\nname = \"x\"\neos = \"ideal_gas\"\ngama = 1.4\n",
-        )
-        .unwrap();
+        assert_eq!(lib.get("air").unwrap().eos, Eos::IdealGas(IdealGas { gamma: 1.4 }));
+        assert_eq!(lib.get("basalt").unwrap().eos, Eos::IdealGas(IdealGas { gamma: 1.3 }));
+        std::fs::write(&path, "[[material]]\nname = \"x\"\neos = \"ideal_gas\"\ngama = 1.4\n").unwrap();
         let e = lib.load_file(&path).unwrap_err().to_string();
         assert!(e.contains("m.toml") && e.contains("gama"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -23,16 +23,8 @@ struct Node {
 impl Node {
     fn merge(a: &Node, b: &Node) -> Node {
         Node {
-            lo: [
-                a.lo[0].min(b.lo[0]),
-                a.lo[1].min(b.lo[1]),
-                a.lo[2].min(b.lo[2]),
-            ],
-            hi: [
-                a.hi[0].max(b.hi[0]),
-                a.hi[1].max(b.hi[1]),
-                a.hi[2].max(b.hi[2]),
-            ],
+            lo: [a.lo[0].min(b.lo[0]), a.lo[1].min(b.lo[1]), a.lo[2].min(b.lo[2])],
+            hi: [a.hi[0].max(b.hi[0]), a.hi[1].max(b.hi[1]), a.hi[2].max(b.hi[2])],
             hmax: a.hmax.max(b.hmax),
         }
     }
@@ -107,14 +99,7 @@ impl BlockPairs {
         self.n = keys.len();
         self.starts.clear();
         if self.n > 0 {
-            split(
-                keys,
-                0,
-                self.n,
-                ejecta_kernels::morton::BITS_PER_AXIS,
-                block_size,
-                &mut self.starts,
-            );
+            split(keys, 0, self.n, ejecta_kernels::morton::BITS_PER_AXIS, block_size, &mut self.starts);
         }
         self.starts.push(self.n as u32);
     }
@@ -128,21 +113,13 @@ impl BlockPairs {
     /// positions, on the partition of the last [`BlockPairs::partition`].
     /// Runs in parallel (rayon) over blocks.
     pub fn build_parallel(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) {
-        assert_eq!(
-            self.n,
-            x.len(),
-            "partition() must follow a change of particle count"
-        );
+        assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
         let nb = self.n_blocks();
         let leaves: Vec<Node> = (0..nb)
             .into_par_iter()
             .map(|b| {
                 let r = self.range(b);
-                let mut nd = Node {
-                    lo: [f32::MAX; 3],
-                    hi: [f32::MIN; 3],
-                    hmax: 0.0,
-                };
+                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
                 for k in r {
                     let p = [x[k], y[k], z[k]];
                     for (a, &v) in p.iter().enumerate() {
@@ -158,16 +135,8 @@ impl BlockPairs {
         self.levels.push(leaves);
         while self.levels.last().is_some_and(|l| l.len() > 1) {
             let prev = self.levels.last().unwrap();
-            let next: Vec<Node> = prev
-                .chunks(2)
-                .map(|c| {
-                    if c.len() == 2 {
-                        Node::merge(&c[0], &c[1])
-                    } else {
-                        c[0]
-                    }
-                })
-                .collect();
+            let next: Vec<Node> =
+                prev.chunks(2).map(|c| if c.len() == 2 { Node::merge(&c[0], &c[1]) } else { c[0] }).collect();
             self.levels.push(next);
         }
         let levels = &self.levels;
@@ -211,10 +180,7 @@ impl BlockPairs {
         (0..self.n_blocks())
             .map(|b| {
                 let ni = self.range(b).len() as u64;
-                self.neighbours(b)
-                    .iter()
-                    .map(|&j| ni * self.range(j as usize).len() as u64)
-                    .sum::<u64>()
+                self.neighbours(b).iter().map(|&j| ni * self.range(j as usize).len() as u64).sum::<u64>()
             })
             .sum()
     }
@@ -261,9 +227,7 @@ mod tests {
         ord.sort(&mut p);
         let mut bp = BlockPairs::default();
         bp.partition(ord.keys(), block_size);
-        assert!(
-            (0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty())
-        );
+        assert!((0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty()));
         bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
         let want = brute_force(&p);
         assert!(!want.is_empty());
@@ -282,9 +246,7 @@ mod tests {
     fn random_particles_with_varying_h() {
         let mut state = 99u64;
         let mut rnd = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (state >> 40) as f32 / (1u64 << 24) as f32
         };
         let n = 3000;

@@ -22,10 +22,7 @@ pub struct Orderer {
 pub fn bounding_box(x: &[f32], y: &[f32], z: &[f32]) -> ([f32; 3], [f32; 3]) {
     let axis = |s: &[f32]| {
         s.par_iter()
-            .fold(
-                || (f32::MAX, f32::MIN),
-                |(lo, hi), &v| (lo.min(v), hi.max(v)),
-            )
+            .fold(|| (f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))
             .reduce(|| (f32::MAX, f32::MIN), |a, b| (a.0.min(b.0), a.1.max(b.1)))
     };
     let (bx, by, bz) = (axis(x), axis(y), axis(z));
@@ -79,30 +76,18 @@ impl Orderer {
     pub fn sort(&mut self, p: &mut Particles) {
         let n = p.len();
         let (lo, hi) = bounding_box(&p.x, &p.y, &p.z);
-        let side = (0..3)
-            .map(|k| hi[k] - lo[k])
-            .fold(0.0f32, f32::max)
-            .max(f32::MIN_POSITIVE);
+        let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max).max(f32::MIN_POSITIVE);
         let inv_cell = MAX_COORD as f32 / side;
         self.keys.resize(n, 0);
         let chunk = 4096;
-        self.keys
-            .par_chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(c, keys)| {
-                let s = c * chunk;
-                let e = s + keys.len();
-                keys_from_positions(&p.x[s..e], &p.y[s..e], &p.z[s..e], lo, inv_cell, keys);
-            });
+        self.keys.par_chunks_mut(chunk).enumerate().for_each(|(c, keys)| {
+            let s = c * chunk;
+            let e = s + keys.len();
+            keys_from_positions(&p.x[s..e], &p.y[s..e], &p.z[s..e], lo, inv_cell, keys);
+        });
         self.perm.clear();
         self.perm.extend(0..n as u32);
-        radix_sort(
-            &mut self.keys,
-            &mut self.perm,
-            &mut self.keys_tmp,
-            &mut self.perm_tmp,
-            63,
-        );
+        radix_sort(&mut self.keys, &mut self.perm, &mut self.keys_tmp, &mut self.perm_tmp, 63);
         p.permute(&self.perm, &mut self.scratch);
     }
 
@@ -127,9 +112,7 @@ mod tests {
         let mut state = 12345u64;
         let mut keys: Vec<u64> = (0..10_000)
             .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                 state >> 1
             })
             .collect();
@@ -157,13 +140,8 @@ mod tests {
         let (lo, hi) = bounding_box(&p.x, &p.y, &p.z);
         let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
         let inv = MAX_COORD as f32 / side;
-        let key = |k: usize| {
-            encode(
-                quantize(p.x[k], lo[0], inv),
-                quantize(p.y[k], lo[1], inv),
-                quantize(p.z[k], lo[2], inv),
-            )
-        };
+        let key =
+            |k: usize| encode(quantize(p.x[k], lo[0], inv), quantize(p.y[k], lo[1], inv), quantize(p.z[k], lo[2], inv));
         for k in 1..n {
             assert!(key(k - 1) <= key(k));
             assert_eq!(p.vx[k], p.x[k] * 10.0);

@@ -155,9 +155,7 @@ fn permute_field<T: FieldType>(field: &mut [T], perm: &[u32], scratch: &mut Vec<
     // elements holds n of them.
     scratch.resize(n, 0);
     let tmp: &mut [T] = &mut bytemuck::cast_slice_mut::<u32, T>(scratch.as_mut_slice())[..n];
-    tmp.par_iter_mut()
-        .zip(perm.par_iter())
-        .for_each(|(t, &p)| *t = field[p as usize]);
+    tmp.par_iter_mut().zip(perm.par_iter()).for_each(|(t, &p)| *t = field[p as usize]);
     field.copy_from_slice(tmp);
 }
 
@@ -174,9 +172,7 @@ impl Particles {
 
     /// Whether `i != j` interact: `|r_i - r_j| < h_i + h_j` (= 2 h_ij, the kernel support).
     pub fn within_reach(&self, i: usize, j: usize) -> bool {
-        let d2 = (self.x[i] - self.x[j]).powi(2)
-            + (self.y[i] - self.y[j]).powi(2)
-            + (self.z[i] - self.z[j]).powi(2);
+        let d2 = (self.x[i] - self.x[j]).powi(2) + (self.y[i] - self.y[j]).powi(2) + (self.z[i] - self.z[j]).powi(2);
         let reach = self.h[i] + self.h[j];
         i != j && d2 < reach * reach
     }

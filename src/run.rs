@@ -5,6 +5,7 @@
 //! one row per step. An existing run directory is never overwritten unless asked.
 
 use crate::config::Config;
+use crate::history::{self, History, HistoryWriter};
 use crate::materials::MaterialLibrary;
 use crate::setup::Setup;
 use crate::snapshot::{self, Snapshot};
@@ -15,8 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// The columns of `log.csv`, in order.
-pub const LOG_HEADER: &str =
-    "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz,p_max_gpa,n_ejecta,wall_s";
+pub const LOG_HEADER: &str = "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz,p_max_gpa,n_ejecta,wall_s";
 
 /// What can go wrong with a run.
 #[derive(Debug, thiserror::Error)]
@@ -44,10 +44,7 @@ pub enum RunError {
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
-    move |source| RunError::Io {
-        path: path.to_owned(),
-        source,
-    }
+    move |source| RunError::Io { path: path.to_owned(), source }
 }
 
 /// How to run.
@@ -65,8 +62,7 @@ pub struct RunOptions {
 
 fn write_snapshot(out: &Path, k: usize, solver: &Solver) -> Result<(), RunError> {
     let path = out.join("snapshots").join(snapshot::snapshot_name(k));
-    snapshot::write(&path, &solver.p, solver.step, solver.t)
-        .map_err(|e| RunError::Snapshot(e.to_string()))
+    snapshot::write(&path, &solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))
 }
 
 /// Progress after each step, for a progress bar.
@@ -105,14 +101,7 @@ struct Log {
 }
 
 impl Log {
-    fn row(
-        &mut self,
-        step: u64,
-        t: f64,
-        dt: f64,
-        d: &Diagnostics,
-        wall: f64,
-    ) -> Result<(), RunError> {
+    fn row(&mut self, step: u64, t: f64, dt: f64, d: &Diagnostics, wall: f64) -> Result<(), RunError> {
         writeln!(
             self.w,
             "{step},{:.6},{:.5},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.6},{},{:.3}",
@@ -152,17 +141,10 @@ pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
 }
 
 /// Checks that `opts.out` is a run of `cfg` and returns its last complete snapshot.
-fn resume_point(
-    cfg: &Config,
-    lib: &MaterialLibrary,
-    opts: &RunOptions,
-) -> Result<(usize, Snapshot), RunError> {
+fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Result<(usize, Snapshot), RunError> {
     let saved = opts.out.join("config.toml");
     if !saved.exists() {
-        return Err(RunError::Resume(format!(
-            "{} is not a run directory (no config.toml)",
-            opts.out.display()
-        )));
+        return Err(RunError::Resume(format!("{} is not a run directory (no config.toml)", opts.out.display())));
     }
     let (old, _) = Config::load(&saved, lib).map_err(|e| RunError::Resume(e.to_string()))?;
     if old != *cfg {
@@ -178,10 +160,7 @@ fn resume_point(
             return Ok((k, s));
         }
     }
-    Err(RunError::Resume(format!(
-        "{} has no complete snapshot to resume from",
-        opts.out.display()
-    )))
+    Err(RunError::Resume(format!("{} has no complete snapshot to resume from", opts.out.display())))
 }
 
 /// Keeps the header and the rows of `log.csv` up to `step`, through a temporary file.
@@ -189,12 +168,7 @@ fn truncate_log(path: &Path, step: u64) -> Result<(), RunError> {
     let text = std::fs::read_to_string(path).map_err(io(path))?;
     let mut kept = String::new();
     for (k, line) in text.lines().enumerate() {
-        let keep = k == 0
-            || line
-                .split(',')
-                .next()
-                .and_then(|s| s.parse::<u64>().ok())
-                .is_some_and(|s| s <= step);
+        let keep = k == 0 || line.split(',').next().and_then(|s| s.parse::<u64>().ok()).is_some_and(|s| s <= step);
         if keep {
             kept.push_str(line);
             kept.push('\n');
@@ -228,63 +202,66 @@ pub fn run(
     let setup = Setup::from_config(cfg, lib);
     let start = Instant::now();
     let log_path = opts.out.join("log.csv");
-    let (mut solver, mut next_out, mut log) = if opts.resume {
+    let hist_path = opts.out.join("history.ejh");
+    let every = cfg.output.history.every_steps;
+    let (mut solver, mut next_out, mut log, mut history) = if opts.resume {
         let (k, snap) = resume_point(cfg, lib, opts)?;
         reporter.start(&setup, &setup.count());
-        let p = snap
-            .to_particles()
-            .map_err(|e| RunError::Resume(e.to_string()))?;
+        let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
         let eos = setup.materials.iter().map(|m| m.eos).collect();
         let params = crate::solver::Params::from_config(&cfg.sph);
         let solver = Solver::resume(p, eos, params, snap.header.time_s, snap.header.step);
         truncate_log(&log_path, solver.step)?;
-        let file = OpenOptions::new()
-            .append(true)
-            .open(&log_path)
-            .map_err(io(&log_path))?;
+        let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
         // The next output time after the snapshot (a stop between output times
         // wrote its state under the index of the time it did not reach).
         let interval = cfg.output.snapshot_interval_us * 1e-6;
         let done = (solver.t - setup.t_start) / interval;
-        let next = if (done - done.round()).abs() < 1e-6 {
-            done.round() as usize + 1
-        } else {
-            done.ceil() as usize
-        };
+        let next = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
         debug_assert!(next >= k);
-        (
-            solver,
-            next,
-            Log {
-                w: BufWriter::new(file),
-                path: log_path,
-            },
-        )
+        let history = if every > 0 {
+            let h = History::open(&hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
+            let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= solver.step).count();
+            drop(h);
+            Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?)
+        } else {
+            None
+        };
+        (solver, next, Log { w: BufWriter::new(file), path: log_path }, history)
     } else {
         prepare_dir(cfg, opts)?;
         reporter.start(&setup, &setup.count());
-        let solver = Solver::new(&setup, &cfg.sph);
-        let file = File::create(&log_path).map_err(io(&log_path))?;
-        let mut log = Log {
-            w: BufWriter::new(file),
-            path: log_path,
+        let p0 = setup.build(cfg.sph.eta);
+        let history = if every > 0 {
+            let ids = history::select(&cfg.output.history, &setup, &p0);
+            Some(HistoryWriter::create(&hist_path, ids, every).map_err(|e| RunError::Snapshot(e.to_string()))?)
+        } else {
+            None
         };
+        let eos = setup.materials.iter().map(|m| m.eos).collect();
+        let params = crate::solver::Params::from_config(&cfg.sph);
+        let solver = Solver::from_particles(p0, eos, params, setup.t_start, 0);
+        let file = File::create(&log_path).map_err(io(&log_path))?;
+        let mut log = Log { w: BufWriter::new(file), path: log_path };
         writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
-        log.row(
-            0,
-            solver.t,
-            0.0,
-            &solver.diagnostics(),
-            start.elapsed().as_secs_f64(),
-        )?;
+        log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
         write_snapshot(&opts.out, 0, &solver)?;
-        (solver, 1, log)
+        (solver, 1, log, history)
     };
+    let history_frame = |solver: &Solver, history: &mut Option<HistoryWriter>| -> Result<(), RunError> {
+        match history {
+            Some(h) if solver.step.is_multiple_of(every) => {
+                h.append(&solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))
+            }
+            _ => Ok(()),
+        }
+    };
+    if !opts.resume {
+        history_frame(&solver, &mut history)?;
+    }
     let first = solver.diagnostics();
     let interval = cfg.output.snapshot_interval_us * 1e-6;
-    let t_end = opts
-        .until_us
-        .map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
+    let t_end = opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
     let n = solver.p.len();
     let mut last = first;
     let loop_start = Instant::now();
@@ -305,16 +282,14 @@ pub fn run(
             }
         };
         last = solver.diagnostics();
-        log.row(
-            solver.step,
-            solver.t,
-            dt,
-            &last,
-            start.elapsed().as_secs_f64(),
-        )?;
+        log.row(solver.step, solver.t, dt, &last, start.elapsed().as_secs_f64())?;
+        history_frame(&solver, &mut history)?;
         wrote_last = false;
         if solver.t >= t_out - eps {
             log.flush()?;
+            if let Some(h) = &mut history {
+                h.flush().map_err(|e| RunError::Snapshot(e.to_string()))?;
+            }
             write_snapshot(&opts.out, next_out, &solver)?;
             next_out += 1;
             wrote_last = true;
@@ -333,11 +308,5 @@ pub fn run(
         write_snapshot(&opts.out, next_out, &solver)?;
     }
     log.flush()?;
-    Ok(RunSummary {
-        particles: n,
-        steps: solver.step,
-        wall_s: start.elapsed().as_secs_f64(),
-        first,
-        last,
-    })
+    Ok(RunSummary { particles: n, steps: solver.step, wall_s: start.elapsed().as_secs_f64(), first, last })
 }

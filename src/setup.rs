@@ -61,9 +61,7 @@ impl Body {
     fn contains(&self, p: DVec3) -> bool {
         match self.shape {
             Shape::Sphere => (p - self.lo).length_squared() <= self.radius * self.radius,
-            Shape::HalfSphere => {
-                p.z <= self.lo.z && (p - self.lo).length_squared() <= self.radius * self.radius
-            }
+            Shape::HalfSphere => p.z <= self.lo.z && (p - self.lo).length_squared() <= self.radius * self.radius,
             Shape::Box => p.cmpge(self.lo).all() && p.cmple(self.hi).all(),
         }
     }
@@ -109,11 +107,7 @@ impl Setup {
             if let Some(k) = materials.iter().position(|m| m.name == name) {
                 return k as u8;
             }
-            materials.push(
-                lib.get(name)
-                    .expect("validated config names known materials")
-                    .clone(),
-            );
+            materials.push(lib.get(name).expect("validated config names known materials").clone());
             (materials.len() - 1) as u8
         };
         let t_start = cfg.run.t_start_us * 1e-6;
@@ -166,20 +160,13 @@ impl Setup {
         let a = spacing.expect("validated: a lattice spacing exists");
         for b in &cfg.bodies {
             let mat = mat_index(&mut materials, &b.material);
-            let rho = b
-                .rho_kg_m3
-                .or(materials[mat as usize].rho0())
-                .expect("validated: density known");
+            let rho = b.rho_kg_m3.or(materials[mat as usize].rho0()).expect("validated: density known");
             let (lo, hi, radius) = match b.shape {
                 Shape::Sphere | Shape::HalfSphere => {
                     let c = mm(b.centre_mm.expect("validated"));
                     (c, c, b.radius_mm.expect("validated") * 1e-3)
                 }
-                Shape::Box => (
-                    mm(b.min_mm.expect("validated")),
-                    mm(b.max_mm.expect("validated")),
-                    0.0,
-                ),
+                Shape::Box => (mm(b.min_mm.expect("validated")), mm(b.max_mm.expect("validated")), 0.0),
             };
             let origin = match (b.lattice_origin_mm, b.shape) {
                 (Some(o), _) => mm(o),
@@ -200,15 +187,7 @@ impl Setup {
                 rho,
             });
         }
-        Setup {
-            spacing: a,
-            materials,
-            bodies,
-            t_start,
-            t_end: cfg.run.t_end_us * 1e-6,
-            impact_speed,
-            impact_direction,
-        }
+        Setup { spacing: a, materials, bodies, t_start, t_end: cfg.run.t_end_us * 1e-6, impact_speed, impact_direction }
     }
 
     /// Particles per body, without building them.
@@ -260,9 +239,8 @@ mod tests {
     use std::path::Path;
 
     fn impact(n_imp: f64, angle: f64) -> Setup {
-        let text = format!(
-            "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = {angle}\nn_imp = {n_imp}\n"
-        );
+        let text =
+            format!("[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = {angle}\nn_imp = {n_imp}\n");
         let lib = MaterialLibrary::builtin();
         let (cfg, lib) = Config::parse(&text, Path::new("t.toml"), &lib).unwrap();
         Setup::from_config(&cfg, &lib)
@@ -274,15 +252,8 @@ mod tests {
         for (n_imp, total) in [(1e4, 640_490.0), (1e5, 6_375_728.0)] {
             let counts = impact(n_imp, 45.0).count();
             let n: usize = counts.iter().sum();
-            assert!(
-                (n as f64 / total - 1.0).abs() < 0.02,
-                "n_imp {n_imp}: {n} vs {total}"
-            );
-            assert!(
-                (counts[0] as f64 / n_imp - 1.0).abs() < 0.02,
-                "projectile {}",
-                counts[0]
-            );
+            assert!((n as f64 / total - 1.0).abs() < 0.02, "n_imp {n_imp}: {n} vs {total}");
+            assert!((counts[0] as f64 / n_imp - 1.0).abs() < 0.02, "projectile {}", counts[0]);
         }
     }
 
@@ -302,11 +273,7 @@ mod tests {
             mv += p.m[k] as f64 * DVec3::new(p.vx[k] as f64, p.vy[k] as f64, p.vz[k] as f64);
             mp += p.m[k] as f64;
         }
-        let d = DVec3::new(
-            -(45f64.to_radians().cos()),
-            0.0,
-            -(45f64.to_radians().sin()),
-        );
+        let d = DVec3::new(-(45f64.to_radians().cos()), 0.0, -(45f64.to_radians().sin()));
         assert!((mv / mp - d * 3560.0).length() < 1e-3);
         // Target: every particle at or below -a/4; top plane exactly there.
         let top = p.z[n_proj..].iter().fold(f32::MIN, |a, &b| a.max(b)) as f64;
@@ -315,9 +282,6 @@ mod tests {
         // v |t_start| sin(theta) above z = 0 (minus less than a lattice plane).
         let low = p.z[..n_proj].iter().fold(f32::MAX, |a, &b| a.min(b)) as f64;
         let gap = 3560.0 * 0.2e-6 * 45f64.to_radians().sin();
-        assert!(
-            low > gap - 0.5 * s.spacing && low < gap + s.spacing,
-            "lowest {low}, gap {gap}"
-        );
+        assert!(low > gap - 0.5 * s.spacing && low < gap + s.spacing, "lowest {low}, gap {gap}");
     }
 }

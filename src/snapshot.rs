@@ -143,13 +143,7 @@ pub fn encode_header(
     let mut offset = align_up(header_len as u64);
     let mut columns = Vec::new();
     for &(name, dtype, len_bytes) in fields {
-        columns.push(Column {
-            name: name.to_string(),
-            dtype,
-            components: 1,
-            offset,
-            len_bytes,
-        });
+        columns.push(Column { name: name.to_string(), dtype, components: 1, offset, len_bytes });
         offset = align_up(offset + len_bytes);
     }
     let mut h = Vec::with_capacity(header_len);
@@ -176,17 +170,19 @@ pub fn encode_header(
     (h, columns)
 }
 
-/// Parses and checks a header against the file length. Never panics on any input.
+/// Parses and checks a snapshot header against the file length. Never panics.
 pub fn parse_header(bytes: &[u8], magic: &[u8; 8], file_len: u64) -> Result<Header, String> {
+    parse_header_with(bytes, magic, Some(file_len))
+}
+
+/// Parses a header; with `file_len`, each column must be page-aligned and inside the
+/// file (snapshots); without, offsets are relative to a frame (history files).
+pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -> Result<Header, String> {
     if bytes.is_empty() {
         return Err("empty file".into());
     }
     if bytes.len() < FIXED + 8 {
-        return Err(format!(
-            "truncated header ({} bytes, need at least {})",
-            bytes.len(),
-            FIXED + 8
-        ));
+        return Err(format!("truncated header ({} bytes, need at least {})", bytes.len(), FIXED + 8));
     }
     if &bytes[..8] != magic {
         return Err(format!(
@@ -199,22 +195,15 @@ pub fn parse_header(bytes: &[u8], magic: &[u8; 8], file_len: u64) -> Result<Head
     let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
     let version = u32_at(8);
     if version != FORMAT_VERSION {
-        return Err(format!(
-            "unsupported format version {version} (this build reads {FORMAT_VERSION})"
-        ));
+        return Err(format!("unsupported format version {version} (this build reads {FORMAT_VERSION})"));
     }
     let header_len = u32_at(12) as usize;
     let n_fields = u32_at(40) as usize;
     if n_fields > 4096 || header_len != FIXED + ENTRY * n_fields + 8 {
-        return Err(format!(
-            "inconsistent header length {header_len} for {n_fields} fields"
-        ));
+        return Err(format!("inconsistent header length {header_len} for {n_fields} fields"));
     }
     if bytes.len() < header_len {
-        return Err(format!(
-            "truncated header ({} of {header_len} bytes)",
-            bytes.len()
-        ));
+        return Err(format!("truncated header ({} of {header_len} bytes)", bytes.len()));
     }
     let sum = u64_at(header_len - 8);
     if fnv1a(&bytes[..header_len - 8]) != sum {
@@ -226,8 +215,7 @@ pub fn parse_header(bytes: &[u8], magic: &[u8; 8], file_len: u64) -> Result<Head
         let e = FIXED + ENTRY * k;
         let raw = &bytes[e..e + NAME_LEN];
         let end = raw.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
-        let name = std::str::from_utf8(&raw[..end])
-            .map_err(|_| format!("field {k}: name is not UTF-8"))?;
+        let name = std::str::from_utf8(&raw[..end]).map_err(|_| format!("field {k}: name is not UTF-8"))?;
         let dtype = dtype_from(bytes[e + NAME_LEN])
             .ok_or_else(|| format!("field '{name}': unknown dtype code {}", bytes[e + NAME_LEN]))?;
         let components = bytes[e + NAME_LEN + 1];
@@ -237,30 +225,24 @@ pub fn parse_header(bytes: &[u8], magic: &[u8; 8], file_len: u64) -> Result<Head
             .checked_mul(dtype.size() as u64 * components as u64)
             .ok_or_else(|| format!("field '{name}': size overflows"))?;
         if len_bytes != want {
-            return Err(format!(
-                "field '{name}': {len_bytes} bytes, expected {want} for {n_particles} particles"
-            ));
+            return Err(format!("field '{name}': {len_bytes} bytes, expected {want} for {n_particles} particles"));
         }
-        if !offset.is_multiple_of(ALIGN) || offset < header_len as u64 {
-            return Err(format!(
-                "field '{name}': offset {offset} is not a {ALIGN}-aligned position after the header"
-            ));
-        }
-        match offset.checked_add(len_bytes) {
-            Some(end) if end <= file_len => {}
-            _ => {
+        if let Some(file_len) = file_len {
+            if !offset.is_multiple_of(ALIGN) || offset < header_len as u64 {
                 return Err(format!(
-                    "field '{name}': column at {offset}+{len_bytes} runs past the end of the file ({file_len} bytes; truncated?)"
+                    "field '{name}': offset {offset} is not a {ALIGN}-aligned position after the header"
                 ));
             }
+            match offset.checked_add(len_bytes) {
+                Some(end) if end <= file_len => {}
+                _ => {
+                    return Err(format!(
+                        "field '{name}': column at {offset}+{len_bytes} runs past the end of the file ({file_len} bytes; truncated?)"
+                    ));
+                }
+            }
         }
-        columns.push(Column {
-            name: name.to_string(),
-            dtype,
-            components,
-            offset,
-            len_bytes,
-        });
+        columns.push(Column { name: name.to_string(), dtype, components, offset, len_bytes });
     }
     Ok(Header {
         version,
@@ -274,10 +256,7 @@ pub fn parse_header(bytes: &[u8], magic: &[u8; 8], file_len: u64) -> Result<Head
 
 /// Maps a file read-only, with errors that name it.
 pub fn map_file(path: &Path) -> Result<Mmap, SnapshotError> {
-    let io = |source| SnapshotError::Io {
-        path: path.to_owned(),
-        source,
-    };
+    let io = |source| SnapshotError::Io { path: path.to_owned(), source };
     let meta = std::fs::metadata(path).map_err(io)?;
     if meta.is_dir() {
         return Err(SnapshotError::Format {
@@ -287,10 +266,7 @@ pub fn map_file(path: &Path) -> Result<Mmap, SnapshotError> {
     }
     let file = File::open(path).map_err(io)?;
     if meta.len() == 0 {
-        return Err(SnapshotError::Format {
-            path: path.to_owned(),
-            problem: "empty file".into(),
-        });
+        return Err(SnapshotError::Format { path: path.to_owned(), problem: "empty file".into() });
     }
     // SAFETY: the map is read-only and private to this process; ejecta never modifies a
     // file under its final name (writers rename complete files into place), so the
@@ -311,17 +287,9 @@ impl Snapshot {
     /// Maps and validates `path`.
     pub fn open(path: &Path) -> Result<Snapshot, SnapshotError> {
         let map = map_file(path)?;
-        let header = parse_header(&map, MAGIC, map.len() as u64).map_err(|problem| {
-            SnapshotError::Format {
-                path: path.to_owned(),
-                problem,
-            }
-        })?;
-        Ok(Snapshot {
-            path: path.to_owned(),
-            header,
-            map,
-        })
+        let header = parse_header(&map, MAGIC, map.len() as u64)
+            .map_err(|problem| SnapshotError::Format { path: path.to_owned(), problem })?;
+        Ok(Snapshot { path: path.to_owned(), header, map })
     }
 
     /// The mapped bytes.
@@ -331,22 +299,13 @@ impl Snapshot {
 
     /// The column called `name`.
     pub fn column(&self, name: &str) -> Result<&Column, SnapshotError> {
-        self.header
-            .columns
-            .iter()
-            .find(|c| c.name == name)
-            .ok_or_else(|| SnapshotError::Field {
-                path: self.path.clone(),
-                problem: format!(
-                    "no field '{name}' (fields: {})",
-                    self.header
-                        .columns
-                        .iter()
-                        .map(|c| c.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            })
+        self.header.columns.iter().find(|c| c.name == name).ok_or_else(|| SnapshotError::Field {
+            path: self.path.clone(),
+            problem: format!(
+                "no field '{name}' (fields: {})",
+                self.header.columns.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+        })
     }
 
     fn typed<T: bytemuck::Pod>(&self, name: &str, want: Dtype) -> Result<&[T], SnapshotError> {
@@ -358,10 +317,8 @@ impl Snapshot {
             });
         }
         let raw = &self.map[c.offset as usize..(c.offset + c.len_bytes) as usize];
-        bytemuck::try_cast_slice(raw).map_err(|e| SnapshotError::Field {
-            path: self.path.clone(),
-            problem: format!("field '{name}': {e}"),
-        })
+        bytemuck::try_cast_slice(raw)
+            .map_err(|e| SnapshotError::Field { path: self.path.clone(), problem: format!("field '{name}': {e}") })
     }
 
     /// A `f32` column, zero-copy (a slice into the map).
@@ -396,9 +353,7 @@ impl Snapshot {
         for f in FIELDS.iter().filter(|f| f.in_snapshot) {
             let c = self.column(f.name)?;
             let src = &self.map[c.offset as usize..(c.offset + c.len_bytes) as usize];
-            p.field_bytes_mut(f.name)
-                .expect("field table names a field")
-                .copy_from_slice(src);
+            p.field_bytes_mut(f.name).expect("field table names a field").copy_from_slice(src);
         }
         Ok(p)
     }
@@ -412,18 +367,14 @@ pub fn snapshot_fields() -> impl Iterator<Item = &'static FieldInfo> {
 /// Writes `p` (any order) as a snapshot in id order at `path`, through `path.tmp`.
 pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
     let n = p.len();
-    let io = |source| SnapshotError::Io {
-        path: path.to_owned(),
-        source,
-    };
+    let io = |source| SnapshotError::Io { path: path.to_owned(), source };
     // where[id] = storage index
     let mut slot = vec![0u32; n];
     for (k, &id) in p.id.iter().enumerate() {
         slot[id as usize] = k as u32;
     }
-    let fields: Vec<(&str, Dtype, u64)> = snapshot_fields()
-        .map(|f| (f.name, f.dtype, (n * f.dtype.size()) as u64))
-        .collect();
+    let fields: Vec<(&str, Dtype, u64)> =
+        snapshot_fields().map(|f| (f.name, f.dtype, (n * f.dtype.size()) as u64)).collect();
     let (header, columns) = encode_header(MAGIC, n as u64, step, time_s, &fields);
     let tmp = path.with_extension("ejs.tmp");
     let file = File::create(&tmp).map_err(io)?;
@@ -432,8 +383,7 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
     let mut at = header.len() as u64;
     let mut buf: Vec<u8> = Vec::new();
     for c in &columns {
-        w.write_all(&vec![0u8; (c.offset - at) as usize])
-            .map_err(io)?;
+        w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
         let size = c.dtype.size();
         buf.clear();
@@ -459,18 +409,11 @@ pub fn snapshot_name(k: usize) -> String {
 /// Temporary files of an interrupted write are ignored.
 pub fn list_snapshots(run: &Path) -> Result<Vec<(usize, PathBuf)>, SnapshotError> {
     let dir = run.join("snapshots");
-    let rd = std::fs::read_dir(&dir).map_err(|source| SnapshotError::Io {
-        path: dir.clone(),
-        source,
-    })?;
+    let rd = std::fs::read_dir(&dir).map_err(|source| SnapshotError::Io { path: dir.clone(), source })?;
     let mut out = Vec::new();
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        if let Some(k) = name
-            .strip_prefix("snap_")
-            .and_then(|s| s.strip_suffix(".ejs"))
-            .and_then(|s| s.parse().ok())
-        {
+        if let Some(k) = name.strip_prefix("snap_").and_then(|s| s.strip_suffix(".ejs")).and_then(|s| s.parse().ok()) {
             out.push((k, e.path()));
         }
     }
@@ -506,10 +449,7 @@ mod tests {
         write(&path, &p, 42, 1.5e-6).unwrap();
         assert!(!dir.join("s.ejs.tmp").exists());
         let s = Snapshot::open(&path).unwrap();
-        assert_eq!(
-            (s.header.n_particles, s.header.step, s.header.time_s),
-            (n as u64, 42, 1.5e-6)
-        );
+        assert_eq!((s.header.n_particles, s.header.step, s.header.time_s), (n as u64, 42, 1.5e-6));
         let ids = s.u32("id").unwrap();
         assert_eq!(ids, (0..n as u32).collect::<Vec<_>>().as_slice());
         let back = s.to_particles().unwrap();
@@ -520,12 +460,7 @@ mod tests {
             let sz = f.dtype.size();
             for k in 0..n {
                 let id = p.id[k] as usize;
-                assert_eq!(
-                    &col[id * sz..(id + 1) * sz],
-                    &src[k * sz..(k + 1) * sz],
-                    "field {}",
-                    f.name
-                );
+                assert_eq!(&col[id * sz..(id + 1) * sz], &src[k * sz..(k + 1) * sz], "field {}", f.name);
             }
             assert_eq!(back.field_bytes(f.name).unwrap(), col);
         }
@@ -533,10 +468,7 @@ mod tests {
         let x = s.f32("x").unwrap();
         let map = s.bytes().as_ptr_range();
         assert!(map.contains(&(x.as_ptr() as *const u8)));
-        assert!(
-            (x.as_ptr() as usize).is_multiple_of(ALIGN as usize),
-            "columns are page-aligned"
-        );
+        assert!((x.as_ptr() as usize).is_multiple_of(ALIGN as usize), "columns are page-aligned");
         assert!(s.f32("id").is_err() && s.f32("nope").is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }

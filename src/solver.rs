@@ -22,9 +22,7 @@ use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
-use ejecta_kernels::pair::{
-    PairLanes, PairParticle, PairRatesLanes, Viscosity, accumulate_pair_simd,
-};
+use ejecta_kernels::pair::{PairLanes, PairParticle, PairRatesLanes, Viscosity, accumulate_pair_simd};
 use ejecta_kernels::simd::{LANES, Vf, load, store, tail_mask};
 use ejecta_kernels::timestep::Timestep;
 use rayon::prelude::*;
@@ -72,11 +70,7 @@ impl Params {
     /// From the `[sph]` section.
     pub fn from_config(s: &SphSection) -> Self {
         Params {
-            visc: Viscosity {
-                alpha: s.alpha as f32,
-                beta: s.beta as f32,
-                eps: 0.01,
-            },
+            visc: Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 },
             timestep: Timestep {
                 c_cfl: s.c_cfl as f32,
                 c_acc: s.c_acc as f32,
@@ -207,11 +201,7 @@ impl Solver {
         let eos = &self.eos;
         let floor = Vf::splat(self.params.pressure_floor);
         const CHUNK: usize = 64 * LANES;
-        (
-            p.p.par_chunks_mut(CHUNK),
-            p.c.par_chunks_mut(CHUNK),
-            p.p_rho2.par_chunks_mut(CHUNK),
-        )
+        (p.p.par_chunks_mut(CHUNK), p.c.par_chunks_mut(CHUNK), p.p_rho2.par_chunks_mut(CHUNK))
             .into_par_iter()
             .enumerate()
             .for_each(|(ci, (pp, cc, pr))| {
@@ -222,8 +212,7 @@ impl Solver {
                     let u = load(&p.u, g, 0.0);
                     let end = (g + LANES).min(p.mat.len());
                     let mats = &p.mat[g..end];
-                    let (mut pv, mut cv) =
-                        eos[mats[0] as usize].pressure_and_sound_speed_simd(rho, u);
+                    let (mut pv, mut cv) = eos[mats[0] as usize].pressure_and_sound_speed_simd(rho, u);
                     if mats.iter().any(|&m| m != mats[0]) {
                         let mut mf = [f32::NAN; LANES];
                         mats.iter().enumerate().for_each(|(k, &m)| mf[k] = m as f32);
@@ -246,19 +235,14 @@ impl Solver {
     }
 
     fn update_peak_pressure(&mut self) {
-        self.p
-            .p_peak
-            .par_iter_mut()
-            .zip(self.p.p.par_iter())
-            .for_each(|(pk, &p)| *pk = pk.max(p));
+        self.p.p_peak.par_iter_mut().zip(self.p.p.par_iter()).for_each(|(pk, &p)| *pk = pk.max(p));
     }
 
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
     fn sort(&mut self) {
         let clock = Instant::now();
         self.orderer.sort(&mut self.p);
-        self.blocks
-            .partition(self.orderer.keys(), self.params.block_size);
+        self.blocks.partition(self.orderer.keys(), self.params.block_size);
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
 
@@ -270,8 +254,7 @@ impl Solver {
     /// those that can reach one of its particles are broadcast into the pair kernel.
     fn compute_rates(&mut self) {
         let clock = Instant::now();
-        self.blocks
-            .build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
+        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
         self.timings.neighbours += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         let p = &mut self.p;
@@ -318,11 +301,7 @@ impl Solver {
                     let jr = blocks.range(jb as usize);
                     for js in jr.clone().step_by(LANES) {
                         let jmask = tail_mask(jr.end - js);
-                        let (jx, jy, jz) = (
-                            load(src.x, js, 0.0),
-                            load(src.y, js, 0.0),
-                            load(src.z, js, 0.0),
-                        );
+                        let (jx, jy, jz) = (load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0));
                         let jh = load(src.h, js, 0.0);
                         for v in 0..nv {
                             let mut bits = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
@@ -396,11 +375,7 @@ impl Solver {
                 let mut best = Vf::splat(f32::INFINITY);
                 let end = ((ci + 1) * CHUNK).min(p.len());
                 for s in (ci * CHUNK..end).step_by(LANES) {
-                    let (ax, ay, az) = (
-                        load(&p.ax, s, 0.0),
-                        load(&p.ay, s, 0.0),
-                        load(&p.az, s, 0.0),
-                    );
+                    let (ax, ay, az) = (load(&p.ax, s, 0.0), load(&p.ay, s, 0.0), load(&p.az, s, 0.0));
                     let a = (ax * ax + ay * ay + az * az).sqrt();
                     let dt = ts.particle_dt_simd(
                         load(&p.h, s, 1.0),
@@ -433,12 +408,7 @@ impl Solver {
                 (&mut p.y, &p.vy, &mut p.vy_half, &p.ay),
                 (&mut p.z, &p.vz, &mut p.vz_half, &p.az),
             ] {
-                (
-                    x.par_chunks_mut(CH),
-                    v.par_chunks(CH),
-                    vh.par_chunks_mut(CH),
-                    a.par_chunks(CH),
-                )
+                (x.par_chunks_mut(CH), v.par_chunks(CH), vh.par_chunks_mut(CH), a.par_chunks(CH))
                     .into_par_iter()
                     .for_each(|(x, v, vh, a)| {
                         for k in 0..x.len() {
@@ -447,17 +417,14 @@ impl Solver {
                         }
                     });
             }
-            for (y, yh, rate) in [
-                (&p.u, &mut p.u_half, &p.du),
-                (&p.rho, &mut p.rho_half, &p.drho),
-            ] {
-                (y.par_chunks(CH), yh.par_chunks_mut(CH), rate.par_chunks(CH))
-                    .into_par_iter()
-                    .for_each(|(y, yh, r)| {
+            for (y, yh, rate) in [(&p.u, &mut p.u_half, &p.du), (&p.rho, &mut p.rho_half, &p.drho)] {
+                (y.par_chunks(CH), yh.par_chunks_mut(CH), rate.par_chunks(CH)).into_par_iter().for_each(
+                    |(y, yh, r)| {
                         for k in 0..y.len() {
                             yh[k] = y[k] + r[k] * hdt;
                         }
-                    });
+                    },
+                );
             }
             (
                 p.h.par_chunks(CH),
@@ -494,11 +461,7 @@ impl Solver {
     pub fn diagnostics(&self) -> Diagnostics {
         let p = &self.p;
         let v_ej2 = self.params.ejecta_speed * self.params.ejecta_speed;
-        let zero = || Diagnostics {
-            finite: true,
-            p_max: f64::MIN,
-            ..Default::default()
-        };
+        let zero = || Diagnostics { finite: true, p_max: f64::MIN, ..Default::default() };
         (0..p.len())
             .into_par_iter()
             .fold(zero, |mut d, k| {
@@ -530,16 +493,9 @@ impl Solver {
                 for k in 0..3 {
                     d.momentum[k] = a.momentum[k] + b.momentum[k];
                 }
-                d.finite = [
-                    d.e_kin,
-                    d.e_int,
-                    d.momentum[0],
-                    d.momentum[1],
-                    d.momentum[2],
-                    d.p_max,
-                ]
-                .iter()
-                .all(|v| v.is_finite());
+                d.finite = [d.e_kin, d.e_int, d.momentum[0], d.momentum[1], d.momentum[2], d.p_max]
+                    .iter()
+                    .all(|v| v.is_finite());
                 d
             })
     }
@@ -562,12 +518,7 @@ impl Solver {
         ];
         for (name, f) in fields {
             if let Some(k) = f.par_iter().position_first(|v| !v.is_finite()) {
-                return Err(NonFinite {
-                    step: self.step,
-                    t_us: self.t * 1e6,
-                    id: p.id[k],
-                    field: name,
-                });
+                return Err(NonFinite { step: self.step, t_us: self.t * 1e6, id: p.id[k], field: name });
             }
         }
         Ok(())
@@ -580,30 +531,18 @@ const CH: usize = 4096;
 /// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt` at
 /// the current `h, rho`: the prediction (old rates) and the closing kick (new rates).
 fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32) {
-    for (v, vh, a) in [
-        (&mut p.vx, &p.vx_half, &p.ax),
-        (&mut p.vy, &p.vy_half, &p.ay),
-        (&mut p.vz, &p.vz_half, &p.az),
-    ] {
-        (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH))
-            .into_par_iter()
-            .for_each(|(v, vh, a)| {
-                for k in 0..v.len() {
-                    v[k] = vh[k] + a[k] * hdt;
-                }
-            });
-    }
-    (
-        p.u.par_chunks_mut(CH),
-        p.u_half.par_chunks(CH),
-        p.du.par_chunks(CH),
-    )
-        .into_par_iter()
-        .for_each(|(u, uh, du)| {
-            for k in 0..u.len() {
-                u[k] = uh[k] + du[k] * hdt;
+    for (v, vh, a) in [(&mut p.vx, &p.vx_half, &p.ax), (&mut p.vy, &p.vy_half, &p.ay), (&mut p.vz, &p.vz_half, &p.az)] {
+        (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH)).into_par_iter().for_each(|(v, vh, a)| {
+            for k in 0..v.len() {
+                v[k] = vh[k] + a[k] * hdt;
             }
         });
+    }
+    (p.u.par_chunks_mut(CH), p.u_half.par_chunks(CH), p.du.par_chunks(CH)).into_par_iter().for_each(|(u, uh, du)| {
+        for k in 0..u.len() {
+            u[k] = uh[k] + du[k] * hdt;
+        }
+    });
     (
         p.rho.par_chunks_mut(CH),
         p.rho_half.par_chunks(CH),
@@ -643,11 +582,7 @@ struct VectorBox {
 
 impl VectorBox {
     fn of(src: &PairSource, s: usize, e: usize) -> Self {
-        let mut b = VectorBox {
-            lo: [f32::MAX; 3],
-            hi: [f32::MIN; 3],
-            hmax: 0.0,
-        };
+        let mut b = VectorBox { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
         for k in s..e {
             for (a, v) in [src.x[k], src.y[k], src.z[k]].into_iter().enumerate() {
                 b.lo[a] = b.lo[a].min(v);
@@ -662,11 +597,7 @@ impl VectorBox {
     /// one of the vector's particles.
     #[inline]
     fn reaches(&self, x: Vf, y: Vf, z: Vf, h: Vf) -> Vf {
-        let gap = |v: Vf, a: usize| {
-            (Vf::splat(self.lo[a]) - v)
-                .max(v - Vf::splat(self.hi[a]))
-                .max(Vf::ZERO)
-        };
+        let gap = |v: Vf, a: usize| (Vf::splat(self.lo[a]) - v).max(v - Vf::splat(self.hi[a])).max(Vf::ZERO);
         let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
         let reach = Vf::splat(self.hmax) + h;
         (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)
@@ -757,8 +688,7 @@ mod tests {
     #[test]
     fn a_nan_stops_the_run_naming_step_id_and_field() {
         let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
-        let (cfg, lib) =
-            Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
         let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
         s.advance(1.0).unwrap();
         let k = s.p.id.iter().position(|&id| id == 77).unwrap();

@@ -5,24 +5,13 @@ use common::{assert_one_line_error, ejecta, scratch};
 
 fn stdout(args: &[&str]) -> String {
     let out = ejecta(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout).unwrap()
 }
 
 #[test]
 fn eos_prints_header_and_one_row_per_pair() {
-    let s = stdout(&[
-        "eos",
-        "polycarbonate",
-        "--rho-kg-m3",
-        "1194,1500",
-        "--u-mj-kg",
-        "0,1",
-    ]);
+    let s = stdout(&["eos", "polycarbonate", "--rho-kg-m3", "1194,1500", "--u-mj-kg", "0,1"]);
     let lines: Vec<&str> = s.lines().collect();
     assert_eq!(lines[0], "rho_kg_m3,u_j_kg,p_pa,c_m_s");
     assert_eq!(lines.len(), 3);
@@ -35,35 +24,12 @@ fn eos_prints_header_and_one_row_per_pair() {
 #[test]
 fn hugoniot_forward_inverse_and_impact_agree() {
     let fwd = stdout(&["hugoniot", "polycarbonate", "--up-km-s", "1.78"]);
-    assert_eq!(
-        fwd.lines().next().unwrap(),
-        "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg"
-    );
+    assert_eq!(fwd.lines().next().unwrap(), "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg");
     let imp = stdout(&["hugoniot", "polycarbonate", "--impact-km-s", "3.56"]);
-    assert_eq!(
-        fwd.lines().nth(1),
-        imp.lines().nth(1),
-        "planar impact is u_p = v/2"
-    );
-    let p: f64 = fwd
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .nth(2)
-        .unwrap()
-        .parse()
-        .unwrap();
+    assert_eq!(fwd.lines().nth(1), imp.lines().nth(1), "planar impact is u_p = v/2");
+    let p: f64 = fwd.lines().nth(1).unwrap().split(',').nth(2).unwrap().parse().unwrap();
     let inv = stdout(&["hugoniot", "polycarbonate", "--p-gpa", &p.to_string()]);
-    let up: f64 = inv
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let up: f64 = inv.lines().nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
     assert!((up - 1.78).abs() < 1e-5, "inverse gave u_p = {up}");
 }
 
@@ -71,10 +37,7 @@ fn hugoniot_forward_inverse_and_impact_agree() {
 fn materials_lists_builtins_and_user_file() {
     let s = stdout(&["materials"]);
     for name in ["polycarbonate", "basalt", "granite", "iron", "water_ice"] {
-        assert!(
-            s.lines().any(|l| l.starts_with(&format!("{name},"))),
-            "{name} missing"
-        );
+        assert!(s.lines().any(|l| l.starts_with(&format!("{name},"))), "{name} missing");
     }
     let dir = scratch("materials_file");
     let path = dir.join("mine.toml");
@@ -87,14 +50,7 @@ fn materials_lists_builtins_and_user_file() {
     .unwrap();
     let s = stdout(&["--materials", path.to_str().unwrap(), "materials"]);
     assert!(s.lines().any(|l| l.starts_with("dunite,tillotson,3320")));
-    let s = stdout(&[
-        "hugoniot",
-        "dunite",
-        "--up-km-s",
-        "1",
-        "--materials",
-        path.to_str().unwrap(),
-    ]);
+    let s = stdout(&["hugoniot", "dunite", "--up-km-s", "1", "--materials", path.to_str().unwrap()]);
     assert_eq!(s.lines().count(), 2);
 }
 
@@ -105,33 +61,13 @@ fn bad_input_gives_one_line_errors() {
         &["unobtainium", "polycarbonate"],
     );
     assert_one_line_error(
-        &ejecta(&[
-            "eos",
-            "polycarbonate",
-            "--rho-kg-m3",
-            "-5",
-            "--u-mj-kg",
-            "0",
-        ]),
+        &ejecta(&["eos", "polycarbonate", "--rho-kg-m3", "-5", "--u-mj-kg", "0"]),
         &["--rho-kg-m3", "positive", "-5"],
     );
     assert_one_line_error(
-        &ejecta(&[
-            "eos",
-            "polycarbonate",
-            "--rho-kg-m3",
-            "abc",
-            "--u-mj-kg",
-            "0",
-        ]),
+        &ejecta(&["eos", "polycarbonate", "--rho-kg-m3", "abc", "--u-mj-kg", "0"]),
         &["abc", "--rho-kg-m3"],
     );
-    assert_one_line_error(
-        &ejecta(&["hugoniot", "polycarbonate", "--up-km-s", "-1"]),
-        &["--up-km-s", "positive"],
-    );
-    assert_one_line_error(
-        &ejecta(&["--materials", "/nonexistent/m.toml", "materials"]),
-        &["/nonexistent/m.toml"],
-    );
+    assert_one_line_error(&ejecta(&["hugoniot", "polycarbonate", "--up-km-s", "-1"]), &["--up-km-s", "positive"]);
+    assert_one_line_error(&ejecta(&["--materials", "/nonexistent/m.toml", "materials"]), &["/nonexistent/m.toml"]);
 }

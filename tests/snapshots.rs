@@ -30,40 +30,24 @@ fn resumed_run_matches_uninterrupted() {
     let stopped = Snapshot::open(&last_snapshot(&b)).unwrap();
     assert!((stopped.header.time_s - 2.3e-6).abs() < 1e-12);
     run_smoke(&b, &["--resume"]);
-    let (sa, sb) = (
-        snapshot::list_snapshots(&a).unwrap(),
-        snapshot::list_snapshots(&b).unwrap(),
-    );
+    let (sa, sb) = (snapshot::list_snapshots(&a).unwrap(), snapshot::list_snapshots(&b).unwrap());
     assert_eq!(sa.len(), sb.len(), "same output times");
-    let (fa, fb) = (
-        Snapshot::open(&sa.last().unwrap().1).unwrap(),
-        Snapshot::open(&sb.last().unwrap().1).unwrap(),
-    );
+    let (fa, fb) = (Snapshot::open(&sa.last().unwrap().1).unwrap(), Snapshot::open(&sb.last().unwrap().1).unwrap());
     assert_eq!(fa.header.time_s, fb.header.time_s);
     for f in ["x", "z", "vx", "vz", "rho", "u", "p", "p_peak"] {
         let (va, vb) = (fa.f32(f).unwrap(), fb.f32(f).unwrap());
         let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let worst = va
-            .iter()
-            .zip(vb)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0f32, f32::max);
-        assert!(
-            worst <= 1e-3 * range,
-            "{f}: differs by {worst} of range {range}"
-        );
+        let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
     }
+    // The history continues too: one frame per step, none repeated.
+    let h = ejecta::history::History::open(&b.join("history.ejh")).unwrap();
+    let frames: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0).collect();
+    assert_eq!(frames, (0..frames.len() as u64).collect::<Vec<_>>());
     // The log continues without gaps or repeats.
     let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
-    let steps: Vec<u64> = log
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect();
-    assert!(
-        steps.windows(2).all(|w| w[1] == w[0] + 1),
-        "log steps are consecutive"
-    );
+    let steps: Vec<u64> = log.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[1] == w[0] + 1), "log steps are consecutive");
 }
 
 fn fixture(dir: &Path) -> PathBuf {
@@ -90,11 +74,7 @@ fn bad_files_give_one_line_errors_naming_file_and_problem() {
     let mut b = good.clone();
     b[8..12].copy_from_slice(&99u32.to_le_bytes());
     cases.push(("version", b, "version 99"));
-    cases.push((
-        "truncated",
-        good[..good.len() - 100].to_vec(),
-        "past the end",
-    ));
+    cases.push(("truncated", good[..good.len() - 100].to_vec(), "past the end"));
     let mut b = good.clone();
     b[48 + 24..48 + 32].copy_from_slice(&(1u64 << 40).to_le_bytes()); // first column's offset
     rewrite_checksum(&mut b);
@@ -112,18 +92,12 @@ fn bad_files_give_one_line_errors_naming_file_and_problem() {
     }
     let d = dir.to_str().unwrap();
     assert_one_line_error(&ejecta(&["inspect", d]), &[d, "directory"]);
-    assert_one_line_error(
-        &ejecta(&["inspect", "/nonexistent/s.ejs"]),
-        &["/nonexistent/s.ejs", "No such file"],
-    );
+    assert_one_line_error(&ejecta(&["inspect", "/nonexistent/s.ejs"]), &["/nonexistent/s.ejs", "No such file"]);
     // A snapshot that opens but lacks what is asked: clear too.
     let good_path = dir.join("good.ejs");
     std::fs::write(&good_path, &good).unwrap();
     let g = good_path.to_str().unwrap();
-    assert_one_line_error(
-        &ejecta(&["inspect", g, "--ids", "99999999"]),
-        &[g, "no particle id 99999999"],
-    );
+    assert_one_line_error(&ejecta(&["inspect", g, "--ids", "99999999"]), &[g, "no particle id 99999999"]);
 }
 
 #[test]
@@ -133,37 +107,16 @@ fn inspect_json_gives_offsets_a_reader_can_use() {
     let r = ejecta(&["inspect", path.to_str().unwrap(), "--json"]);
     assert!(r.status.success());
     let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
-    for key in [
-        "format_version",
-        "kind",
-        "n_particles",
-        "step",
-        "time_s",
-        "fields",
-    ] {
+    for key in ["format_version", "kind", "n_particles", "step", "time_s", "fields"] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     // Read the z column from the offsets alone, as numpy.memmap would.
     let bytes = std::fs::read(&path).unwrap();
-    let z = v["fields"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|f| f["name"] == "z")
-        .unwrap();
+    let z = v["fields"].as_array().unwrap().iter().find(|f| f["name"] == "z").unwrap();
     assert_eq!(z["dtype"], "<f4");
-    let (off, len) = (
-        z["offset"].as_u64().unwrap() as usize,
-        z["len_bytes"].as_u64().unwrap() as usize,
-    );
-    let col: Vec<f32> = bytes[off..off + len]
-        .chunks(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    assert_eq!(
-        col.as_slice(),
-        Snapshot::open(&path).unwrap().f32("z").unwrap()
-    );
+    let (off, len) = (z["offset"].as_u64().unwrap() as usize, z["len_bytes"].as_u64().unwrap() as usize);
+    let col: Vec<f32> = bytes[off..off + len].chunks(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+    assert_eq!(col.as_slice(), Snapshot::open(&path).unwrap().f32("z").unwrap());
 }
 
 /// Resident pages of the mapping of `path` in this process (from /proc/self/smaps).
@@ -172,10 +125,7 @@ fn mapped_rss_kib(path: &Path) -> Option<u64> {
     let name = path.canonicalize().ok()?.display().to_string();
     let mut inside = false;
     for line in smaps.lines() {
-        if line.contains('-')
-            && line.split_whitespace().count() >= 5
-            && !line.starts_with(char::is_uppercase)
-        {
+        if line.contains('-') && line.split_whitespace().count() >= 5 && !line.starts_with(char::is_uppercase) {
             inside = line.ends_with(&name);
         } else if inside && line.starts_with("Rss:") {
             return line.split_whitespace().nth(1)?.parse().ok();
@@ -209,8 +159,37 @@ fn reading_a_few_particles_maps_a_few_pages() {
         panic!("no /proc/self/smaps entry for the mapped snapshot");
     };
     eprintln!("snapshot {size_kib} KiB, resident after reading 6 values: {rss} KiB");
-    assert!(
-        rss * 10 < size_kib,
-        "resident {rss} KiB of a {size_kib} KiB file"
-    );
+    assert!(rss * 10 < size_kib, "resident {rss} KiB of a {size_kib} KiB file");
+}
+
+/// Each history frame at a snapshot's step holds the snapshot's values, for every
+/// selected particle; `track --history` prints them.
+#[test]
+fn history_frames_agree_with_snapshots() {
+    let dir = scratch("history");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "1.0"]);
+    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    assert!(h.ids().len() > 100, "default selection: the y = 0 plane near the surface");
+    let mut checked = 0;
+    for (_, path) in snapshot::list_snapshots(&run).unwrap() {
+        let s = Snapshot::open(&path).unwrap();
+        let k = (0..h.n_frames()).find(|&k| h.frame_time(k).0 == s.header.step).expect("a frame per step");
+        for f in ["x", "vz", "p", "rho"] {
+            let (hv, sv) = (h.values(k, f).unwrap(), s.f32(f).unwrap());
+            for (i, &id) in h.ids().iter().enumerate() {
+                assert_eq!(hv[i], sv[id as usize], "{f} of id {id} at step {}", s.header.step);
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked >= 6);
+    let id = h.ids()[7].to_string();
+    let r = ejecta(&["track", run.to_str().unwrap(), "--history", "--ids", &id, "--fields", "vz,p"]);
+    assert!(r.status.success());
+    let text = String::from_utf8(r.stdout).unwrap();
+    assert_eq!(text.lines().next().unwrap(), "t_us,step,id,vz,p");
+    assert_eq!(text.lines().count(), 1 + h.n_frames());
+    let missing = ejecta(&["track", run.to_str().unwrap(), "--history", "--ids", "999999"]);
+    assert_one_line_error(&missing, &["history.ejh", "999999", "not in the history selection"]);
 }

@@ -93,9 +93,7 @@ impl Tillotson {
         let w1 = (omega - 1.0) / (omega * omega);
         Branch {
             p: g * rho * u + self.big_a * mu + self.big_b * mu * mu,
-            dp_drho: g * u
-                + 2.0 * self.b * u * w1
-                + (self.big_a + 2.0 * self.big_b * mu) / self.rho0,
+            dp_drho: g * u + 2.0 * self.b * u * w1 + (self.big_a + 2.0 * self.big_b * mu) / self.rho0,
             dp_du: rho * (g - self.b * w1),
         }
     }
@@ -112,9 +110,8 @@ impl Tillotson {
         let inner = self.b * rho * u / omega + self.big_a * mu * eb;
         // dz/drho = -(z + 1)/rho
         let dz = -(z + 1.0) / rho;
-        let d_inner = self.b * u / omega
-            + 2.0 * self.b * u * w1
-            + self.big_a * (eb / self.rho0 - mu * self.beta * eb * dz);
+        let d_inner =
+            self.b * u / omega + 2.0 * self.b * u * w1 + self.big_a * (eb / self.rho0 - mu * self.beta * eb * dz);
         Branch {
             p: self.a * rho * u + inner * ea,
             dp_drho: self.a * u + d_inner * ea + inner * ea * (-2.0 * self.alpha * z * dz),
@@ -125,11 +122,7 @@ impl Tillotson {
     /// Weight of the expanded branch: 0 when compressed or cold, 1 when hot expanded,
     /// linear in `u` between `Eiv` and `Ecv`.
     pub fn expanded_weight(&self, rho: f64, u: f64) -> f64 {
-        if rho >= self.rho0 {
-            0.0
-        } else {
-            ((u - self.e_iv) / (self.e_cv - self.e_iv)).clamp(0.0, 1.0)
-        }
+        if rho >= self.rho0 { 0.0 } else { ((u - self.e_iv) / (self.e_cv - self.e_iv)).clamp(0.0, 1.0) }
     }
 
     /// Pressure `P(rho, u)` in Pa (no tension floor).
@@ -179,9 +172,7 @@ impl Tillotson {
         let eb = (-s(self.beta) * z).exp();
         let inner = b * rho_u * inv_omega + big_a * mu * eb;
         let dz = -(z + Vf::ONE) / rho;
-        let d_inner = b * u * inv_omega
-            + two * b * u * w1
-            + big_a * (eb * inv_rho0 - mu * s(self.beta) * eb * dz);
+        let d_inner = b * u * inv_omega + two * b * u * w1 + big_a * (eb * inv_rho0 - mu * s(self.beta) * eb * dz);
         let pe = a * rho_u + inner * ea;
         let dpe_drho = a * u + d_inner * ea + inner * ea * (-two * s(self.alpha) * z * dz);
         let dpe_du = a * rho + b * rho * (inv_omega - w1) * ea;
@@ -286,18 +277,16 @@ pub(crate) mod tests {
         for k in 0..200 {
             let u = k as f64 * 0.02 * t.e_cv;
             let d = 1e-9 * t.rho0;
-            let jump = (t.pressure_from_density_energy(t.rho0 + d, u)
-                - t.pressure_from_density_energy(t.rho0 - d, u))
-            .abs();
+            let jump =
+                (t.pressure_from_density_energy(t.rho0 + d, u) - t.pressure_from_density_energy(t.rho0 - d, u)).abs();
             assert!(jump < 1e-6 * p_scale, "jump {jump} Pa at rho0, u={u}");
         }
         for k in 1..200 {
             let rho = t.rho0 * k as f64 / 200.0;
             for &ub in &[t.e_iv, t.e_cv] {
                 let d = 1e-9 * ub;
-                let jump = (t.pressure_from_density_energy(rho, ub + d)
-                    - t.pressure_from_density_energy(rho, ub - d))
-                .abs();
+                let jump =
+                    (t.pressure_from_density_energy(rho, ub + d) - t.pressure_from_density_energy(rho, ub - d)).abs();
                 assert!(jump < 1e-6 * p_scale, "jump {jump} Pa at u={ub}, rho={rho}");
             }
         }
@@ -334,28 +323,15 @@ pub(crate) mod tests {
                 let we = t.expanded_weight(rho, u);
                 let (c, e) = (t.compressed_branch(rho, u), t.expanded_branch(rho, u));
                 // In the hybrid region dP/du also has the weight's own derivative.
-                let dwe = if we > 0.0 && we < 1.0 {
-                    1.0 / (t.e_cv - t.e_iv)
-                } else {
-                    0.0
-                };
+                let dwe = if we > 0.0 && we < 1.0 { 1.0 / (t.e_cv - t.e_iv) } else { 0.0 };
                 let an_r = we * e.dp_drho + (1.0 - we) * c.dp_drho;
                 let an_u = we * e.dp_du + (1.0 - we) * c.dp_du + dwe * (e.p - c.p);
                 let c2_fd = dpdr + p(rho, u) / (rho * rho) * dpdu;
                 let c2_an = an_r + p(rho, u) / (rho * rho) * an_u;
                 let c2_scale = t.big_a / t.rho0;
-                assert!(
-                    rel_diff(dpdr, an_r, c2_scale) < 1e-3,
-                    "region {ri} dP/drho rho={rho} u={u}"
-                );
-                assert!(
-                    rel_diff(dpdu, an_u, t.rho0) < 1e-3,
-                    "region {ri} dP/du rho={rho} u={u}"
-                );
-                assert!(
-                    rel_diff(c2_fd, c2_an, c2_scale) < 1e-3,
-                    "region {ri} c2 rho={rho} u={u}"
-                );
+                assert!(rel_diff(dpdr, an_r, c2_scale) < 1e-3, "region {ri} dP/drho rho={rho} u={u}");
+                assert!(rel_diff(dpdu, an_u, t.rho0) < 1e-3, "region {ri} dP/du rho={rho} u={u}");
+                assert!(rel_diff(c2_fd, c2_an, c2_scale) < 1e-3, "region {ri} c2 rho={rho} u={u}");
             }
         }
     }
@@ -401,18 +377,8 @@ pub(crate) mod tests {
             let (ps, cs) = (ps.to_array(), cs.to_array());
             for k in 0..LANES {
                 let (p, c2) = t.pressure_and_c2(rho[k] as f64, u[k] as f64);
-                assert!(
-                    rel_diff(ps[k] as f64, p, t.big_a) < 1e-5,
-                    "P rho={} u={}",
-                    rho[k],
-                    u[k]
-                );
-                assert!(
-                    rel_diff(cs[k] as f64, c2.sqrt(), 1.0) < 1e-5,
-                    "c rho={} u={}",
-                    rho[k],
-                    u[k]
-                );
+                assert!(rel_diff(ps[k] as f64, p, t.big_a) < 1e-5, "P rho={} u={}", rho[k], u[k]);
+                assert!(rel_diff(cs[k] as f64, c2.sqrt(), 1.0) < 1e-5, "c rho={} u={}", rho[k], u[k]);
             }
         }
     }

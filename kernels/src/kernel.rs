@@ -141,16 +141,12 @@ mod tests {
                 continue; // second derivative jumps at q = 1
             }
             let eps = 1e-3 * h;
-            let fd = (w((r + eps) as f32, h as f32) as f64 - w((r - eps) as f32, h as f32) as f64)
-                / (2.0 * eps);
+            let fd = (w((r + eps) as f32, h as f32) as f64 - w((r - eps) as f32, h as f32) as f64) / (2.0 * eps);
             let an = dw_dr(r as f32, h as f32) as f64;
             let scale = 1e-2 / h.powi(4);
             assert!(rel_diff(fd, an, scale) < 2e-3, "r={r}: fd {fd} vs {an}");
             let gf = grad_factor(r as f32, h as f32) as f64 * r;
-            assert!(
-                rel_diff(gf, an, scale) < 1e-5,
-                "grad_factor * r != dW/dr at r={r}"
-            );
+            assert!(rel_diff(gf, an, scale) < 1e-5, "grad_factor * r != dW/dr at r={r}");
         }
     }
 
@@ -165,12 +161,7 @@ mod tests {
                 let (rv, hv) = (Vf::splat(r), Vf::splat(h));
                 assert!(w_simd(rv, hv).to_array().iter().all(|&x| x == 0.0));
                 assert!(dw_dr_simd(rv, hv).to_array().iter().all(|&x| x == 0.0));
-                assert!(
-                    grad_factor_simd(rv, hv)
-                        .to_array()
-                        .iter()
-                        .all(|&x| x == 0.0)
-                );
+                assert!(grad_factor_simd(rv, hv).to_array().iter().all(|&x| x == 0.0));
             }
         }
     }
@@ -199,11 +190,7 @@ mod tests {
                 assert!(rel_diff(ws[k] as f64, w(r[k], h[k]) as f64, peak) < tol);
                 assert!(rel_diff(ds[k] as f64, dw_dr(r[k], h[k]) as f64, peak / hk) < tol);
                 assert!(
-                    rel_diff(
-                        gs[k] as f64,
-                        grad_factor(r[k], h[k]) as f64,
-                        3.0 * peak / (hk * hk)
-                    ) < tol,
+                    rel_diff(gs[k] as f64, grad_factor(r[k], h[k]) as f64, 3.0 * peak / (hk * hk)) < tol,
                     "r={} h={} simd {} scalar {}",
                     r[k],
                     h[k],

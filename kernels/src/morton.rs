@@ -15,13 +15,8 @@ pub const MAX_COORD: u32 = (1 << BITS_PER_AXIS) - 1;
 /// Lanes of the `u64` SIMD type used for keys.
 pub const KEY_LANES: usize = 8;
 
-const MASKS: [u64; 5] = [
-    0x001f_0000_0000_ffff,
-    0x001f_0000_ff00_00ff,
-    0x100f_00f0_0f00_f00f,
-    0x10c3_0c30_c30c_30c3,
-    0x1249_2492_4924_9249,
-];
+const MASKS: [u64; 5] =
+    [0x001f_0000_0000_ffff, 0x001f_0000_ff00_00ff, 0x100f_00f0_0f00_f00f, 0x10c3_0c30_c30c_30c3, 0x1249_2492_4924_9249];
 
 /// Spreads the low 21 bits of `v` so that bit `k` lands on bit `3k`.
 #[inline]
@@ -56,11 +51,7 @@ pub fn encode(ix: u32, iy: u32, iz: u32) -> u64 {
 /// Coordinates of a key.
 #[inline]
 pub fn decode(key: u64) -> (u32, u32, u32) {
-    (
-        compact_bits(key),
-        compact_bits(key >> 1),
-        compact_bits(key >> 2),
-    )
+    (compact_bits(key), compact_bits(key >> 1), compact_bits(key >> 2))
 }
 
 #[inline]
@@ -97,19 +88,9 @@ pub fn quantize(x: f32, lo: f32, inv_cell: f32) -> u32 {
 
 /// Keys of every position: `keys[k]` for `(x[k], y[k], z[k])` on the grid with corner
 /// `lo` and `inv_cell` cells per metre. SIMD over [`KEY_LANES`], tail padded.
-pub fn keys_from_positions(
-    x: &[f32],
-    y: &[f32],
-    z: &[f32],
-    lo: [f32; 3],
-    inv_cell: f32,
-    keys: &mut [u64],
-) {
+pub fn keys_from_positions(x: &[f32], y: &[f32], z: &[f32], lo: [f32; 3], inv_cell: f32, keys: &mut [u64]) {
     let n = keys.len();
-    assert!(
-        x.len() == n && y.len() == n && z.len() == n,
-        "position and key slices differ in length"
-    );
+    assert!(x.len() == n && y.len() == n && z.len() == n, "position and key slices differ in length");
     for start in (0..n).step_by(KEY_LANES) {
         let end = (start + KEY_LANES).min(n);
         let mut q = [[0u64; KEY_LANES]; 3];
@@ -149,8 +130,7 @@ mod tests {
         for _ in 0..2000 {
             let mut c = [[0u64; KEY_LANES]; 3];
             for axis in c.iter_mut() {
-                axis.iter_mut()
-                    .for_each(|v| *v = rng.next_u64() & MAX_COORD as u64);
+                axis.iter_mut().for_each(|v| *v = rng.next_u64() & MAX_COORD as u64);
             }
             let k = encode_simd(u64x8::new(c[0]), u64x8::new(c[1]), u64x8::new(c[2])).to_array();
             for l in 0..KEY_LANES {

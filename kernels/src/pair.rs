@@ -30,11 +30,7 @@ pub struct Viscosity {
 
 impl Default for Viscosity {
     fn default() -> Self {
-        Self {
-            alpha: 1.0,
-            beta: 2.0,
-            eps: 0.01,
-        }
+        Self { alpha: 1.0, beta: 2.0, eps: 0.01 }
     }
 }
 
@@ -94,11 +90,7 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, visc: Viscosity, acc:
     let f = grad_factor(r2.sqrt(), h);
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     let vr = dvx * dx + dvy * dy + dvz * dz;
-    let mu = if vr < 0.0 {
-        h * vr / (r2 + visc.eps * h * h)
-    } else {
-        0.0
-    };
+    let mu = if vr < 0.0 { h * vr / (r2 + visc.eps * h * h) } else { 0.0 };
     let cbar = 0.5 * (i.c + j.c);
     let rhobar = 0.5 * (i.rho + j.rho);
     let pi = (-visc.alpha * cbar * mu + visc.beta * mu * mu) / rhobar;
@@ -195,13 +187,7 @@ impl PairRatesLanes {
 /// provided they hold finite values (the drivers pad batches with finite particles).
 /// Either side may be a broadcast ([`PairLanes::splat`]).
 #[inline]
-pub fn accumulate_pair_simd(
-    i: &PairLanes,
-    j: &PairLanes,
-    mask: Vf,
-    visc: Viscosity,
-    acc: &mut PairRatesLanes,
-) {
+pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, visc: Viscosity, acc: &mut PairRatesLanes) {
     let half = Vf::splat(0.5);
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
     let r2 = dx * dx + dy * dy + dz * dz;
@@ -315,13 +301,7 @@ mod tests {
             }
             fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
             let mut acc = PairRatesLanes::default();
-            accumulate_pair_simd(
-                &PairLanes::splat(&i),
-                &lanes,
-                tail_mask(n_valid),
-                visc,
-                &mut acc,
-            );
+            accumulate_pair_simd(&PairLanes::splat(&i), &lanes, tail_mask(n_valid), visc, &mut acc);
             let sum = |a: Vf| a.to_array().iter().map(|&v| v as f64).sum::<f64>();
             let mut reference = PairRates::default();
             let mut scale = [0.0f64; 5];
@@ -336,28 +316,13 @@ mod tests {
                 let f = grad_factor(r, h) as f64;
                 let f_peak = 3.0 / (std::f64::consts::PI * (h as f64).powi(5));
                 let lift = if f != 0.0 { f_peak / f.abs() } else { 0.0 };
-                for (s, v) in scale
-                    .iter_mut()
-                    .zip([one.drho, one.ax, one.ay, one.az, one.du])
-                {
+                for (s, v) in scale.iter_mut().zip([one.drho, one.ax, one.ay, one.az, one.du]) {
                     *s += v.abs() as f64 * lift;
                 }
                 accumulate_pair(&i, j, visc, &mut reference);
             }
-            let got = [
-                sum(acc.drho),
-                sum(acc.ax),
-                sum(acc.ay),
-                sum(acc.az),
-                sum(acc.du),
-            ];
-            let want = [
-                reference.drho,
-                reference.ax,
-                reference.ay,
-                reference.az,
-                reference.du,
-            ];
+            let got = [sum(acc.drho), sum(acc.ax), sum(acc.ay), sum(acc.az), sum(acc.du)];
+            let want = [reference.drho, reference.ax, reference.ay, reference.az, reference.du];
             for k in 0..5 {
                 assert!(
                     (got[k] - want[k] as f64).abs() <= 1e-5 * scale[k].max(1e-30),

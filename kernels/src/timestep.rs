@@ -24,12 +24,7 @@ pub struct Timestep {
 
 impl Default for Timestep {
     fn default() -> Self {
-        Self {
-            c_cfl: 0.3,
-            c_acc: 0.25,
-            alpha: 1.0,
-            beta: 2.0,
-        }
+        Self { c_cfl: 0.3, c_acc: 0.25, alpha: 1.0, beta: 2.0 }
     }
 }
 
@@ -46,8 +41,7 @@ impl Timestep {
     /// SIMD twin of [`Timestep::particle_dt`]; lanes whose `mask` is false give `+inf`.
     #[inline]
     pub fn particle_dt_simd(&self, h: Vf, c: Vf, mu_max: Vf, a_abs: Vf, mask: Vf) -> Vf {
-        let signal =
-            c + Vf::splat(1.2) * (Vf::splat(self.alpha) * c + Vf::splat(self.beta) * mu_max);
+        let signal = c + Vf::splat(1.2) * (Vf::splat(self.alpha) * c + Vf::splat(self.beta) * mu_max);
         let dt_cfl = Vf::splat(self.c_cfl) * h / signal;
         let dt_acc = Vf::splat(self.c_acc) * (h / a_abs).sqrt();
         mask.select(dt_cfl.min(dt_acc), Vf::splat(f32::INFINITY))
@@ -84,15 +78,7 @@ mod tests {
             let (h, c) = (draw(&mut rng, 1e-5, 1e-3), draw(&mut rng, 0.0, 8e3));
             let (mu, acc) = (draw(&mut rng, 0.0, 5e3), draw(&mut rng, 0.0, 1e13));
             let n = trial % (LANES + 1);
-            let v = t
-                .particle_dt_simd(
-                    Vf::new(h),
-                    Vf::new(c),
-                    Vf::new(mu),
-                    Vf::new(acc),
-                    tail_mask(n),
-                )
-                .to_array();
+            let v = t.particle_dt_simd(Vf::new(h), Vf::new(c), Vf::new(mu), Vf::new(acc), tail_mask(n)).to_array();
             for k in 0..LANES {
                 if k < n {
                     let s = t.particle_dt(h[k], c[k], mu[k], acc[k]);

@@ -6,10 +6,7 @@ use std::process::{Command, Output};
 
 /// Runs the binary with `args`.
 pub fn ejecta(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ejecta"))
-        .args(args)
-        .output()
-        .expect("binary runs")
+    Command::new(env!("CARGO_BIN_EXE_ejecta")).args(args).output().expect("binary runs")
 }
 
 /// Asserts failure with exactly one stderr line containing every `needle`.
@@ -19,12 +16,7 @@ pub fn assert_one_line_error(out: &Output, needles: &[&str]) {
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "expected one error line, got: {err}");
     for n in needles {
-        assert!(
-            lines[0].contains(n),
-            "error line {:?} lacks {:?}",
-            lines[0],
-            n
-        );
+        assert!(lines[0].contains(n), "error line {:?} lacks {:?}", lines[0], n);
     }
 }
 

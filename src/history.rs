@@ -1,0 +1,287 @@
+//! Particle histories (`history.ejh`): high-cadence frames of a selected particle set,
+//! appended during a run and read through a memory map.
+//!
+//! Layout: a header in the snapshot format with magic `EJECTHST` (`n_particles` is the
+//! number of selected particles, `step` the steps between frames, each field's offset
+//! relative to the start of a frame), then the selected ids (`u32`, from the next 4096
+//! boundary), then frames from the following 4096 boundary. A frame is `step: u64,
+//! time_s: f64`, then each field's values for the selected particles in id-list order.
+//! A partial last frame (a crash mid-write) is ignored by the reader.
+
+use crate::config::HistorySection;
+use crate::particles::{Dtype, Particles};
+use crate::setup::Setup;
+use crate::snapshot::{ALIGN, Header, SnapshotError, encode_header, map_file, parse_header_with};
+use memmap2::Mmap;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// History magic.
+pub const MAGIC: &[u8; 8] = b"EJECTHST";
+
+/// The fields of a frame: position, velocity, acceleration, density, pressure, energy.
+pub const FIELDS: [&str; 12] = ["x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho", "p", "u"];
+
+fn align_up(x: u64) -> u64 {
+    x.div_ceil(ALIGN) * ALIGN
+}
+
+/// The selected ids of `cfg` on the initial particles `p` (id order, as built).
+pub fn select(cfg: &HistorySection, setup: &Setup, p: &Particles) -> Vec<u32> {
+    if !cfg.ids.is_empty() {
+        return cfg.ids.iter().copied().filter(|&id| (id as usize) < p.len()).collect();
+    }
+    let counts = setup.count();
+    let body_range = cfg.body.as_ref().map(|name| {
+        let k = setup.bodies.iter().position(|b| &b.name == name).expect("validated body name");
+        let start: usize = counts[..k].iter().sum();
+        start..start + counts[k]
+    });
+    let mat = cfg.material.as_ref().map(|m| setup.materials.iter().position(|x| &x.name == m));
+    let bbox = cfg.box_mm.map(|b| b.map(|r| r.map(|v| v * 1e-3))).or(cfg.box_layers.map(|b| {
+        let layer = 0.5 * setup.spacing;
+        b.map(|r| r.map(|v| v * layer))
+    }));
+    let mut out = Vec::new();
+    let mut kept = 0usize;
+    for k in 0..p.len() {
+        if body_range.as_ref().is_some_and(|r| !r.contains(&k)) {
+            continue;
+        }
+        if let Some(m) = mat
+            && m != Some(p.mat[k] as usize)
+        {
+            continue;
+        }
+        if let Some(b) = bbox {
+            let pos = [p.x[k] as f64, p.y[k] as f64, p.z[k] as f64];
+            // A small tolerance so that lattice planes on a box face are inside.
+            let tol = 1e-6 * setup.spacing;
+            if (0..3).any(|a| pos[a] < b[a][0] - tol || pos[a] > b[a][1] + tol) {
+                continue;
+            }
+        }
+        if kept.is_multiple_of(cfg.stride) {
+            out.push(p.id[k]);
+        }
+        kept += 1;
+    }
+    out
+}
+
+/// Appends frames.
+pub struct HistoryWriter {
+    path: PathBuf,
+    file: File,
+    ids: Vec<u32>,
+    slot: Vec<u32>,
+    buf: Vec<u8>,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> SnapshotError + '_ {
+    move |source| SnapshotError::Io { path: path.to_owned(), source }
+}
+
+impl HistoryWriter {
+    /// Creates `path` with the header and the ids.
+    pub fn create(path: &Path, ids: Vec<u32>, every_steps: u64) -> Result<Self, SnapshotError> {
+        let n = ids.len() as u64;
+        let fields: Vec<(&str, Dtype, u64)> = FIELDS.iter().map(|&f| (f, Dtype::F32, 4 * n)).collect();
+        let (mut header, _) = encode_header(MAGIC, n, every_steps, 0.0, &fields);
+        // Frame-relative offsets: step and time first, then the fields in order.
+        let mut off = 16u64;
+        let n_fields = FIELDS.len();
+        for k in 0..n_fields {
+            let e = 48 + 40 * k + 24;
+            header[e..e + 8].copy_from_slice(&off.to_le_bytes());
+            off += 4 * n;
+        }
+        let len = header.len() - 8;
+        let sum = crate::snapshot::fnv1a(&header[..len]);
+        header[len..].copy_from_slice(&sum.to_le_bytes());
+        let ids_at = align_up(header.len() as u64);
+        let frames_at = align_up(ids_at + 4 * n);
+        let mut bytes = header;
+        bytes.resize(ids_at as usize, 0);
+        bytes.extend_from_slice(bytemuck::cast_slice(&ids));
+        bytes.resize(frames_at as usize, 0);
+        let mut file = File::create(path).map_err(io(path))?;
+        file.write_all(&bytes).map_err(io(path))?;
+        Ok(Self { path: path.to_owned(), file, ids, slot: Vec::new(), buf: Vec::new() })
+    }
+
+    /// Reopens an existing history to append after its first `keep_frames` frames
+    /// (dropping later ones, as when a run resumes from an earlier snapshot).
+    pub fn reopen(path: &Path, keep_frames: usize) -> Result<Self, SnapshotError> {
+        let h = History::open(path)?;
+        let ids = h.ids().to_vec();
+        let keep = keep_frames.min(h.n_frames());
+        let len = h.frames_at + keep as u64 * h.frame_bytes;
+        drop(h);
+        let file = OpenOptions::new().write(true).open(path).map_err(io(path))?;
+        file.set_len(len).map_err(io(path))?;
+        let mut file = file;
+        use std::io::Seek;
+        file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;
+        Ok(Self { path: path.to_owned(), file, ids, slot: Vec::new(), buf: Vec::new() })
+    }
+
+    /// Appends the frame of `p` (any storage order) at `step`, `time_s`.
+    pub fn append(&mut self, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
+        self.slot.resize(p.len(), 0);
+        for (k, &id) in p.id.iter().enumerate() {
+            self.slot[id as usize] = k as u32;
+        }
+        self.buf.clear();
+        self.buf.extend_from_slice(&step.to_le_bytes());
+        self.buf.extend_from_slice(&time_s.to_le_bytes());
+        for f in FIELDS {
+            let col: &[f32] = bytemuck::cast_slice(p.field_bytes(f).expect("history fields exist"));
+            for &id in &self.ids {
+                self.buf.extend_from_slice(&col[self.slot[id as usize] as usize].to_le_bytes());
+            }
+        }
+        self.file.write_all(&self.buf).map_err(io(&self.path))
+    }
+
+    /// Flushes to the OS.
+    pub fn flush(&mut self) -> Result<(), SnapshotError> {
+        self.file.flush().map_err(io(&self.path))
+    }
+}
+
+/// A history file mapped into memory.
+pub struct History {
+    /// The file.
+    pub path: PathBuf,
+    /// Its header (`n_particles` = selected particles, `step` = steps per frame).
+    pub header: Header,
+    /// Offset of the first frame.
+    pub frames_at: u64,
+    /// Bytes per frame.
+    pub frame_bytes: u64,
+    ids_at: u64,
+    map: Mmap,
+}
+
+impl History {
+    /// Maps and validates `path`; complete frames only.
+    pub fn open(path: &Path) -> Result<History, SnapshotError> {
+        let map = map_file(path)?;
+        let bad = |problem: String| SnapshotError::Format { path: path.to_owned(), problem };
+        let header = parse_header_with(&map, MAGIC, None).map_err(bad)?;
+        let n = header.n_particles;
+        let mut expect = 16u64;
+        for c in &header.columns {
+            if c.dtype != Dtype::F32 || c.offset != expect {
+                return Err(bad(format!("field '{}': frame offset {} (expected {expect})", c.name, c.offset)));
+            }
+            expect += c.len_bytes;
+        }
+        let ids_at = align_up(header.header_len as u64);
+        let frames_at = align_up(ids_at + 4 * n);
+        if (map.len() as u64) < frames_at {
+            return Err(bad(format!("truncated before the first frame ({} of {frames_at} bytes)", map.len())));
+        }
+        Ok(History { path: path.to_owned(), header, frames_at, frame_bytes: expect, ids_at, map })
+    }
+
+    /// Offset of the id list.
+    pub fn ids_offset(&self) -> u64 {
+        self.ids_at
+    }
+
+    /// The selected ids, zero-copy.
+    pub fn ids(&self) -> &[u32] {
+        let n = self.header.n_particles as usize;
+        bytemuck::cast_slice(&self.map[self.ids_at as usize..self.ids_at as usize + 4 * n])
+    }
+
+    /// Complete frames in the file.
+    pub fn n_frames(&self) -> usize {
+        ((self.map.len() as u64 - self.frames_at) / self.frame_bytes) as usize
+    }
+
+    fn frame(&self, k: usize) -> &[u8] {
+        let at = (self.frames_at + k as u64 * self.frame_bytes) as usize;
+        &self.map[at..at + self.frame_bytes as usize]
+    }
+
+    /// `(step, time_s)` of frame `k`.
+    pub fn frame_time(&self, k: usize) -> (u64, f64) {
+        let f = self.frame(k);
+        (u64::from_le_bytes(f[..8].try_into().expect("8")), f64::from_le_bytes(f[8..16].try_into().expect("8")))
+    }
+
+    /// The values of `field` in frame `k`, in id-list order, zero-copy.
+    pub fn values(&self, k: usize, field: &str) -> Result<&[f32], SnapshotError> {
+        let c = self.header.columns.iter().find(|c| c.name == field).ok_or_else(|| SnapshotError::Field {
+            path: self.path.clone(),
+            problem: format!("no field '{field}' in the history (fields: {})", FIELDS.join(", ")),
+        })?;
+        let f = self.frame(k);
+        Ok(bytemuck::cast_slice(&f[c.offset as usize..(c.offset + c.len_bytes) as usize]))
+    }
+
+    /// Position of particle `id` in the id list.
+    pub fn index_of(&self, id: u32) -> Result<usize, SnapshotError> {
+        self.ids().iter().position(|&x| x == id).ok_or_else(|| SnapshotError::Field {
+            path: self.path.clone(),
+            problem: format!(
+                "particle id {id} is not in the history selection ({} particles; `ejecta inspect` lists them with --json)",
+                self.ids().len()
+            ),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_and_a_partial_frame_is_ignored() {
+        let dir = std::env::temp_dir().join(format!("ejecta-hist-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("h.ejh");
+        let n = 50;
+        let mut p = Particles::zeroed(n);
+        for k in 0..n {
+            p.id[k] = (n - 1 - k) as u32; // reversed storage order
+        }
+        let ids = vec![3u32, 10, 49];
+        let mut w = HistoryWriter::create(&path, ids.clone(), 2).unwrap();
+        for step in 0..5u64 {
+            for k in 0..n {
+                p.vz[k] = p.id[k] as f32 * 10.0 + step as f32;
+            }
+            w.append(&p, step * 2, step as f64 * 1e-9).unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        let h = History::open(&path).unwrap();
+        assert_eq!(h.ids(), ids.as_slice());
+        assert_eq!(h.n_frames(), 5);
+        assert_eq!(h.frame_time(3), (6, 3.0 * 1e-9));
+        assert_eq!(h.values(4, "vz").unwrap(), &[34.0, 104.0, 494.0]);
+        assert!(h.index_of(7).is_err());
+        // Cut the file in the middle of the last frame: four complete frames remain.
+        let len = std::fs::metadata(&path).unwrap().len();
+        let f = OpenOptions::new().write(true).open(&path).unwrap();
+        f.set_len(len - h.frame_bytes / 2).unwrap();
+        drop(h);
+        let h = History::open(&path).unwrap();
+        assert_eq!(h.n_frames(), 4);
+        assert_eq!(h.values(3, "vz").unwrap(), &[33.0, 103.0, 493.0]);
+        drop(h);
+        // Reopen keeping two frames, append one.
+        let mut w = HistoryWriter::reopen(&path, 2).unwrap();
+        w.append(&p, 99, 1.0).unwrap();
+        drop(w);
+        let h = History::open(&path).unwrap();
+        assert_eq!(h.n_frames(), 3);
+        assert_eq!(h.frame_time(2), (99, 1.0));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
