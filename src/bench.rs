@@ -40,6 +40,10 @@ pub struct BenchReport {
     pub peak_rss_mib: f64,
     /// Time per part over the timed steps, s.
     pub timings: StepTimings,
+    /// Writing one snapshot (to the system temp dir), s.
+    pub snapshot_write_s: f64,
+    /// Snapshot bytes per particle.
+    pub snapshot_bytes_per_particle: f64,
 }
 
 /// Peak resident set size of this process in MiB, from /proc (0 if unavailable).
@@ -83,6 +87,12 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
     let (pairs, slots) = s.count_pairs();
     let n = s.p.len();
     let store = Particles::bytes_per_particle() + Orderer::bytes_per_particle();
+    let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
+    let clock = Instant::now();
+    crate::snapshot::write(&snap, &s.p, s.step, s.t).expect("temp dir is writable");
+    let snapshot_write_s = clock.elapsed().as_secs_f64();
+    let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
+    let _ = std::fs::remove_file(&snap);
     let lists = (s.blocks.list.len() + s.blocks.offsets.len()) * 4;
     BenchReport {
         particles: n,
@@ -97,6 +107,8 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
         bytes_per_particle: store as f64 + lists as f64 / n as f64,
         peak_rss_mib: peak_rss_mib(),
         timings,
+        snapshot_write_s,
+        snapshot_bytes_per_particle: snapshot_bytes as f64 / n as f64,
     }
 }
 
@@ -123,6 +135,8 @@ impl BenchReport {
             ("eos_s_per_step".into(), per_step(t.eos)),
             ("sort_s_per_step".into(), per_step(t.sort)),
             ("integrate_s_per_step".into(), per_step(t.integrate)),
+            ("snapshot_write_s".into(), format!("{:.3}", self.snapshot_write_s)),
+            ("snapshot_bytes_per_particle".into(), format!("{:.1}", self.snapshot_bytes_per_particle)),
         ]
     }
 }

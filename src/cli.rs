@@ -116,6 +116,17 @@ enum Command {
         #[arg(long)]
         history: bool,
     },
+    /// Write a run's snapshots as VTK (.vtu per snapshot + run.pvd) under RUN/vtk/.
+    Export {
+        /// The run directory.
+        run: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "vtk")]
+        format: ExportFormat,
+        /// Only the snapshots at these times (us).
+        #[arg(long = "t-us", value_delimiter = ',', allow_negative_numbers = true)]
+        t_us: Vec<f64>,
+    },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
         /// The run config (TOML).
@@ -133,6 +144,13 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Formats of `ejecta export`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ExportFormat {
+    /// VTK XML unstructured grid (.vtu) + ParaView collection (.pvd).
+    Vtk,
 }
 
 /// Parses the process arguments and runs; the exit code says whether it worked.
@@ -222,6 +240,11 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 crate::inspect::print_header(&mut out, &snap)?;
             }
+            Ok(())
+        }
+        Command::Export { run, format: ExportFormat::Vtk, t_us } => {
+            let pvd = crate::export::export_vtk(&run, &t_us)?;
+            eprintln!("wrote {}", pvd.display());
             Ok(())
         }
         Command::Track { run, ids, fields, history } => {

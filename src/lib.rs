@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod cli;
 pub mod config;
+pub mod export;
 pub mod history;
 pub mod hugoniot;
 pub mod inspect;

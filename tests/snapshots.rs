@@ -29,6 +29,11 @@ fn resumed_run_matches_uninterrupted() {
     run_smoke(&b, &["--until-us", "2.3"]);
     let stopped = Snapshot::open(&last_snapshot(&b)).unwrap();
     assert!((stopped.header.time_s - 2.3e-6).abs() < 1e-12);
+    // A crash in the middle of writing the next snapshot leaves only its temporary
+    // file: no final name holds a partial file, and resuming ignores it.
+    let partial = b.join("snapshots").join("snap_00013.ejs.tmp");
+    std::fs::write(&partial, &std::fs::read(last_snapshot(&b)).unwrap()[..5000]).unwrap();
+    assert!(snapshot::list_snapshots(&b).unwrap().iter().all(|(_, p)| Snapshot::open(p).is_ok()));
     run_smoke(&b, &["--resume"]);
     let (sa, sb) = (snapshot::list_snapshots(&a).unwrap(), snapshot::list_snapshots(&b).unwrap());
     assert_eq!(sa.len(), sb.len(), "same output times");
@@ -192,4 +197,50 @@ fn history_frames_agree_with_snapshots() {
     assert_eq!(text.lines().count(), 1 + h.n_frames());
     let missing = ejecta(&["track", run.to_str().unwrap(), "--history", "--ids", "999999"]);
     assert_one_line_error(&missing, &["history.ejh", "999999", "not in the history selection"]);
+}
+
+/// A minimal reader of the `.vtu` files `export` writes: the named arrays of the raw
+/// appended block, by their offsets in the XML header.
+fn read_vtu_arrays(path: &Path) -> std::collections::HashMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let marker = b"<AppendedData encoding=\"raw\">\n_";
+    let at = bytes.windows(marker.len()).position(|w| w == marker).expect("appended data") + marker.len();
+    let xml = String::from_utf8_lossy(&bytes[..at]).to_string();
+    let mut out = std::collections::HashMap::new();
+    for tag in xml.split("<DataArray").skip(1) {
+        let attr = |key: &str| tag.split(&format!("{key}=\"")).nth(1).map(|r| r.split('"').next().unwrap().to_string());
+        let (Some(name), Some(off)) = (attr("Name"), attr("offset")) else { continue };
+        let off = at + off.parse::<usize>().unwrap();
+        let len = u64::from_le_bytes(bytes[off..off + 8].try_into().unwrap()) as usize;
+        out.insert(name, bytes[off + 8..off + 8 + len].to_vec());
+    }
+    out
+}
+
+#[test]
+fn vtk_export_parses_back_to_the_snapshot_values() {
+    let dir = scratch("export");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "0.2"]);
+    let r = ejecta(&["export", run.to_str().unwrap(), "--format", "vtk"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let pvd = std::fs::read_to_string(run.join("vtk/run.pvd")).unwrap();
+    let snaps = snapshot::list_snapshots(&run).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), snaps.len());
+    for (k, path) in &snaps {
+        let s = Snapshot::open(path).unwrap();
+        let arrays = read_vtu_arrays(&run.join(format!("vtk/snap_{k:05}.vtu")));
+        for c in s.header.columns.iter().filter(|c| !["x", "y", "z"].contains(&c.name.as_str())) {
+            let want = &s.bytes()[c.offset as usize..(c.offset + c.len_bytes) as usize];
+            assert_eq!(arrays[&c.name].as_slice(), want, "field {}", c.name);
+        }
+        let pos: Vec<f32> = arrays["position"].chunks(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect();
+        let (x, y, z) = (s.f32("x").unwrap(), s.f32("y").unwrap(), s.f32("z").unwrap());
+        for i in 0..x.len() {
+            assert_eq!([pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]], [x[i], y[i], z[i]]);
+        }
+        assert_eq!(arrays["types"], vec![1u8; x.len()]);
+    }
+    let bad = ejecta(&["export", run.to_str().unwrap(), "--t-us", "0.33"]);
+    assert_one_line_error(&bad, &["no snapshot at t = 0.33 us", "0.200"]);
 }
