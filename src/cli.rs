@@ -127,6 +127,11 @@ enum Command {
         #[arg(long = "t-us", value_delimiter = ',', allow_negative_numbers = true)]
         t_us: Vec<f64>,
     },
+    /// The paper's analysis of a run: CSV and PNG under RUN/analysis/.
+    Analyze {
+        #[command(subcommand)]
+        what: Analyze,
+    },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
         /// The run config (TOML).
@@ -144,6 +149,143 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Image options shared by the analysis subcommands.
+#[derive(clap::Args, Debug)]
+struct ImageArgs {
+    /// Camera field of view in the X-Z plane, mm: x0,x1,z0,z1 (400 x 250 pixels).
+    #[arg(
+        long = "fov-mm",
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        num_args = 1,
+        default_value = "-30,20,0,31.25"
+    )]
+    fov_mm: Vec<f64>,
+    /// Binarization threshold Gamma: a pixel is white where its count exceeds it.
+    #[arg(long, default_value_t = 3)]
+    gamma: u32,
+}
+
+impl ImageArgs {
+    fn fov(&self) -> Result<crate::analysis::image::Fov> {
+        let f = &self.fov_mm;
+        if f.len() != 4 || !(f[0] < f[1] && f[2] < f[3]) || f.iter().any(|v| !v.is_finite()) {
+            bail!("--fov-mm must be x0,x1,z0,z1 with x0 < x1 and z0 < z1, got {f:?}");
+        }
+        Ok(crate::analysis::image::Fov {
+            x0: f[0] * 1e-3,
+            x1: f[1] * 1e-3,
+            z0: f[2] * 1e-3,
+            z1: f[3] * 1e-3,
+            nx: 400,
+            nz: 250,
+        })
+    }
+}
+
+#[derive(Subcommand, Debug)]
+enum Analyze {
+    /// Projected X-Z image, binary, closed-and-opened image and the apparent edge.
+    Image {
+        /// The run directory.
+        run: PathBuf,
+        /// Time of the snapshot (us).
+        #[arg(long = "t-us", allow_negative_numbers = true)]
+        t_us: f64,
+        #[command(flatten)]
+        img: ImageArgs,
+    },
+    /// Edge distance along survey lines against time, and the edge velocities.
+    Edges {
+        /// The run directory.
+        run: PathBuf,
+        /// Survey-line angles from the surface, from -X (degrees).
+        #[arg(long, value_delimiter = ',', default_value = "15,30,45,60,75,90,105,120,135")]
+        angles: Vec<f64>,
+        /// Snapshot times (us), at least two.
+        #[arg(long = "t-us", value_delimiter = ',', default_value = "2.0,2.2,2.4,2.6,2.8,3.0")]
+        t_us: Vec<f64>,
+        #[command(flatten)]
+        img: ImageArgs,
+    },
+    /// Normalized cross-correlation of two binary images (PNG files, or two runs at --t-us).
+    Ncc {
+        /// Two PNG files, or two run directories with --t-us.
+        a: PathBuf,
+        /// The second image or run.
+        b: PathBuf,
+        /// For runs: the snapshot time (us).
+        #[arg(long = "t-us", allow_negative_numbers = true)]
+        t_us: Option<f64>,
+        #[command(flatten)]
+        img: ImageArgs,
+    },
+    /// Edge particles with v_ej/v_i, theta, phi, component; cumulative ejecta mass.
+    Velocities {
+        /// The run directory.
+        run: PathBuf,
+        /// Time of the edge (us).
+        #[arg(long = "t-us", allow_negative_numbers = true, default_value_t = 3.0)]
+        t_us: f64,
+        /// Ejecta speed threshold (km/s).
+        #[arg(long = "v-min-km-s", default_value_t = 0.5)]
+        v_min: f64,
+        #[command(flatten)]
+        img: ImageArgs,
+    },
+    /// Ejection velocity against peak pressure with the Hugoniot lines.
+    PeakPressure {
+        /// The run directory.
+        run: PathBuf,
+        /// Ejecta speed threshold (km/s).
+        #[arg(long = "v-min-km-s", default_value_t = 0.5)]
+        v_min: f64,
+    },
+}
+
+fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Result<()> {
+    use crate::analysis::{Run, report};
+    let clock = std::time::Instant::now();
+    let files = match what {
+        Analyze::Image { run, t_us, img } => report::image(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma)?,
+        Analyze::Edges { run, angles, t_us, img } => {
+            let (files, lines) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, img.gamma)?;
+            writeln!(out, "angle_deg,v_km_s,v_err_km_s")?;
+            for l in lines {
+                match l.fit {
+                    Some(f) => writeln!(out, "{},{:.4},{:.4}", l.angle, f.slope / 1e3, f.slope_err / 1e3)?,
+                    None => writeln!(out, "{},,", l.angle)?,
+                }
+            }
+            files
+        }
+        Analyze::Ncc { a, b, t_us, img } => {
+            let r = match t_us {
+                Some(t) => {
+                    let fov = img.fov()?;
+                    let edge = |dir: &PathBuf| -> Result<::image::GrayImage> {
+                        let s = Run::open(dir, lib)?.at(t)?;
+                        Ok(report::snapshot_edge(&s, &fov, img.gamma)?.1.processed)
+                    };
+                    report::ncc_of(&edge(&a)?, &edge(&b)?, "ncc")?
+                }
+                None => report::ncc_of(&report::load_binary(&a)?, &report::load_binary(&b)?, "ncc")?,
+            };
+            writeln!(out, "{r:.6}")?;
+            Vec::new()
+        }
+        Analyze::Velocities { run, t_us, v_min, img } => {
+            report::velocities(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma, v_min * 1e3)?
+        }
+        Analyze::PeakPressure { run, v_min } => report::peak_pressure(&Run::open(&run, lib)?, v_min * 1e3)?,
+    };
+    for f in &files {
+        eprintln!("wrote {}", f.display());
+    }
+    eprintln!("analysis took {:.2} s", clock.elapsed().as_secs_f64());
+    Ok(())
 }
 
 /// Formats of `ejecta export`.
@@ -242,6 +384,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Analyze { what } => analyze(what, &lib, &mut out),
         Command::Export { run, format: ExportFormat::Vtk, t_us } => {
             let pvd = crate::export::export_vtk(&run, &t_us)?;
             eprintln!("wrote {}", pvd.display());

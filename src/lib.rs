@@ -6,6 +6,7 @@
 //! thin layer over the library.
 #![deny(missing_docs)]
 
+pub mod analysis;
 pub mod bench;
 pub mod cli;
 pub mod config;

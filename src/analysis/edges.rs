@@ -1,0 +1,165 @@
+//! Survey lines and edge velocities (paper section 3.2, Figs. 9-10).
+//!
+//! A survey line is a ray from the impact point at angle `alpha` from the target
+//! surface, measured from the downstream direction `-X` towards `+Z`: its direction in
+//! the X-Z plane is `(-cos alpha, sin alpha)`, so 90 degrees is vertical and angles
+//! above 90 lean upstream. The edge distance on a line is the middle of its farthest
+//! crossing of the one-pixel-thick contour; the length of that crossing (the overlap of
+//! the ray and the outline) is its uncertainty. Edge velocities are weighted
+//! least-squares slopes of distance against time (weights `1/sigma^2`), with the
+//! slope's standard error `sqrt(S / (S Sxx - Sx^2))`.
+
+use super::image::{Edge, Fov};
+use std::collections::HashSet;
+
+/// Distance (m) and uncertainty (m) of the edge along the survey line at `angle_deg`,
+/// or `None` if the ray never meets the contour inside the field of view.
+pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64)> {
+    let on: HashSet<(u32, u32)> = edge.contour.iter().copied().collect();
+    let (dx, dz) = (-angle_deg.to_radians().cos(), angle_deg.to_radians().sin());
+    let step = 0.05 * fov.px().min(fov.pz());
+    let mut s = 0.0;
+    let mut run: Option<(f64, f64)> = None; // the current run of samples on the contour
+    let mut last: Option<(f64, f64)> = None; // the farthest finished (or current) run
+    loop {
+        let (x, z) = (s * dx, s * dz);
+        let inside = x >= fov.x0 && x < fov.x1 && z >= fov.z0 && z < fov.z1;
+        let hit = fov.pixel(x, z).is_some_and(|p| on.contains(&p));
+        match (hit, run) {
+            (true, None) => run = Some((s, s)),
+            (true, Some((a, _))) => run = Some((a, s)),
+            (false, Some(r)) => {
+                last = Some(r);
+                run = None;
+            }
+            (false, None) => {}
+        }
+        if !inside
+            && s > 0.0
+            && (x < fov.x0 - fov.px() || x > fov.x1 + fov.px() || z > fov.z1 + fov.pz() || z < fov.z0 - fov.pz())
+        {
+            break;
+        }
+        s += step;
+    }
+    let (a, b) = run.or(last)?;
+    Some((0.5 * (a + b), (b - a + step).max(step)))
+}
+
+/// A fitted edge velocity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fit {
+    /// Slope (m/s).
+    pub slope: f64,
+    /// Standard error of the slope (m/s).
+    pub slope_err: f64,
+    /// Intercept (m).
+    pub intercept: f64,
+    /// Points used.
+    pub n: usize,
+}
+
+/// Weighted least squares `d = intercept + slope t` with weights `1/sigma^2`;
+/// `None` with fewer than two points or degenerate times.
+pub fn weighted_fit(t: &[f64], d: &[f64], sigma: &[f64]) -> Option<Fit> {
+    let (mut s, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in 0..t.len() {
+        let w = 1.0 / (sigma[k] * sigma[k]);
+        s += w;
+        sx += w * t[k];
+        sy += w * d[k];
+        sxx += w * t[k] * t[k];
+        sxy += w * t[k] * d[k];
+    }
+    let delta = s * sxx - sx * sx;
+    if t.len() < 2 || delta <= 0.0 || !delta.is_finite() {
+        return None;
+    }
+    Some(Fit {
+        slope: (s * sxy - sx * sy) / delta,
+        slope_err: (s / delta).sqrt(),
+        intercept: (sxx * sy - sx * sxy) / delta,
+        n: t.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::image::{binarize, edge_from_binary, project};
+    use super::*;
+
+    #[test]
+    fn weighted_fit_recovers_a_line_and_its_error() {
+        let t = [1.0, 2.0, 3.0, 4.0, 5.0];
+        let d: Vec<f64> = t.iter().map(|x| 2.0 + 3.0 * x).collect();
+        let f = weighted_fit(&t, &d, &[0.1; 5]).unwrap();
+        assert!((f.slope - 3.0).abs() < 1e-12 && (f.intercept - 2.0).abs() < 1e-12);
+        // Equal weights: sigma_slope = sigma / sqrt(sum (t - tbar)^2) = 0.1 / sqrt(10).
+        assert!((f.slope_err - 0.1 / 10f64.sqrt()).abs() < 1e-12);
+        // A point with a huge uncertainty barely counts.
+        let mut d2 = d.clone();
+        d2[4] += 100.0;
+        let f = weighted_fit(&t, &d2, &[0.1, 0.1, 0.1, 0.1, 1e6]).unwrap();
+        assert!((f.slope - 3.0).abs() < 1e-6);
+        assert!(weighted_fit(&[1.0], &[1.0], &[1.0]).is_none());
+    }
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// Particles on a hemispherical shell (z > 0) of radius `r`, thickness 0.2 mm.
+    fn shell(rng: &mut Rng, r: f64, n: usize) -> (Vec<f32>, Vec<f32>) {
+        let (mut x, mut z) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for _ in 0..n {
+            let cz = rng.next(); // uniform on the hemisphere: cos(polar) uniform in [0, 1)
+            let phi = 2.0 * std::f64::consts::PI * rng.next();
+            let s = (1.0 - cz * cz).sqrt();
+            let rr = r - 0.2e-3 * rng.next();
+            x.push((rr * s * phi.cos()) as f32);
+            z.push((rr * cz) as f32);
+        }
+        (x, z)
+    }
+
+    fn recovered_speeds(noise: usize) -> Vec<f64> {
+        let fov = Fov::paper();
+        let speed = 8000.0; // m/s, so 8 mm per us
+        let times: Vec<f64> = (0..6).map(|k| 1.0e-6 + 0.2e-6 * k as f64).collect();
+        let angles = [15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0];
+        let mut rng = Rng(42);
+        let mut per_angle = vec![(Vec::new(), Vec::new(), Vec::new()); angles.len()];
+        for &t in &times {
+            let (mut x, mut z) = shell(&mut rng, speed * t, 250_000);
+            for _ in 0..noise {
+                x.push((fov.x0 + (fov.x1 - fov.x0) * rng.next()) as f32);
+                z.push((fov.z0 + (fov.z1 - fov.z0) * rng.next()) as f32);
+            }
+            let edge = edge_from_binary(binarize(&project(&x, &z, &fov), fov.nx, fov.nz, 3));
+            for (k, &a) in angles.iter().enumerate() {
+                let (d, s) = edge_distance(&edge, &fov, a).expect("the shell crosses every line");
+                per_angle[k].0.push(t);
+                per_angle[k].1.push(d);
+                per_angle[k].2.push(s);
+            }
+        }
+        per_angle.iter().map(|(t, d, s)| weighted_fit(t, d, s).unwrap().slope / speed).collect()
+    }
+
+    /// A hemispherical shell expanding at 8 km/s: every survey line gives its speed
+    /// within 2%, and within 5% with noise particles below the threshold.
+    #[test]
+    fn expanding_shell_speed_is_recovered_on_every_line() {
+        for (k, r) in recovered_speeds(0).iter().enumerate() {
+            assert!((r - 1.0).abs() < 0.02, "line {k}: ratio {r}");
+        }
+        // 20,000 noise particles over 100,000 pixels: 0.2 per pixel, below Gamma = 3.
+        for (k, r) in recovered_speeds(20_000).iter().enumerate() {
+            assert!((r - 1.0).abs() < 0.05, "line {k} with noise: ratio {r}");
+        }
+    }
+}

@@ -1,0 +1,203 @@
+//! Figures: line and scatter plots rendered with `plotters` into an RGB buffer and
+//! written as PNG with `image`. Text uses the DejaVu Sans font shipped beside this file
+//! (Bitstream Vera license, `DejaVuSans.LICENSE`), so plots have labels on any machine.
+
+use super::AnalysisError;
+use plotters::prelude::*;
+use std::path::Path;
+
+const W: u32 = 900;
+const H: u32 = 650;
+
+fn ensure_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("DejaVuSans.ttf"))
+            .unwrap_or_else(|_| panic!("the bundled DejaVu Sans font is valid"));
+    });
+}
+
+fn plot_err(path: &Path) -> impl Fn(String) -> AnalysisError + '_ {
+    move |message| AnalysisError::Output { path: path.to_owned(), message }
+}
+
+/// Writes an RGB buffer as PNG.
+pub fn save_rgb(path: &Path, w: u32, h: u32, buf: Vec<u8>) -> Result<(), AnalysisError> {
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| plot_err(path)("buffer size".into()))?;
+    img.save(path).map_err(|e| plot_err(path)(e.to_string()))
+}
+
+/// How a series is drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Style {
+    /// Solid line.
+    Line,
+    /// Dashed line.
+    Dashed,
+    /// Markers.
+    Points,
+}
+
+/// One labelled series.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// Drawing style.
+    pub style: Style,
+    /// Palette index.
+    pub color: usize,
+}
+
+fn palette(k: usize) -> RGBColor {
+    const P: [RGBColor; 9] = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(23, 190, 207),
+    ];
+    P[k % P.len()]
+}
+
+/// A colour for `t` in [0, 1] (a viridis-like ramp).
+pub fn ramp(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let stops =
+        [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
+    let s = t * (stops.len() - 1) as f64;
+    let k = (s.floor() as usize).min(stops.len() - 2);
+    let f = s - k as f64;
+    let mix = |a: f64, b: f64| (a + (b - a) * f) as u8;
+    RGBColor(mix(stops[k].0, stops[k + 1].0), mix(stops[k].1, stops[k + 1].1), mix(stops[k].2, stops[k + 1].2))
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    if lo > hi {
+        (0.0, 1.0)
+    } else if hi - lo < 1e-12 * hi.abs().max(1.0) {
+        (lo - 0.5, hi + 0.5)
+    } else {
+        let pad = 0.05 * (hi - lo);
+        (lo - pad, hi + pad)
+    }
+}
+
+/// A line / marker plot with axes, labels and a legend.
+pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Result<(), AnalysisError> {
+    ensure_font();
+    let (x0, x1) = bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let (y0, y1) = bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = |x: &dyn std::fmt::Display| plot_err(path)(x.to_string());
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(|x| e(&x))?;
+        for s in series {
+            let c = palette(s.color);
+            match s.style {
+                Style::Line => chart.draw_series(LineSeries::new(s.points.clone(), c.stroke_width(2))),
+                Style::Dashed => chart.draw_series(DashedLineSeries::new(s.points.clone(), 8, 5, c.stroke_width(2))),
+                Style::Points => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled()))),
+            }
+            .map_err(|x| e(&x))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    save_rgb(path, W, H, buf)
+}
+
+/// A scatter plot coloured by a value, with a labelled colour bar.
+#[allow(clippy::too_many_arguments)]
+pub fn scatter(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    points: &[(f64, f64, f64)],
+    value_label: &str,
+    vmin: f64,
+    vmax: f64,
+) -> Result<(), AnalysisError> {
+    ensure_font();
+    let (x0, x1) = bounds(points.iter().map(|p| p.0));
+    let (y0, y1) = bounds(points.iter().map(|p| p.1));
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = |x: &dyn std::fmt::Display| plot_err(path)(x.to_string());
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let (main, bar) = root.split_horizontally(W - 110);
+        let mut chart = ChartBuilder::on(&main)
+            .caption(title, ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(|x| e(&x))?;
+        let span = (vmax - vmin).max(1e-30);
+        chart
+            .draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 2, ramp((v - vmin) / span).filled())))
+            .map_err(|x| e(&x))?;
+        let mut cb = ChartBuilder::on(&bar)
+            .margin_top(50)
+            .margin_bottom(65)
+            .margin_right(10)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..1.0, vmin..vmax)
+            .map_err(|x| e(&x))?;
+        cb.configure_mesh()
+            .disable_x_mesh()
+            .disable_x_axis()
+            .y_desc(value_label)
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|x| e(&x))?;
+        let steps = 100;
+        cb.draw_series((0..steps).map(|k| {
+            let a = vmin + span * k as f64 / steps as f64;
+            let b = vmin + span * (k + 1) as f64 / steps as f64;
+            Rectangle::new([(0.0, a), (1.0, b)], ramp(k as f64 / steps as f64).filled())
+        }))
+        .map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    save_rgb(path, W, H, buf)
+}
