@@ -158,7 +158,7 @@ struct ImageArgs {
     #[arg(
         long = "fov-mm",
         value_delimiter = ',',
-        allow_negative_numbers = true,
+        allow_hyphen_values = true,
         num_args = 1,
         default_value = "-30,20,0,31.25"
     )]
@@ -197,18 +197,41 @@ enum Analyze {
         #[command(flatten)]
         img: ImageArgs,
     },
-    /// Edge distance along survey lines against time, and the edge velocities.
+    /// Edge distance along survey lines against time, and the edge velocities, of a run
+    /// or of laboratory frames (--frames, --background, --impact-px, --mm-per-px).
     Edges {
-        /// The run directory.
-        run: PathBuf,
+        /// The run directory (omit with --frames).
+        run: Option<PathBuf>,
         /// Survey-line angles from the surface, from -X (degrees).
         #[arg(long, value_delimiter = ',', default_value = "15,30,45,60,75,90,105,120,135")]
         angles: Vec<f64>,
-        /// Snapshot times (us), at least two.
+        /// Snapshot or frame times (us), at least two.
         #[arg(long = "t-us", value_delimiter = ',', default_value = "2.0,2.2,2.4,2.6,2.8,3.0")]
         t_us: Vec<f64>,
         #[command(flatten)]
         img: ImageArgs,
+        /// Laboratory frames (8-bit PNG), one per --t-us.
+        #[arg(long, value_delimiter = ',', requires_all = ["background", "impact_px", "mm_per_px"])]
+        frames: Vec<PathBuf>,
+        /// The background frame taken before the shot (subtracted, absolute difference).
+        #[arg(long)]
+        background: Option<PathBuf>,
+        /// Impact point in the frames: column,row (pixels from the top-left corner).
+        #[arg(long = "impact-px", value_delimiter = ',')]
+        impact_px: Vec<f64>,
+        /// Frame scale (mm per pixel).
+        #[arg(long = "mm-per-px")]
+        mm_per_px: Option<f64>,
+        /// Out directory for --frames (default: ./analysis).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// With --frames: also measure this run (at the same times and angles, with
+        /// --sph-gamma) and compare the velocities per survey line.
+        #[arg(long)]
+        compare: Option<PathBuf>,
+        /// Gamma of the simulation images for --compare.
+        #[arg(long = "sph-gamma", default_value_t = 3)]
+        sph_gamma: u32,
     },
     /// Normalized cross-correlation of two binary images (PNG files, or two runs at --t-us).
     Ncc {
@@ -235,6 +258,38 @@ enum Analyze {
         #[command(flatten)]
         img: ImageArgs,
     },
+    /// Velocity, acceleration and pressure against time of history particles.
+    Histories {
+        /// The run directory.
+        run: PathBuf,
+        /// Particle ids (must be in the history selection); default: the fastest ones
+        /// that end faster than 2 u_pH(P_peak).
+        #[arg(long, value_delimiter = ',')]
+        ids: Vec<u32>,
+        /// How many particles the default selection takes.
+        #[arg(long, default_value_t = 6)]
+        fastest: usize,
+        /// Eq. 1 estimate dv = P_root dt / (rho L): P_root (GPa), dt (us), rho (kg/m^3), L (mm).
+        #[arg(long, value_delimiter = ',', num_args = 1)]
+        eq1: Vec<f64>,
+    },
+    /// The X-Z cross-section coloured by a field, or (--view xy) the ejecta from above.
+    Slice {
+        /// The run directory.
+        run: PathBuf,
+        /// Time of the snapshot (us).
+        #[arg(long = "t-us", allow_negative_numbers = true)]
+        t_us: f64,
+        /// Field to colour by (any snapshot field; p and p_peak in GPa).
+        #[arg(long, default_value = "p")]
+        field: String,
+        /// Window x0,x1,z0,z1 in mm (x0,x1,y0,y1 for --view xy).
+        #[arg(long = "zoom-mm", value_delimiter = ',', allow_hyphen_values = true)]
+        zoom_mm: Vec<f64>,
+        /// xz (cross-section) or xy (ejecta projected from above).
+        #[arg(long, default_value = "xz", value_parser = ["xz", "xy"])]
+        view: String,
+    },
     /// Ejection velocity against peak pressure with the Hugoniot lines.
     PeakPressure {
         /// The run directory.
@@ -250,16 +305,65 @@ fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Result
     let clock = std::time::Instant::now();
     let files = match what {
         Analyze::Image { run, t_us, img } => report::image(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma)?,
-        Analyze::Edges { run, angles, t_us, img } => {
-            let (files, lines) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, img.gamma)?;
-            writeln!(out, "angle_deg,v_km_s,v_err_km_s")?;
-            for l in lines {
-                match l.fit {
-                    Some(f) => writeln!(out, "{},{:.4},{:.4}", l.angle, f.slope / 1e3, f.slope_err / 1e3)?,
-                    None => writeln!(out, "{},,", l.angle)?,
+        Analyze::Edges {
+            run,
+            angles,
+            t_us,
+            img,
+            frames,
+            background,
+            impact_px,
+            mm_per_px,
+            out: dir,
+            compare,
+            sph_gamma,
+        } => {
+            let print = |out: &mut dyn Write, lines: &[report::LineResult]| -> Result<()> {
+                writeln!(out, "angle_deg,v_km_s,v_err_km_s")?;
+                for l in lines {
+                    match l.fit {
+                        Some(f) => writeln!(out, "{},{:.4},{:.4}", l.angle, f.slope / 1e3, f.slope_err / 1e3)?,
+                        None => writeln!(out, "{},,", l.angle)?,
+                    }
                 }
+                Ok(())
+            };
+            match (run, frames.is_empty()) {
+                (Some(run), true) => {
+                    let (files, lines) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, img.gamma)?;
+                    print(out, &lines)?;
+                    files
+                }
+                (None, false) => {
+                    if frames.len() != t_us.len() {
+                        bail!("--frames has {} files but --t-us has {} times", frames.len(), t_us.len());
+                    }
+                    let scale = mm_per_px.filter(|s| s.is_finite() && *s > 0.0);
+                    let Some(scale) = scale else { bail!("--mm-per-px must be a positive number") };
+                    if impact_px.len() != 2 {
+                        bail!("--impact-px must be column,row");
+                    }
+                    let bg_path = background.expect("clap requires --background with --frames");
+                    let gray = |p: &PathBuf| -> Result<::image::GrayImage> {
+                        Ok(::image::open(p).with_context(|| p.display().to_string())?.to_luma8())
+                    };
+                    let bg = gray(&bg_path)?;
+                    let imgs: Vec<(f64, ::image::GrayImage)> =
+                        frames.iter().zip(&t_us).map(|(p, &t)| Ok((t * 1e-6, gray(p)?))).collect::<Result<_>>()?;
+                    let (_, lines) =
+                        report::lab_edges(&imgs, &bg, (impact_px[0], impact_px[1]), scale * 1e-3, img.gamma, &angles)?;
+                    let dir = dir.unwrap_or_else(|| PathBuf::from("analysis"));
+                    std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
+                    let mut files = report::write_survey(&dir, "exp_", &lines)?;
+                    print(out, &lines)?;
+                    if let Some(run) = compare {
+                        let (_, sph) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, sph_gamma)?;
+                        files.extend(report::write_compare(&dir, &lines, &sph)?);
+                    }
+                    files
+                }
+                _ => bail!("give either a RUN directory or --frames (with --background, --impact-px, --mm-per-px)"),
             }
-            files
         }
         Analyze::Ncc { a, b, t_us, img } => {
             let r = match t_us {
@@ -278,6 +382,28 @@ fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Result
         }
         Analyze::Velocities { run, t_us, v_min, img } => {
             report::velocities(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma, v_min * 1e3)?
+        }
+        Analyze::Histories { run, ids, fastest, eq1 } => {
+            if !eq1.is_empty() {
+                if eq1.len() != 4 || eq1.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                    bail!("--eq1 takes four positive numbers: P_root_gpa,dt_us,rho_kg_m3,L_mm");
+                }
+                let dv = report::eq1_velocity_boost(eq1[0] * 1e9, eq1[1] * 1e-6, eq1[2], eq1[3] * 1e-3);
+                writeln!(out, "eq1_dv_km_s={:.4}", dv / 1e3)?;
+            }
+            let (files, chosen) = report::histories(&Run::open(&run, lib)?, &ids, fastest)?;
+            writeln!(out, "ids={}", chosen.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(","))?;
+            files
+        }
+        Analyze::Slice { run, t_us, field, zoom_mm, view } => {
+            let zoom = match zoom_mm.len() {
+                0 => None,
+                4 if zoom_mm[0] < zoom_mm[1] && zoom_mm[2] < zoom_mm[3] => {
+                    Some([zoom_mm[0], zoom_mm[1], zoom_mm[2], zoom_mm[3]])
+                }
+                _ => bail!("--zoom-mm must be x0,x1,z0,z1 with x0 < x1 and z0 < z1"),
+            };
+            vec![report::slice(&Run::open(&run, lib)?, t_us, &field, zoom, view == "xy")?]
         }
         Analyze::PeakPressure { run, v_min } => report::peak_pressure(&Run::open(&run, lib)?, v_min * 1e3)?,
     };

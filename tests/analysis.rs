@@ -91,3 +91,84 @@ fn bad_requests_give_clear_errors() {
     );
     assert_one_line_error(&ejecta(&["analyze", "image", r, "--t-us", "1.0", "--fov-mm", "1,0,0,1"]), &["--fov-mm"]);
 }
+
+#[test]
+fn histories_slices_and_laboratory_frames() {
+    let run = smoke_run("analysis_more");
+    let r = run.to_str().unwrap();
+    let ok = |args: &[&str]| {
+        let o = ejecta(args);
+        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    let ids = format!("{},{}", h.ids()[0], h.ids()[h.ids().len() / 2]);
+    let out = ok(&["analyze", "histories", r, "--ids", &ids, "--eq1", "1,2.6,1200,0.504"]);
+    // Eq. 2 of the paper: 1 GPa for 1.9 t_s (2.57 us) over 0.21 r_p at 1200 kg/m^3: 4.2 km/s.
+    let dv: f64 = out.lines().find_map(|l| l.strip_prefix("eq1_dv_km_s=")).unwrap().parse().unwrap();
+    assert!((dv - 4.3).abs() < 0.1, "{dv}");
+    assert_files(&run, &["histories.csv", "histories_v_p.png", "histories_a.png"]);
+    let rows = std::fs::read_to_string(run.join("analysis/histories.csv")).unwrap().lines().count();
+    assert_eq!(rows, 1 + 2 * h.n_frames());
+    ok(&["analyze", "slice", r, "--t-us", "2.6", "--field", "p", "--zoom-mm", "-10,5,-6,3"]);
+    ok(&["analyze", "slice", r, "--t-us", "2.6", "--view", "xy"]);
+    assert_files(&run, &["slice_t2.60us_p.png", "slice_t2.60us_xy.png"]);
+    assert_one_line_error(
+        &ejecta(&["analyze", "histories", r, "--ids", "999999"]),
+        &["999999", "not in the history selection"],
+    );
+    assert_one_line_error(&ejecta(&["analyze", "slice", r, "--t-us", "2.6", "--field", "nope"]), &["no field 'nope'"]);
+
+    // Laboratory frames: a dark disc growing at 6 km/s on a bright background.
+    let dir = run.parent().unwrap().join("lab");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w, hgt, m_per_px) = (400u32, 250u32, 0.1e-3);
+    let bg = image::GrayImage::from_pixel(w, hgt, image::Luma([200u8]));
+    bg.save(dir.join("bg.png")).unwrap();
+    let times = [2.0, 2.2, 2.4, 2.6, 2.8];
+    let mut frames = Vec::new();
+    for t in times {
+        let radius = 6000.0 * t * 1e-6 / m_per_px;
+        let f = image::GrayImage::from_fn(w, hgt, |c, row| {
+            let (dx, dy) = (c as f64 + 0.5 - 200.0, row as f64 + 0.5 - 240.0);
+            image::Luma([if dx * dx + dy * dy <= radius * radius { 40 } else { 200 }])
+        });
+        let p = dir.join(format!("f{t}.png"));
+        f.save(&p).unwrap();
+        frames.push(p.to_str().unwrap().to_string());
+    }
+    let t_list = times.map(|t| t.to_string()).join(",");
+    let d = dir.to_str().unwrap();
+    let bgp = dir.join("bg.png");
+    let v = ok(&[
+        "analyze",
+        "edges",
+        "--frames",
+        &frames.join(","),
+        "--background",
+        bgp.to_str().unwrap(),
+        "--t-us",
+        &t_list,
+        "--impact-px",
+        "200,240",
+        "--mm-per-px",
+        "0.1",
+        "--gamma",
+        "19",
+        "--angles",
+        "45,90",
+        "--out",
+        d,
+        "--compare",
+        r,
+        "--sph-gamma",
+        "0",
+    ]);
+    for line in v.lines().skip(1) {
+        let speed: f64 = line.split(',').nth(1).unwrap().parse().unwrap();
+        assert!((speed / 6.0 - 1.0).abs() < 0.03, "{line}");
+    }
+    for f in ["exp_edge_velocities.csv", "exp_edges_distance.png", "edges_compare.csv", "edges_compare.png"] {
+        assert!(dir.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f}");
+    }
+}

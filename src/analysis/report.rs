@@ -407,3 +407,236 @@ pub fn peak_pressure(run: &Run, v_min: f64) -> Result<Vec<PathBuf>, AnalysisErro
     )?;
     Ok(files)
 }
+
+/// The laboratory pipeline (paper Text S2): `|frame - background|` (8-bit), binarized
+/// at `gamma`, closed and opened, largest block, outer contour; survey lines from the
+/// impact point at pixel `impact_px` (column, row; continuous, origin at the top-left
+/// corner) with square pixels of `m_per_px` metres.
+pub fn lab_edges(
+    frames: &[(f64, GrayImage)],
+    background: &GrayImage,
+    impact_px: (f64, f64),
+    m_per_px: f64,
+    gamma: u32,
+    angles: &[f64],
+) -> Result<(Fov, Vec<LineResult>), AnalysisError> {
+    let (w, h) = background.dimensions();
+    let fov = Fov {
+        x0: -impact_px.0 * m_per_px,
+        x1: (w as f64 - impact_px.0) * m_per_px,
+        z0: (impact_px.1 - h as f64) * m_per_px,
+        z1: impact_px.1 * m_per_px,
+        nx: w,
+        nz: h,
+    };
+    let mut edges = Vec::new();
+    for (t, f) in frames {
+        if f.dimensions() != (w, h) {
+            return Err(AnalysisError::Run(format!(
+                "frame at t = {} us is {:?}, the background {:?}",
+                t * 1e6,
+                f.dimensions(),
+                (w, h)
+            )));
+        }
+        let diff: Vec<u32> = f.pixels().zip(background.pixels()).map(|(a, b)| a[0].abs_diff(b[0]) as u32).collect();
+        edges.push((*t, edge_from_binary(binarize(&diff, w, h, gamma))));
+    }
+    let lines = survey(&edges, &fov, angles);
+    Ok((fov, lines))
+}
+
+/// Experiment against simulation per survey line: CSV and plot `edges_compare.*`.
+pub fn write_compare(out: &Path, exp: &[LineResult], sph: &[LineResult]) -> Result<Vec<PathBuf>, AnalysisError> {
+    let mut csv = String::from("angle_deg,v_exp_km_s,v_exp_err_km_s,v_sph_km_s,v_sph_err_km_s,sph_over_exp\n");
+    let (mut pe, mut ps) = (Vec::new(), Vec::new());
+    for (e, s) in exp.iter().zip(sph) {
+        let f = |x: Option<super::edges::Fit>| x.map_or((f64::NAN, f64::NAN), |f| (f.slope / 1e3, f.slope_err / 1e3));
+        let ((ve, ee), (vs, es)) = (f(e.fit), f(s.fit));
+        let _ = writeln!(csv, "{},{ve:.4},{ee:.4},{vs:.4},{es:.4},{:.4}", e.angle, vs / ve);
+        if ve.is_finite() {
+            pe.push((e.angle, ve));
+        }
+        if vs.is_finite() {
+            ps.push((s.angle, vs));
+        }
+    }
+    let files = vec![out.join("edges_compare.csv"), out.join("edges_compare.png")];
+    write_text(&files[0], &csv)?;
+    let series = vec![
+        Series { label: "experiment".into(), points: pe, style: Style::Points, color: 0 },
+        Series { label: "simulation".into(), points: ps, style: Style::Points, color: 1 },
+    ];
+    plot::xy(
+        &files[1],
+        "Edge velocities: experiment and simulation",
+        "angle from the surface, from -X (deg)",
+        "velocity (km/s)",
+        &series,
+    )?;
+    Ok(files)
+}
+
+/// Time series of history particles: `|v|`, `|a|`, `p`, `rho` (CSV and two figures).
+/// `ids` empty selects the `fastest` history particles that end faster than
+/// `2 u_pH(P_peak)` (the post-shock-accelerated ones of Figs. 15 and S16).
+pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>, Vec<u32>), AnalysisError> {
+    let h = crate::history::History::open(&run.dir.join("history.ejh"))?;
+    if h.n_frames() == 0 {
+        return Err(AnalysisError::Empty(format!("{}: no complete frame", h.path.display())));
+    }
+    let chosen: Vec<u32> = if !ids.is_empty() {
+        ids.to_vec()
+    } else {
+        let s = run.last()?;
+        let (vx, vy, vz, pk, z) = (s.f32("vx")?, s.f32("vy")?, s.f32("vz")?, s.f32("p_peak")?, s.f32("z")?);
+        let target = &run.setup.materials[run.setup.bodies.last().expect("bodies").mat as usize];
+        let rho0 = target.rho0().ok_or_else(|| AnalysisError::Run("the last body is a gas: no Hugoniot".into()))?;
+        let mut fast: Vec<(f64, u32)> = h
+            .ids()
+            .iter()
+            .filter_map(|&id| {
+                let k = id as usize;
+                let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
+                let up = crate::hugoniot::state_from_pressure(&target.eos, rho0, pk[k] as f64).ok()?.up;
+                (z[k] > 0.0 && v > 2.0 * up).then_some((v, id))
+            })
+            .collect();
+        fast.sort_by(|a, b| b.0.total_cmp(&a.0));
+        fast.into_iter().take(fastest).map(|f| f.1).collect()
+    };
+    if chosen.is_empty() {
+        return Err(AnalysisError::Empty(
+            "no history particle ends above z = 0 faster than 2 u_pH(P_peak); choose particles with --ids".into(),
+        ));
+    }
+    let idx: Vec<usize> = chosen.iter().map(|&id| h.index_of(id)).collect::<Result<_, _>>()?;
+    let mut csv = String::from("t_us,id,v_m_s,a_m_s2,p_gpa,rho_kg_m3\n");
+    let mut vs: Vec<Series> = Vec::new();
+    let mut ps: Vec<Series> = Vec::new();
+    for (n, (&id, &i)) in chosen.iter().zip(&idx).enumerate() {
+        let (mut vser, mut aser) = (Vec::new(), Vec::new());
+        let mut pser = Vec::new();
+        for k in 0..h.n_frames() {
+            let t = h.frame_time(k).1 * 1e6;
+            let g = |f: &str| h.values(k, f).map(|c| c[i] as f64);
+            let v = (g("vx")?.powi(2) + g("vy")?.powi(2) + g("vz")?.powi(2)).sqrt();
+            let a = (g("ax")?.powi(2) + g("ay")?.powi(2) + g("az")?.powi(2)).sqrt();
+            let (p, rho) = (g("p")?, g("rho")?);
+            let _ = writeln!(csv, "{t:.5},{id},{v:.3},{a:.5e},{:.5},{rho:.2}", p / 1e9);
+            vser.push((t, v / 1e3));
+            aser.push((t, a.max(1.0).log10()));
+            pser.push((t, p / 1e9));
+        }
+        vs.push(Series { label: format!("id {id}: |v| (km/s)"), points: vser, style: Style::Line, color: n });
+        vs.push(Series { label: format!("id {id}: P (GPa)"), points: pser, style: Style::Dashed, color: n });
+        ps.push(Series { label: format!("id {id}"), points: aser, style: Style::Line, color: n });
+    }
+    let out = run.out_dir()?;
+    let files = vec![out.join("histories.csv"), out.join("histories_v_p.png"), out.join("histories_a.png")];
+    write_text(&files[0], &csv)?;
+    plot::xy(&files[1], "Velocity (solid, km/s) and pressure (dashed, GPa)", "t (us)", "|v| (km/s) and P (GPa)", &vs)?;
+    plot::xy(&files[2], "Acceleration", "t (us)", "log10 |a| (m/s^2)", &ps)?;
+    Ok((files, chosen))
+}
+
+/// Eq. 1 of the paper (Kurosawa et al. 2018): `dv = P_root dt / (rho L)` (m/s).
+pub fn eq1_velocity_boost(p_root: f64, dt: f64, rho: f64, l: f64) -> f64 {
+    p_root * dt / (rho * l)
+}
+
+/// `analyze slice`: the X-Z cross-section (lattice planes within `a/2` of `y = 0`, like
+/// the paper's `|Y| < 0.022 mm` at n_imp = 3e6) coloured by `field`, or with
+/// `view_xy` the ejecta (`z > 0`, `v_z > 0`) projected on X-Y coloured by `v_ej/v_i`.
+pub fn slice(
+    run: &Run,
+    t_us: f64,
+    field: &str,
+    zoom: Option<[f64; 4]>,
+    view_xy: bool,
+) -> Result<PathBuf, AnalysisError> {
+    let s = run.at(t_us)?;
+    let (x, y, z) = (s.f32("x")?, s.f32("y")?, s.f32("z")?);
+    let (vx, vy, vz) = (s.f32("vx")?, s.f32("vy")?, s.f32("vz")?);
+    let half = 0.5 * run.setup.spacing * 1.05;
+    let inside = |a: f64, b: f64| zoom.is_none_or(|w| a >= w[0] && a <= w[1] && b >= w[2] && b <= w[3]);
+    let mut pts = Vec::new();
+    let (label, name) = if view_xy {
+        let vi = run.impact_speed()?;
+        for k in 0..x.len() {
+            let (a, b) = (x[k] as f64 * 1e3, y[k] as f64 * 1e3);
+            if z[k] > 0.0 && vz[k] > 0.0 && inside(a, b) {
+                let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
+                pts.push((a, b, v / vi));
+            }
+        }
+        ("v_ej / v_i".to_string(), format!("slice_{}_xy.png", tag(t_us)))
+    } else {
+        let col = s.f32(field)?;
+        let gpa = field == "p" || field == "p_peak";
+        for k in 0..x.len() {
+            let (a, b) = (x[k] as f64 * 1e3, z[k] as f64 * 1e3);
+            if (y[k] as f64).abs() < half && inside(a, b) {
+                pts.push((a, b, if gpa { col[k] as f64 / 1e9 } else { col[k] as f64 }));
+            }
+        }
+        let unit = if gpa {
+            "GPa".to_string()
+        } else {
+            crate::particles::FIELDS.iter().find(|f| f.name == field).map_or("", |f| f.unit).to_string()
+        };
+        (format!("{field} ({unit})"), format!("slice_{}_{field}.png", tag(t_us)))
+    };
+    if pts.is_empty() {
+        return Err(AnalysisError::Empty(format!("no particle in the slice at t = {t_us} us (check --zoom-mm)")));
+    }
+    let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.2), b.max(p.2)));
+    let path = run.out_dir()?.join(name);
+    let (xl, yl) = if view_xy { ("X (mm)", "Y (mm)") } else { ("X (mm)", "Z (mm)") };
+    plot::scatter(&path, &format!("t = {t_us} us"), xl, yl, &pts, &label, lo, hi.max(lo + 1e-30))?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Synthetic laboratory frames: a dark disc expanding at 6 km/s on a bright, noisy
+    /// background (+-8 grey levels, independent per frame). The pipeline recovers the
+    /// speed on every survey line within 3%.
+    #[test]
+    fn lab_frames_give_the_disc_speed() {
+        let (w, h) = (400u32, 250u32);
+        let m_per_px = 0.1e-3;
+        let impact = (200.0, 240.0);
+        let mut state = 7u64;
+        let mut noise = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 33) % 17) as i32 - 8
+        };
+        let bright = |noise: &mut dyn FnMut() -> i32| GrayImage::from_fn(w, h, |_, _| Luma([(200 + noise()) as u8]));
+        let background = bright(&mut noise);
+        let speed = 6000.0;
+        let times: Vec<f64> = (0..5).map(|k| 1.0e-6 + 0.2e-6 * k as f64).collect();
+        let frames: Vec<(f64, GrayImage)> = times
+            .iter()
+            .map(|&t| {
+                let r = speed * t / m_per_px;
+                let mut f = bright(&mut noise);
+                for (c, row, p) in f.enumerate_pixels_mut() {
+                    let (dx, dy) = (c as f64 + 0.5 - impact.0, row as f64 + 0.5 - impact.1);
+                    if dx * dx + dy * dy <= r * r {
+                        p[0] = (50 + noise()) as u8;
+                    }
+                }
+                (t, f)
+            })
+            .collect();
+        let angles = [15.0, 45.0, 90.0, 135.0, 165.0];
+        let (_, lines) = lab_edges(&frames, &background, impact, m_per_px, 19, &angles).unwrap();
+        for l in &lines {
+            let v = l.fit.expect("a fit on every line").slope;
+            assert!((v / speed - 1.0).abs() < 0.03, "line {}: {v} m/s", l.angle);
+        }
+    }
+}
