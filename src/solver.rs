@@ -517,12 +517,21 @@ impl Solver {
             ("c", &p.c),
         ];
         for (name, f) in fields {
-            if let Some(k) = f.par_iter().position_first(|v| !v.is_finite()) {
+            if let Some(k) = first_non_finite(f) {
                 return Err(NonFinite { step: self.step, t_us: self.t * 1e6, id: p.id[k], field: name });
             }
         }
         Ok(())
     }
+}
+
+/// Index of the first non-finite value: a branch-free test per chunk (which the compiler
+/// vectorizes; `position_first` per element cost 40 ms a step at 635k particles), then a
+/// search inside the first bad chunk.
+fn first_non_finite(f: &[f32]) -> Option<usize> {
+    let chunk = f.par_chunks(CH).position_first(|c| !c.iter().fold(true, |ok, v| ok & v.is_finite()))?;
+    let start = chunk * CH;
+    f[start..].iter().position(|v| !v.is_finite()).map(|k| start + k)
 }
 
 /// Chunk length of the element-wise passes: plain slice loops the compiler vectorizes.
