@@ -140,3 +140,61 @@ impl BenchReport {
         ]
     }
 }
+
+/// Header of the CSV that `ejecta bench --record` appends to.
+pub const RECORD_HEADER: &str =
+    "config,particles,threads,steps,step_s,particle_steps_per_s,ns_per_pair,bytes_per_particle,peak_rss_mib";
+
+/// Appends `r` to `csv` (creating it with a header) and redraws `csv` with extension
+/// `.png`: wall time per step against particle count, one series per thread count.
+pub fn record(
+    csv: &std::path::Path,
+    config: &str,
+    r: &BenchReport,
+) -> Result<std::path::PathBuf, crate::analysis::AnalysisError> {
+    use crate::analysis::AnalysisError;
+    use crate::analysis::plot::{self, Series, Style};
+    let io = |e: std::io::Error| AnalysisError::Output { path: csv.to_owned(), message: e.to_string() };
+    let mut text = if csv.exists() { std::fs::read_to_string(csv).map_err(io)? } else { format!("{RECORD_HEADER}\n") };
+    if !text.starts_with(RECORD_HEADER) {
+        return Err(AnalysisError::Run(format!("{}: not a bench record (header differs)", csv.display())));
+    }
+    text.push_str(&format!(
+        "{config},{},{},{},{:.6},{:.4e},{:.3},{:.1},{:.1}\n",
+        r.particles,
+        r.threads,
+        r.steps,
+        r.wall_s / r.steps as f64,
+        r.particle_steps_per_s,
+        r.ns_per_pair,
+        r.bytes_per_particle,
+        r.peak_rss_mib
+    ));
+    std::fs::write(csv, &text).map_err(io)?;
+    let mut by_threads: std::collections::BTreeMap<usize, Vec<(f64, f64)>> = Default::default();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if let (Some(n), Some(t), Some(s)) = (f.get(1), f.get(2), f.get(4))
+            && let (Ok(n), Ok(t), Ok(s)) = (n.parse::<f64>(), t.parse::<usize>(), s.parse::<f64>())
+        {
+            by_threads.entry(t).or_default().push((n.log10(), s.log10()));
+        }
+    }
+    let series: Vec<Series> = by_threads
+        .into_iter()
+        .enumerate()
+        .map(|(k, (t, mut pts))| {
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            Series { label: format!("{t} thread(s)"), points: pts, style: Style::Line, color: k }
+        })
+        .collect();
+    let png = csv.with_extension("png");
+    plot::xy(
+        &png,
+        "Wall time per step against particle count",
+        "log10 particles",
+        "log10 wall time per step (s)",
+        &series,
+    )?;
+    Ok(png)
+}

@@ -132,6 +132,18 @@ enum Command {
         #[command(subcommand)]
         what: Analyze,
     },
+    /// Verification cases: a Markdown report with figures (docs/validation/ by default).
+    Validate {
+        /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), or all.
+        #[arg(default_value = "all", value_parser = ["planar", "all"])]
+        case: String,
+        /// Small particle counts (the CI version).
+        #[arg(long)]
+        quick: bool,
+        /// Report directory.
+        #[arg(long, default_value = "docs/validation")]
+        out: PathBuf,
+    },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
         /// The run config (TOML).
@@ -148,6 +160,10 @@ enum Command {
         /// Print one JSON object instead.
         #[arg(long)]
         json: bool,
+        /// Append the figures to this CSV and redraw FILE.png: step time against
+        /// particle count over every recorded case.
+        #[arg(long, value_name = "FILE")]
+        record: Option<PathBuf>,
     },
 }
 
@@ -510,6 +526,24 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Validate { case: _, quick, out: dir } => {
+            let (path, results) = crate::validate::planar_report(&dir, quick).map_err(anyhow::Error::msg)?;
+            writeln!(out, "v_km_s,p_sph_gpa,p_hugoniot_gpa,us_sph_km_s,us_hugoniot_km_s,wall_s")?;
+            for r in &results {
+                writeln!(
+                    out,
+                    "{:.1},{:.4},{:.4},{:.4},{:.4},{:.1}",
+                    r.v / 1e3,
+                    r.end.p / 1e9,
+                    r.hugoniot.p / 1e9,
+                    r.us / 1e3,
+                    r.hugoniot.us / 1e3,
+                    r.wall_s
+                )?;
+            }
+            eprintln!("wrote {}", path.display());
+            Ok(())
+        }
         Command::Analyze { what } => analyze(what, &lib, &mut out),
         Command::Export { run, format: ExportFormat::Vtk, t_us } => {
             let pvd = crate::export::export_vtk(&run, &t_us)?;
@@ -525,7 +559,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Bench { config, steps, warmup, threads, json } => {
+        Command::Bench { config, steps, warmup, threads, json, record } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if steps == 0 {
@@ -540,6 +574,10 @@ fn run(cli: Cli) -> Result<()> {
                 for (k, v) in lines {
                     writeln!(out, "{k}={v}")?;
                 }
+            }
+            if let Some(csv) = record {
+                let png = crate::bench::record(&csv, &config.display().to_string(), &report)?;
+                eprintln!("recorded in {}, plot {}", csv.display(), png.display());
             }
             Ok(())
         }

@@ -22,3 +22,4 @@ pub mod run;
 pub mod setup;
 pub mod snapshot;
 pub mod solver;
+pub mod validate;

@@ -8,6 +8,7 @@ use ejecta::hugoniot;
 use ejecta::materials::MaterialLibrary;
 use ejecta::setup::Setup;
 use ejecta::solver::Solver;
+use ejecta::validate::measure_planar_shock;
 use std::path::Path;
 
 fn solver_for(config: &str) -> (Solver, Setup) {
@@ -42,37 +43,22 @@ fn smoke_run_conserves_momentum_and_energy() {
 }
 
 /// Flyer on target at 2 km/s. By symmetry the shocked target moves at u_p = v/2; its
-/// pressure must be the Hugoniot pressure at that u_p. The shocked region of the central
-/// column is located from the velocity field alone: the front is where the target moves
-/// at u_p/2 (mid-ramp). The plateau measured runs from 2 h0 behind the front (the ramp's
-/// half-width is about the kernel support) to 1 h0 below the contact. SPH on a lattice
-/// rings behind a planar shock (+-10% in u_p over ~0.3 mm here), so the plateau mean,
-/// not a thin slice, is the shocked state.
+/// pressure must be the Hugoniot pressure at that u_p, within 5%. The plateau of the
+/// central column is measured as `measure_planar_shock` documents.
 #[test]
 fn planar_impact_matches_hugoniot() {
     let (mut s, setup) = solver_for("configs/planar-pc-v2.toml");
     run_to_end(&mut s, setup.t_end);
     let v = 2000.0;
-    let up = v / 2.0;
     let target_ids = setup.count()[0] as u32;
-    let p = &s.p;
-    let column: Vec<usize> =
-        (0..p.len()).filter(|&k| p.id[k] < target_ids && p.x[k].abs() < 3e-4 && p.y[k].abs() < 3e-4).collect();
-    let moving: Vec<usize> = column.iter().copied().filter(|&k| -p.vz[k] > 0.5 * up as f32).collect();
-    let front = moving.iter().map(|&k| p.z[k]).fold(f32::MAX, f32::min);
-    let contact = column.iter().map(|&k| p.z[k]).fold(f32::MIN, f32::max);
-    let h0 = p.h0[column[0]];
-    let (lo, hi) = (front + 2.0 * h0, contact - h0);
-    let mid: Vec<usize> = column.iter().copied().filter(|&k| p.z[k] > lo && p.z[k] < hi).collect();
-    assert!(mid.len() >= 20, "only {} particles in the measured region", mid.len());
-    let mean = |f: &dyn Fn(usize) -> f64| mid.iter().map(|&k| f(k)).sum::<f64>() / mid.len() as f64;
-    let p_sph = mean(&|k| p.p[k] as f64);
-    let up_sph = mean(&|k| -p.vz[k] as f64);
+    let m = measure_planar_shock(&s.p, target_ids, 3e-4, v / 2.0).expect("a shocked plateau");
+    assert!(m.n >= 20, "only {} particles in the measured region", m.n);
+    let (p_sph, up_sph, front) = (m.p, m.up, m.front_z);
     let mat = &setup.materials[0];
     let h = hugoniot::planar_impact(&mat.eos, mat.rho0().unwrap(), v).unwrap();
     eprintln!(
         "planar impact 2 km/s: {} particles measured, u_p {up_sph:.1} m/s (Hugoniot {:.1}), P {:.4} GPa (Hugoniot {:.4})",
-        mid.len(),
+        m.n,
         h.up,
         p_sph / 1e9,
         h.p / 1e9
@@ -80,7 +66,7 @@ fn planar_impact_matches_hugoniot() {
     assert!((up_sph / h.up - 1.0).abs() < 0.05, "u_p {up_sph} vs {}", h.up);
     assert!((p_sph / h.p - 1.0).abs() < 0.05, "P {p_sph:e} vs Hugoniot {:e}", h.p);
     // The front has travelled at about U_s (loose: the front is a few h wide).
-    let us_sph = -front as f64 / setup.t_end;
+    let us_sph = -front / setup.t_end;
     assert!((us_sph / h.us - 1.0).abs() < 0.15, "front speed {us_sph} vs U_s {}", h.us);
 }
 
