@@ -183,9 +183,12 @@ pub fn record(
     let series: Vec<Series> = by_threads
         .into_iter()
         .enumerate()
-        .map(|(k, (t, mut pts))| {
+        .flat_map(|(k, (t, mut pts))| {
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-            Series { label: format!("{t} thread(s)"), points: pts, style: Style::Line, color: k }
+            [
+                Series { label: format!("{t} thread(s)"), points: pts.clone(), style: Style::Line, color: k },
+                Series { label: String::new(), points: pts, style: Style::Points, color: k },
+            ]
         })
         .collect();
     let png = csv.with_extension("png");

@@ -116,14 +116,18 @@ pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series
             .map_err(|x| e(&x))?;
         for s in series {
             let c = palette(s.color);
-            match s.style {
+            let drawn = match s.style {
                 Style::Line => chart.draw_series(LineSeries::new(s.points.clone(), c.stroke_width(2))),
                 Style::Dashed => chart.draw_series(DashedLineSeries::new(s.points.clone(), 8, 5, c.stroke_width(2))),
                 Style::Points => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled()))),
             }
-            .map_err(|x| e(&x))?
-            .label(s.label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+            .map_err(|x| e(&x))?;
+            // A series with an empty label (error bars, markers of a line) has no legend row.
+            if !s.label.is_empty() {
+                drawn
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+            }
         }
         chart
             .configure_series_labels()
