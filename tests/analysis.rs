@@ -107,7 +107,7 @@ fn histories_slices_and_laboratory_frames() {
     // Eq. 2 of the paper: 1 GPa for 1.9 t_s (2.57 us) over 0.21 r_p at 1200 kg/m^3: 4.2 km/s.
     let dv: f64 = out.lines().find_map(|l| l.strip_prefix("eq1_dv_km_s=")).unwrap().parse().unwrap();
     assert!((dv - 4.3).abs() < 0.1, "{dv}");
-    assert_files(&run, &["histories.csv", "histories_v_p.png", "histories_a.png"]);
+    assert_files(&run, &["histories.csv", "histories_v_p.png", "histories_a.png", "histories_rho.png"]);
     let rows = std::fs::read_to_string(run.join("analysis/histories.csv")).unwrap().lines().count();
     assert_eq!(rows, 1 + 2 * h.n_frames());
     ok(&["analyze", "slice", r, "--t-us", "2.6", "--field", "p", "--zoom-mm", "-10,5,-6,3"]);

@@ -215,7 +215,7 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
     let (x0, z0) = (s0.f32("x")?, s0.f32("z")?);
     let n_proj = run.n_projectile();
     let mut csv = String::from("id,material,component,x_mm,y_mm,z_mm,v_ej_over_vi,theta_deg,phi_deg,x0_mm,z0_mm\n");
-    let (mut xz, mut xy, mut angles) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut xz, mut xy, mut angles, mut origin) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..x.len() {
         let Some(px) = fov.pixel(x[k] as f64, z[k] as f64) else { continue };
         if !on.contains(&px) {
@@ -240,6 +240,7 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
         xz.push((x[k] as f64 * 1e3, z[k] as f64 * 1e3, v / vi));
         xy.push((x[k] as f64 * 1e3, y[k] as f64 * 1e3, v / vi));
         angles.push((ph, th, v / vi));
+        origin.push((x0[k] as f64 * 1e3, z0[k] as f64 * 1e3, v / vi));
     }
     if xz.is_empty() {
         return Err(AnalysisError::Empty(format!("no particle on the apparent edge at t = {t_us} us")));
@@ -251,6 +252,7 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
         out.join(format!("velocities_{t}_xz.png")),
         out.join(format!("velocities_{t}_xy.png")),
         out.join(format!("velocities_{t}_phi_theta.png")),
+        out.join(format!("velocities_{t}_initial_xz.png")),
     ];
     write_text(&files[0], &csv)?;
     plot::scatter(
@@ -279,6 +281,16 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
         "azimuth phi (deg)",
         "elevation theta (deg)",
         &angles,
+        "v_ej / v_i",
+        0.0,
+        vmax,
+    )?;
+    plot::scatter(
+        &files[4],
+        "Initial positions of edge particles (Fig. S14)",
+        "X at t_start (mm)",
+        "Z at t_start (mm)",
+        &origin,
         "v_ej / v_i",
         0.0,
         vmax,
@@ -514,9 +526,10 @@ pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>
     let mut csv = String::from("t_us,id,v_m_s,a_m_s2,p_gpa,rho_kg_m3\n");
     let mut vs: Vec<Series> = Vec::new();
     let mut ps: Vec<Series> = Vec::new();
+    let mut rs: Vec<Series> = Vec::new();
     for (n, (&id, &i)) in chosen.iter().zip(&idx).enumerate() {
         let (mut vser, mut aser) = (Vec::new(), Vec::new());
-        let mut pser = Vec::new();
+        let (mut pser, mut rser) = (Vec::new(), Vec::new());
         for k in 0..h.n_frames() {
             let t = h.frame_time(k).1 * 1e6;
             let g = |f: &str| h.values(k, f).map(|c| c[i] as f64);
@@ -527,16 +540,24 @@ pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>
             vser.push((t, v / 1e3));
             aser.push((t, a.max(1.0).log10()));
             pser.push((t, p / 1e9));
+            rser.push((t, rho));
         }
         vs.push(Series { label: format!("id {id}: |v| (km/s)"), points: vser, style: Style::Line, color: n });
         vs.push(Series { label: format!("id {id}: P (GPa)"), points: pser, style: Style::Dashed, color: n });
         ps.push(Series { label: format!("id {id}"), points: aser, style: Style::Line, color: n });
+        rs.push(Series { label: format!("id {id}"), points: rser, style: Style::Line, color: n });
     }
     let out = run.out_dir()?;
-    let files = vec![out.join("histories.csv"), out.join("histories_v_p.png"), out.join("histories_a.png")];
+    let files = vec![
+        out.join("histories.csv"),
+        out.join("histories_v_p.png"),
+        out.join("histories_a.png"),
+        out.join("histories_rho.png"),
+    ];
     write_text(&files[0], &csv)?;
     plot::xy(&files[1], "Velocity (solid, km/s) and pressure (dashed, GPa)", "t (us)", "|v| (km/s) and P (GPa)", &vs)?;
     plot::xy(&files[2], "Acceleration", "t (us)", "log10 |a| (m/s^2)", &ps)?;
+    plot::xy(&files[3], "Density (Fig. S16)", "t (us)", "rho (kg/m^3)", &rs)?;
     Ok((files, chosen))
 }
 
