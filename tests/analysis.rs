@@ -51,6 +51,7 @@ fn every_subcommand_writes_its_tables_and_figures() {
         &[
             "velocities_t3.00us_edge_particles.csv",
             "velocities_t3.00us_xz.png",
+            "velocities_t3.00us_initial_xz.png",
             "cumulative_mass.csv",
             "cumulative_mass.png",
         ],
