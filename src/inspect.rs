@@ -6,6 +6,22 @@ use crate::snapshot::{self, Snapshot, SnapshotError};
 use std::io::Write;
 use std::path::Path;
 
+/// `{name, dtype (numpy), components, offset, len_bytes}` of each column.
+fn fields_json(columns: &[crate::snapshot::Column]) -> Vec<serde_json::Value> {
+    columns
+        .iter()
+        .map(|c| {
+            serde_json::json!({
+                "name": c.name,
+                "dtype": c.dtype.numpy(),
+                "components": c.components,
+                "offset": c.offset,
+                "len_bytes": c.len_bytes,
+            })
+        })
+        .collect()
+}
+
 /// The header as JSON: keys `format_version`, `kind`, `n_particles`, `step`, `time_s`,
 /// `header_len`, and `fields` (`name`, `dtype` as numpy, `components`, `offset`,
 /// `len_bytes`), enough for `numpy.memmap` or any other reader.
@@ -19,13 +35,7 @@ pub fn header_json(s: &Snapshot) -> serde_json::Value {
         "step": h.step,
         "time_s": h.time_s,
         "header_len": h.header_len,
-        "fields": h.columns.iter().map(|c| serde_json::json!({
-            "name": c.name,
-            "dtype": c.dtype.numpy(),
-            "components": c.components,
-            "offset": c.offset,
-            "len_bytes": c.len_bytes,
-        })).collect::<Vec<_>>(),
+        "fields": fields_json(&h.columns),
     })
 }
 
@@ -149,13 +159,7 @@ pub fn history_json(h: &History) -> serde_json::Value {
         "frame_bytes": h.frame_bytes,
         "n_frames": h.n_frames(),
         "ids": h.ids(),
-        "fields": h.header.columns.iter().map(|c| serde_json::json!({
-            "name": c.name,
-            "dtype": c.dtype.numpy(),
-            "components": c.components,
-            "offset": c.offset,
-            "len_bytes": c.len_bytes,
-        })).collect::<Vec<_>>(),
+        "fields": fields_json(&h.header.columns),
     })
 }
 

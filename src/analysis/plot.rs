@@ -3,6 +3,7 @@
 //! (Bitstream Vera license, `DejaVuSans.LICENSE`), so plots have labels on any machine.
 
 use super::AnalysisError;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -90,6 +91,28 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+type PlotResult<'b, T> = Result<T, DrawingAreaErrorKind<<BitMapBackend<'b> as DrawingBackend>::ErrorType>>;
+
+/// Titled, labelled axes with a mesh on `area`.
+fn axes<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    x: (f64, f64),
+    y: (f64, f64),
+) -> PlotResult<'b, Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).label_style(("sans-serif", 15)).draw()?;
+    Ok(chart)
+}
+
 /// A line / marker plot with axes, labels and a legend.
 pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Result<(), AnalysisError> {
     ensure_font();
@@ -100,20 +123,7 @@ pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
         let e = |x: &dyn std::fmt::Display| plot_err(path)(x.to_string());
         root.fill(&WHITE).map_err(|x| e(&x))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 22))
-            .margin(15)
-            .x_label_area_size(50)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|x| e(&x))?;
-        chart
-            .configure_mesh()
-            .x_desc(xlabel)
-            .y_desc(ylabel)
-            .label_style(("sans-serif", 15))
-            .draw()
-            .map_err(|x| e(&x))?;
+        let mut chart = axes(&root, title, xlabel, ylabel, (x0, x1), (y0, y1)).map_err(|x| e(&x))?;
         for s in series {
             let c = palette(s.color);
             let drawn = match s.style {
@@ -162,20 +172,7 @@ pub fn scatter(
         let e = |x: &dyn std::fmt::Display| plot_err(path)(x.to_string());
         root.fill(&WHITE).map_err(|x| e(&x))?;
         let (main, bar) = root.split_horizontally(W - 110);
-        let mut chart = ChartBuilder::on(&main)
-            .caption(title, ("sans-serif", 22))
-            .margin(15)
-            .x_label_area_size(50)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|x| e(&x))?;
-        chart
-            .configure_mesh()
-            .x_desc(xlabel)
-            .y_desc(ylabel)
-            .label_style(("sans-serif", 15))
-            .draw()
-            .map_err(|x| e(&x))?;
+        let mut chart = axes(&main, title, xlabel, ylabel, (x0, x1), (y0, y1)).map_err(|x| e(&x))?;
         let span = (vmax - vmin).max(1e-30);
         chart
             .draw_series(points.iter().map(|&(x, y, v)| Circle::new((x, y), 2, ramp((v - vmin) / span).filled())))
