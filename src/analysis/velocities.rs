@@ -66,7 +66,13 @@ mod tests {
         assert!(close(direction_deg(1.0, 0.0, 0.0), (0.0, 180.0)), "upstream +X: phi 180, not -180");
         assert!(close(direction_deg(0.0, -1.0, 0.0), (0.0, -90.0)));
         assert!((direction_deg(0.0, 0.0, 1.0).0 - 90.0).abs() < 1e-9, "+Z: theta 90");
-        // Fig. 12(a)-like examples: 45 degrees up, downstream and to +Y.
+        // The four examples of Fig. 12(a): (theta, phi) = (30, +-45), (30, +-135).
+        for (th, ph) in [(30.0f64, 45.0f64), (30.0, -45.0), (30.0, 135.0), (30.0, -135.0)] {
+            let (t, p) = (th.to_radians(), ph.to_radians());
+            let v = (-p.cos() * t.cos(), p.sin() * t.cos(), t.sin());
+            assert!(close(direction_deg(v.0, v.1, v.2), (th, ph)), "({th}, {ph})");
+        }
+        // More: 45 degrees up, downstream and to +Y.
         assert!(close(direction_deg(-1.0, 0.0, 1.0), (45.0, 0.0)));
         assert!(close(direction_deg(-1.0, 1.0, 2f64.sqrt()), (45.0, 45.0)));
         assert!(close(direction_deg(1.0, -1.0, 0.0), (0.0, -135.0)));
