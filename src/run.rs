@@ -187,10 +187,6 @@ pub trait Reporter {
     fn step(&mut self, _progress: &Progress) {}
 }
 
-/// A reporter that reports nothing.
-pub struct Quiet;
-impl Reporter for Quiet {}
-
 /// Runs `cfg` into `opts.out`, reporting to `reporter`: snapshots every
 /// `output.snapshot_interval_us` (and at the end), one log row per step.
 pub fn run(

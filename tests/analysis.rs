@@ -1,14 +1,13 @@
 //! The analysis subcommands on a smoke run, as a user runs them.
 
 mod common;
-use common::{assert_one_line_error, ejecta, scratch};
+use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 use std::path::{Path, PathBuf};
 
 fn smoke_run(name: &str) -> PathBuf {
     let dir = scratch(name);
     let run = dir.join("run");
-    let r = ejecta(&["run", "configs/smoke.toml", "--out", run.to_str().unwrap()]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    ejecta_ok(&["run", "configs/smoke.toml", "--out", run.to_str().unwrap()]);
     run
 }
 
@@ -25,11 +24,7 @@ fn every_subcommand_writes_its_tables_and_figures() {
     let run = smoke_run("analysis_all");
     let r = run.to_str().unwrap();
     // The smoke case is coarse (a = 0.92 mm): its ejecta are a sparse cloud, so Gamma 0.
-    let ok = |args: &[&str]| {
-        let o = ejecta(args);
-        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8(o.stdout).unwrap()
-    };
+    let ok = ejecta_ok;
     ok(&["analyze", "image", r, "--t-us", "3.0", "--gamma", "0"]);
     assert_files(
         &run,
@@ -97,11 +92,7 @@ fn bad_requests_give_clear_errors() {
 fn histories_slices_and_laboratory_frames() {
     let run = smoke_run("analysis_more");
     let r = run.to_str().unwrap();
-    let ok = |args: &[&str]| {
-        let o = ejecta(args);
-        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8(o.stdout).unwrap()
-    };
+    let ok = ejecta_ok;
     let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
     let ids = format!("{},{}", h.ids()[0], h.ids()[h.ids().len() / 2]);
     let out = ok(&["analyze", "histories", r, "--ids", &ids, "--eq1", "1,2.6,1200,0.504"]);

@@ -1,17 +1,11 @@
 //! The EOS, Hugoniot and materials calculators, driven through the binary.
 
 mod common;
-use common::{assert_one_line_error, ejecta, scratch};
-
-fn stdout(args: &[&str]) -> String {
-    let out = ejecta(args);
-    assert!(out.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
+use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 
 #[test]
 fn eos_prints_header_and_one_row_per_pair() {
-    let s = stdout(&["eos", "polycarbonate", "--rho-kg-m3", "1194,1500", "--u-mj-kg", "0,1"]);
+    let s = ejecta_ok(&["eos", "polycarbonate", "--rho-kg-m3", "1194,1500", "--u-mj-kg", "0,1"]);
     let lines: Vec<&str> = s.lines().collect();
     assert_eq!(lines[0], "rho_kg_m3,u_j_kg,p_pa,c_m_s");
     assert_eq!(lines.len(), 3);
@@ -23,19 +17,19 @@ fn eos_prints_header_and_one_row_per_pair() {
 
 #[test]
 fn hugoniot_forward_inverse_and_impact_agree() {
-    let fwd = stdout(&["hugoniot", "polycarbonate", "--up-km-s", "1.78"]);
+    let fwd = ejecta_ok(&["hugoniot", "polycarbonate", "--up-km-s", "1.78"]);
     assert_eq!(fwd.lines().next().unwrap(), "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg");
-    let imp = stdout(&["hugoniot", "polycarbonate", "--impact-km-s", "3.56"]);
+    let imp = ejecta_ok(&["hugoniot", "polycarbonate", "--impact-km-s", "3.56"]);
     assert_eq!(fwd.lines().nth(1), imp.lines().nth(1), "planar impact is u_p = v/2");
     let p: f64 = fwd.lines().nth(1).unwrap().split(',').nth(2).unwrap().parse().unwrap();
-    let inv = stdout(&["hugoniot", "polycarbonate", "--p-gpa", &p.to_string()]);
+    let inv = ejecta_ok(&["hugoniot", "polycarbonate", "--p-gpa", &p.to_string()]);
     let up: f64 = inv.lines().nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
     assert!((up - 1.78).abs() < 1e-5, "inverse gave u_p = {up}");
 }
 
 #[test]
 fn materials_lists_builtins_and_user_file() {
-    let s = stdout(&["materials"]);
+    let s = ejecta_ok(&["materials"]);
     for name in ["polycarbonate", "basalt", "granite", "iron", "water_ice"] {
         assert!(s.lines().any(|l| l.starts_with(&format!("{name},"))), "{name} missing");
     }
@@ -48,9 +42,9 @@ fn materials_lists_builtins_and_user_file() {
          alpha = 5\nbeta = 5\nEiv_mj_kg = 4.5\nEcv_mj_kg = 15\n",
     )
     .unwrap();
-    let s = stdout(&["--materials", path.to_str().unwrap(), "materials"]);
+    let s = ejecta_ok(&["--materials", path.to_str().unwrap(), "materials"]);
     assert!(s.lines().any(|l| l.starts_with("dunite,tillotson,3320")));
-    let s = stdout(&["hugoniot", "dunite", "--up-km-s", "1", "--materials", path.to_str().unwrap()]);
+    let s = ejecta_ok(&["hugoniot", "dunite", "--up-km-s", "1", "--materials", path.to_str().unwrap()]);
     assert_eq!(s.lines().count(), 2);
 }
 

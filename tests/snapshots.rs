@@ -1,7 +1,7 @@
 //! Snapshots as a user meets them: resume, bad files, zero-copy tracking.
 
 mod common;
-use common::{assert_one_line_error, ejecta, scratch};
+use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 use ejecta::particles::Particles;
 use ejecta::snapshot::{self, Snapshot};
 use std::path::{Path, PathBuf};
@@ -9,8 +9,7 @@ use std::path::{Path, PathBuf};
 fn run_smoke(out: &Path, extra: &[&str]) {
     let mut args = vec!["run", "configs/smoke.toml", "--out", out.to_str().unwrap()];
     args.extend_from_slice(extra);
-    let r = ejecta(&args);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    ejecta_ok(&args);
 }
 
 fn last_snapshot(run: &Path) -> PathBuf {
@@ -222,8 +221,7 @@ fn vtk_export_parses_back_to_the_snapshot_values() {
     let dir = scratch("export");
     let run = dir.join("run");
     run_smoke(&run, &["--until-us", "0.2"]);
-    let r = ejecta(&["export", run.to_str().unwrap(), "--format", "vtk"]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    ejecta_ok(&["export", run.to_str().unwrap(), "--format", "vtk"]);
     let pvd = std::fs::read_to_string(run.join("vtk/run.pvd")).unwrap();
     let snaps = snapshot::list_snapshots(&run).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), snaps.len());

@@ -2,7 +2,7 @@
 //! against the Tillotson Hugoniot, and the `run` command as a user drives it.
 
 mod common;
-use common::{assert_one_line_error, ejecta, scratch};
+use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 use ejecta::config::Config;
 use ejecta::hugoniot;
 use ejecta::materials::MaterialLibrary;
@@ -75,8 +75,7 @@ fn run_command_writes_config_and_log_and_guards_output() {
     let dir = scratch("run_command");
     let out = dir.join("smoke");
     let o = out.to_str().unwrap();
-    let r = ejecta(&["run", "configs/smoke.toml", "--out", o, "--until-us", "0.3"]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    ejecta_ok(&["run", "configs/smoke.toml", "--out", o, "--until-us", "0.3"]);
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
     let mut lines = log.lines();
     assert_eq!(lines.next().unwrap(), "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz,p_max_gpa,n_ejecta,wall_s");

@@ -1,7 +1,7 @@
 //! `ejecta validate planar --quick`, the CI version of the planar-impact verification.
 
 mod common;
-use common::{ejecta, scratch};
+use common::{ejecta_ok, scratch};
 
 /// At the quick lattice (a = 0.15 mm, seven particles across the shocked plateau) the
 /// plateau pressure is 7-11% low (it converges with resolution: -3.5% at 0.1 mm, -1.9%
@@ -10,9 +10,7 @@ use common::{ejecta, scratch};
 #[test]
 fn quick_planar_validation_writes_its_report_and_agrees_with_the_hugoniot() {
     let dir = scratch("validate_quick");
-    let r = ejecta(&["validate", "planar", "--quick", "--out", dir.to_str().unwrap()]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let out = String::from_utf8(r.stdout).unwrap();
+    let out = ejecta_ok(&["validate", "planar", "--quick", "--out", dir.to_str().unwrap()]);
     let rows: Vec<Vec<f64>> = out.lines().skip(1).map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), 2);
     for row in rows {

@@ -151,7 +151,7 @@ impl PairLanes {
     }
 }
 
-/// Accumulated rates in lanes; reduce with [`PairRatesLanes::lane`].
+/// Accumulated rates in lanes (lane `k` belongs to the i-particle in lane `k`).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PairRatesLanes {
     /// `drho/dt`.
@@ -166,20 +166,6 @@ pub struct PairRatesLanes {
     pub du: Vf,
     /// `max |mu|`.
     pub mu_max: Vf,
-}
-
-impl PairRatesLanes {
-    /// The rates of lane `k`.
-    pub fn lane(&self, k: usize) -> PairRates {
-        PairRates {
-            drho: self.drho.as_array()[k],
-            ax: self.ax.as_array()[k],
-            ay: self.ay.as_array()[k],
-            az: self.az.as_array()[k],
-            du: self.du.as_array()[k],
-            mu_max: self.mu_max.as_array()[k],
-        }
-    }
 }
 
 /// SIMD twin of [`accumulate_pair`]: lane `k` adds the contribution of `j[k]` to the

@@ -9,6 +9,13 @@ pub fn ejecta(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ejecta")).args(args).output().expect("binary runs")
 }
 
+/// Runs the binary, asserts success, and returns its standard output.
+pub fn ejecta_ok(args: &[&str]) -> String {
+    let out = ejecta(args);
+    assert!(out.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
 /// Asserts failure with exactly one stderr line containing every `needle`.
 pub fn assert_one_line_error(out: &Output, needles: &[&str]) {
     assert!(!out.status.success(), "expected failure, got success");
