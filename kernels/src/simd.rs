@@ -28,6 +28,10 @@ pub fn tail_mask(n_valid: usize) -> Vf {
 /// Loads `LANES` values of `s` starting at `start`; lanes past the end of `s` get `fill`.
 #[inline]
 pub fn load(s: &[f32], start: usize, fill: f32) -> Vf {
+    if let Some(full) = s.get(start..start + LANES) {
+        // The common case: one unaligned vector load, no copy through the stack.
+        return Vf::new(full.try_into().unwrap_or([fill; LANES]));
+    }
     let mut a = [fill; LANES];
     let end = s.len().min(start + LANES);
     if start < end {
@@ -39,6 +43,10 @@ pub fn load(s: &[f32], start: usize, fill: f32) -> Vf {
 /// Stores the first `min(LANES, s.len() - start)` lanes of `v` into `s[start..]`.
 #[inline]
 pub fn store(v: Vf, s: &mut [f32], start: usize) {
+    if let Some(full) = s.get_mut(start..start + LANES) {
+        full.copy_from_slice(&v.to_array());
+        return;
+    }
     let end = s.len().min(start + LANES);
     if start < end {
         s[start..end].copy_from_slice(&v.to_array()[..end - start]);
