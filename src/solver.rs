@@ -23,6 +23,8 @@ use crate::particles::Particles;
 use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::pair::{PairLanes, PairParticle, PairRatesLanes, Viscosity, accumulate_pair_simd};
+#[cfg(test)]
+use ejecta_kernels::pair::{PairRates, accumulate_pair};
 use ejecta_kernels::simd::{LANES, Vf, load, store, tail_mask};
 use ejecta_kernels::timestep::Timestep;
 use rayon::prelude::*;
@@ -708,5 +710,74 @@ mod tests {
         // The NaN spreads to neighbours within the step; the first reported is in
         // storage order, so check the message form rather than the exact id.
         assert!(e.to_string().contains("at step 2"), "{e}");
+    }
+
+    /// The SIMD pair loop (blocks, box pre-filter, lanes) against the scalar kernel over
+    /// all pairs, on the smoke impact after 20 steps (shocked, moving, two bodies).
+    /// Tolerance per particle and rate: 1e-4 of the sum of the magnitudes of its pair
+    /// terms. Summing ~50 f32 terms in another order errs by at most ~50 * 6e-8 = 3e-6
+    /// of that sum; one missed or doubled neighbour shifts the rate by ~1/50 of it.
+    #[test]
+    fn simd_rates_match_the_scalar_kernel_over_all_pairs() {
+        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+        for _ in 0..20 {
+            s.advance(1.0).unwrap();
+        }
+        // The stored rates belong to the state before the closing kick: recompute them
+        // from the state both paths now read.
+        s.compute_rates();
+        let src = PairSource::of(&s.p);
+        let visc = s.params.visc;
+        let n = s.p.len();
+        // Per particle: the rates and the sums of the magnitudes of their pair terms.
+        let want: Vec<(PairRates, PairRates)> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let pi = src.particle(i);
+                let (mut acc, mut mag) = (PairRates::default(), PairRates::default());
+                for j in (0..n).filter(|&j| j != i) {
+                    let mut one = PairRates::default();
+                    accumulate_pair(&pi, &src.particle(j), visc, &mut one);
+                    acc.drho += one.drho;
+                    acc.ax += one.ax;
+                    acc.ay += one.ay;
+                    acc.az += one.az;
+                    acc.du += one.du;
+                    acc.mu_max = acc.mu_max.max(one.mu_max);
+                    mag.drho += one.drho.abs();
+                    mag.ax += one.ax.abs();
+                    mag.ay += one.ay.abs();
+                    mag.az += one.az.abs();
+                    mag.du += one.du.abs();
+                    mag.mu_max = acc.mu_max;
+                }
+                (acc, mag)
+            })
+            .collect();
+        let p = &s.p;
+        type Field<'a> = (&'static str, &'a [f32], fn(&PairRates) -> f32);
+        let fields: [Field; 6] = [
+            ("drho", &p.drho, |r| r.drho),
+            ("ax", &p.ax, |r| r.ax),
+            ("ay", &p.ay, |r| r.ay),
+            ("az", &p.az, |r| r.az),
+            ("du", &p.du, |r| r.du),
+            ("mu_max", &p.mu_max, |r| r.mu_max),
+        ];
+        for (name, got, of) in fields {
+            assert!(want.iter().any(|(w, _)| of(w) != 0.0), "{name}: all zero, the case tests nothing");
+            for (i, (w, mag)) in want.iter().enumerate() {
+                let err = (got[i] - of(w)).abs();
+                assert!(
+                    err <= 1e-4 * of(mag),
+                    "{name} of particle {i}: SIMD {} against scalar {} (terms sum to {})",
+                    got[i],
+                    of(w),
+                    of(mag)
+                );
+            }
+        }
     }
 }
