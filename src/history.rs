@@ -30,7 +30,7 @@ fn align_up(x: u64) -> u64 {
 /// The selected ids of `cfg` on the initial particles `p` (id order, as built).
 pub fn select(cfg: &HistorySection, setup: &Setup, p: &Particles) -> Vec<u32> {
     if !cfg.ids.is_empty() {
-        return cfg.ids.iter().copied().filter(|&id| (id as usize) < p.len()).collect();
+        return cfg.ids.clone();
     }
     let counts = setup.count();
     let body_range = cfg.body.as_ref().map(|name| {

@@ -38,6 +38,14 @@ pub enum RunError {
     /// The run cannot be resumed.
     #[error("cannot resume: {0}")]
     Resume(String),
+    /// `[output.history] ids` names a particle the setup does not have.
+    #[error("[output.history] ids: particle id {id} does not exist (the setup has {count} particles, ids 0 to {})", count - 1)]
+    HistoryId {
+        /// The offending id.
+        id: u32,
+        /// Particles in the setup.
+        count: usize,
+    },
     /// The solver met a NaN or an infinity.
     #[error("run stopped: {0}")]
     NonFinite(#[from] NonFinite),
@@ -225,6 +233,11 @@ pub fn run(
         };
         (solver, next, Log { w: BufWriter::new(file), path: log_path }, history)
     } else {
+        // Checked before the output directory is touched, so a bad id loses nothing.
+        let count: usize = setup.count().iter().sum();
+        if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
+            return Err(RunError::HistoryId { id, count });
+        }
         prepare_dir(cfg, opts)?;
         reporter.start(&setup, &setup.count());
         let p0 = setup.build(cfg.sph.eta);

@@ -120,6 +120,15 @@ fn bad_configs_give_one_line_errors() {
         assert_one_line_error(&r, &needles);
         assert!(!out.exists(), "{name}: a bad config must not create the run directory");
     }
+    // A history id past the last particle is refused before `--force` clears the old run.
+    let old = dir.join("old-run");
+    std::fs::create_dir_all(&old).unwrap();
+    std::fs::write(old.join("log.csv"), "kept").unwrap();
+    let path = dir.join("bad_history_id.toml");
+    std::fs::write(&path, format!("{good}\n[output.history]\nids = [3, 99999999]\n")).unwrap();
+    let r = ejecta(&["run", path.to_str().unwrap(), "--out", old.to_str().unwrap(), "--force"]);
+    assert_one_line_error(&r, &["[output.history] ids", "99999999", "does not exist"]);
+    assert_eq!(std::fs::read_to_string(old.join("log.csv")).unwrap(), "kept");
     let missing = ejecta(&["run", "/nonexistent/config.toml", "--out", dir.join("m").to_str().unwrap()]);
     assert_one_line_error(&missing, &["/nonexistent/config.toml"]);
 }
