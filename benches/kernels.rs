@@ -8,7 +8,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::pair::{
-    PairLanes, PairParticle, PairRates, PairRatesLanes, Viscosity, accumulate_pair, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairRates, PairRatesLanes, accumulate_pair, accumulate_pair_simd,
 };
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
@@ -76,7 +76,7 @@ fn pair(c: &mut Criterion) {
     };
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
-    let visc = Viscosity::default();
+    let visc = PairParams::default();
     let mut g = c.benchmark_group("pair_16x128");
     g.bench_function("scalar", |b| {
         b.iter(|| {

@@ -88,6 +88,29 @@ fn default_t_start() -> f64 {
     -0.2
 }
 
+/// Where density comes from.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DensityMethod {
+    /// Integrated `drho/dt` (PHYSICS.md section 1): free surfaces start at full density.
+    #[default]
+    Continuity,
+    /// `rho_i = sum_j m_j W(r_ij, h_i)` each step, with `h_i = eta (m_i/rho_i)^(1/3)`:
+    /// for gas tests, where a continuity density can fall below zero in a blast cavity.
+    Summation,
+}
+
+/// How a pair's work is split in the energy equation (both conserve energy exactly).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EnergyEquation {
+    /// `1/2 (P_i/rho_i^2 + P_j/rho_j^2)`: the paper's code family.
+    #[default]
+    Symmetric,
+    /// `P_i/rho_i^2` only: never cools a cold particle next to a hot one.
+    Asymmetric,
+}
+
 /// `[sph]`.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -114,6 +137,10 @@ pub struct SphSection {
     pub block_size: usize,
     /// Steps between Morton re-sorts.
     pub sort_interval: usize,
+    /// `"continuity"` (default) or `"summation"` (gas tests).
+    pub density: DensityMethod,
+    /// `"symmetric"` (default) or `"asymmetric"`.
+    pub energy_equation: EnergyEquation,
 }
 
 impl Default for SphSection {
@@ -130,6 +157,8 @@ impl Default for SphSection {
             ejecta_speed_km_s: 0.5,
             block_size: 128,
             sort_interval: 10,
+            density: DensityMethod::Continuity,
+            energy_equation: EnergyEquation::Symmetric,
         }
     }
 }

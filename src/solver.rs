@@ -16,13 +16,15 @@
 //! particle's `h0`. The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
-use crate::config::SphSection;
+use crate::config::{DensityMethod, EnergyEquation, SphSection};
 use crate::neighbours::BlockPairs;
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
-use ejecta_kernels::pair::{PairLanes, PairParticle, PairRatesLanes, Viscosity, accumulate_pair_simd};
+use ejecta_kernels::pair::{
+    PairLanes, PairParams, PairParticle, PairRatesLanes, Viscosity, accumulate_density_simd, accumulate_pair_simd,
+};
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
 use ejecta_kernels::simd::{LANES, Vf, load, store, tail_mask};
@@ -50,8 +52,12 @@ pub struct NonFinite {
 /// Numerical parameters, SI.
 #[derive(Clone, Copy, Debug)]
 pub struct Params {
-    /// Viscosity.
-    pub visc: Viscosity,
+    /// Viscosity and energy-equation form.
+    pub pair: PairParams,
+    /// Continuity or kernel-sum density.
+    pub density: DensityMethod,
+    /// `eta` of `h = eta (m/rho)^(1/3)` (summation density).
+    pub eta: f32,
     /// Time-step criterion.
     pub timestep: Timestep,
     /// `h` clamp relative to `h0`.
@@ -72,7 +78,15 @@ impl Params {
     /// From the `[sph]` section.
     pub fn from_config(s: &SphSection) -> Self {
         Params {
-            visc: Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 },
+            pair: PairParams {
+                visc: Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 },
+                u_self_weight: match s.energy_equation {
+                    EnergyEquation::Symmetric => 0.5,
+                    EnergyEquation::Asymmetric => 1.0,
+                },
+            },
+            density: s.density,
+            eta: s.eta as f32,
             timestep: Timestep {
                 c_cfl: s.c_cfl as f32,
                 c_acc: s.c_acc as f32,
@@ -186,10 +200,13 @@ impl Solver {
     }
 
     /// Wraps an initial particle state at time `t` and step `step`, and evaluates the
-    /// rates.
+    /// rates (after the kernel-sum density, with that method).
     pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
         let mut s = Self::wrap(p, eos, params, t, step);
         s.sort();
+        if s.params.density == DensityMethod::Summation {
+            s.compute_density();
+        }
         s.update_eos();
         s.compute_rates();
         s.update_peak_pressure();
@@ -250,18 +267,11 @@ impl Solver {
 
     /// Rebuilds the block boxes and pair lists and evaluates drho/dt, dv/dt, du/dt and
     /// max |mu| (SIMD over i-particles in lanes, rayon over blocks).
-    ///
-    /// Each i-vector (up to [`LANES`] particles of a block) has its own box; the
-    /// particles of the neighbour blocks are first tested against it in lanes, and only
-    /// those that can reach one of its particles are broadcast into the pair kernel.
     fn compute_rates(&mut self) {
-        let clock = Instant::now();
-        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
-        self.timings.neighbours += clock.elapsed().as_secs_f64();
+        self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let blocks = &self.blocks;
-        let visc = self.params.visc;
+        let pp = self.params.pair;
         let src = PairSource {
             x: &p.x,
             y: &p.y,
@@ -275,55 +285,56 @@ impl Solver {
             p_rho2: &p.p_rho2,
             c: &p.c,
         };
-        let starts = &blocks.starts;
-        (
-            split_blocks(&mut p.drho, starts),
-            split_blocks(&mut p.ax, starts),
-            split_blocks(&mut p.ay, starts),
-            split_blocks(&mut p.az, starts),
-            split_blocks(&mut p.du, starts),
-            split_blocks(&mut p.mu_max, starts),
-        )
+        let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
+        for_each_block_pairs(
+            &self.blocks,
+            &src,
+            outputs,
+            |i, j, mask, acc: &mut PairRatesLanes| accumulate_pair_simd(i, j, mask, pp, acc),
+            |a| [a.drho, a.ax, a.ay, a.az, a.du, a.mu_max],
+        );
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    fn build_blocks(&mut self) {
+        let clock = Instant::now();
+        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
+        self.timings.neighbours += clock.elapsed().as_secs_f64();
+    }
+
+    /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
+    /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
+    fn compute_density(&mut self) {
+        self.build_blocks();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        let src = PairSource {
+            x: &p.x,
+            y: &p.y,
+            z: &p.z,
+            vx: &p.vx,
+            vy: &p.vy,
+            vz: &p.vz,
+            h: &p.h,
+            m: &p.m,
+            // Not read by the density term; `rho` itself is the output.
+            rho: &p.rho_half,
+            p_rho2: &p.p_rho2,
+            c: &p.c,
+        };
+        for_each_block_pairs(
+            &self.blocks,
+            &src,
+            [&mut p.rho[..]],
+            |i, j, mask, acc: &mut Vf| accumulate_density_simd(i, j, mask, acc),
+            |a| [*a],
+        );
+        let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
+        (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
-            .enumerate()
-            .for_each(|(b, (drho, ax, ay, az, du, mu))| {
-                let range = blocks.range(b);
-                let nv = range.len().div_ceil(LANES);
-                let mut iv = [PairLanes::default(); MAX_BLOCK_VECTORS];
-                let mut acc = [PairRatesLanes::default(); MAX_BLOCK_VECTORS];
-                let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
-                let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
-                for v in 0..nv {
-                    let s = range.start + v * LANES;
-                    iv[v] = src.lanes(s);
-                    masks[v] = tail_mask(range.end - s);
-                    boxes[v] = VectorBox::of(&src, s, range.end.min(s + LANES));
-                }
-                for &jb in blocks.neighbours(b) {
-                    let jr = blocks.range(jb as usize);
-                    for js in jr.clone().step_by(LANES) {
-                        let jmask = tail_mask(jr.end - js);
-                        let (jx, jy, jz) = (load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0));
-                        let jh = load(src.h, js, 0.0);
-                        for v in 0..nv {
-                            let mut bits = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
-                            while bits != 0 {
-                                let k = bits.trailing_zeros() as usize;
-                                bits &= bits - 1;
-                                let jl = PairLanes::splat(&src.particle(js + k));
-                                accumulate_pair_simd(&iv[v], &jl, masks[v], visc, &mut acc[v]);
-                            }
-                        }
-                    }
-                }
-                for (v, a) in acc.iter().take(nv).enumerate() {
-                    let s = v * LANES;
-                    store(a.drho, drho, s);
-                    store(a.ax, ax, s);
-                    store(a.ay, ay, s);
-                    store(a.az, az, s);
-                    store(a.du, du, s);
-                    store(a.mu_max, mu, s);
+            .for_each(|(h, rho, m, h0)| {
+                for k in 0..h.len() {
+                    h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(hmin * h0[k], hmax * h0[k]);
                 }
             });
         self.timings.rates += clock.elapsed().as_secs_f64();
@@ -402,6 +413,7 @@ impl Solver {
         }
         let (hdt, fdt) = (0.5 * dt as f32, dt as f32);
         let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
+        let continuity = self.params.density == DensityMethod::Continuity;
         {
             let p = &mut self.p;
             // Kick to the half step and drift; then predict the full step from the old rates.
@@ -442,13 +454,16 @@ impl Solver {
                         hh[k] = (h[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
                     }
                 });
-            kick_from_half(p, hdt, hmin, hmax);
+            kick_from_half(p, hdt, hmin, hmax, continuity);
         }
         self.timings.integrate += clock.elapsed().as_secs_f64();
+        if !continuity {
+            self.compute_density();
+        }
         self.update_eos();
         self.compute_rates();
         let clock = Instant::now();
-        kick_from_half(&mut self.p, hdt, hmin, hmax);
+        kick_from_half(&mut self.p, hdt, hmin, hmax, continuity);
         self.update_eos();
         self.update_peak_pressure();
         self.t += dt;
@@ -541,7 +556,8 @@ const CH: usize = 4096;
 
 /// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt` at
 /// the current `h, rho`: the prediction (old rates) and the closing kick (new rates).
-fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32) {
+/// Without `continuity` (summation density) `rho` and `h` are left as they are.
+fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32, continuity: bool) {
     for (v, vh, a) in [(&mut p.vx, &p.vx_half, &p.ax), (&mut p.vy, &p.vy_half, &p.ay), (&mut p.vz, &p.vz_half, &p.az)] {
         (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH)).into_par_iter().for_each(|(v, vh, a)| {
             for k in 0..v.len() {
@@ -554,6 +570,9 @@ fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32) {
             u[k] = uh[k] + du[k] * hdt;
         }
     });
+    if !continuity {
+        return;
+    }
     (
         p.rho.par_chunks_mut(CH),
         p.rho_half.par_chunks(CH),
@@ -570,6 +589,63 @@ fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32) {
                 h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
             }
         });
+}
+
+/// The pair-loop skeleton of the density and rate passes (rayon over blocks, i-particles
+/// in SIMD lanes): for every i-vector, `pair(i, j, mask, acc)` is called with each
+/// neighbour `j` broadcast to all lanes, then `finish(acc)` gives the `N` outputs of
+/// the vector, stored into `outputs` at the i-particles.
+///
+/// Each i-vector (up to [`LANES`] particles of a block) has its own box; the particles
+/// of the neighbour blocks are first tested against it in lanes, and only those that
+/// can reach one of its particles are broadcast.
+fn for_each_block_pairs<A, const N: usize>(
+    blocks: &BlockPairs,
+    src: &PairSource,
+    outputs: [&mut [f32]; N],
+    pair: impl Fn(&PairLanes, &PairLanes, Vf, &mut A) + Sync,
+    finish: impl Fn(&A) -> [Vf; N] + Sync,
+) where
+    A: Default + Copy + Send,
+{
+    let mut per_field = outputs.map(|f| split_blocks(f, &blocks.starts).into_iter());
+    let per_block: Vec<[&mut [f32]; N]> =
+        (0..blocks.n_blocks()).map(|_| per_field.each_mut().map(|f| f.next().expect("one slice per block"))).collect();
+    per_block.into_par_iter().enumerate().for_each(|(b, mut out)| {
+        let range = blocks.range(b);
+        let nv = range.len().div_ceil(LANES);
+        let mut iv = [PairLanes::default(); MAX_BLOCK_VECTORS];
+        let mut acc = [A::default(); MAX_BLOCK_VECTORS];
+        let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
+        let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
+        for v in 0..nv {
+            let s = range.start + v * LANES;
+            iv[v] = src.lanes(s);
+            masks[v] = tail_mask(range.end - s);
+            boxes[v] = VectorBox::of(src, s, range.end.min(s + LANES));
+        }
+        for &jb in blocks.neighbours(b) {
+            let jr = blocks.range(jb as usize);
+            for js in jr.clone().step_by(LANES) {
+                let jmask = tail_mask(jr.end - js);
+                let (jx, jy, jz) = (load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0));
+                let jh = load(src.h, js, 0.0);
+                for v in 0..nv {
+                    let mut bits = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
+                    while bits != 0 {
+                        let k = bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        pair(&iv[v], &PairLanes::splat(&src.particle(js + k)), masks[v], &mut acc[v]);
+                    }
+                }
+            }
+        }
+        for (v, a) in acc.iter().take(nv).enumerate() {
+            for (field, value) in out.iter_mut().zip(finish(a)) {
+                store(value, field, v * LANES);
+            }
+        }
+    });
 }
 
 /// Splits `field` into the disjoint mutable slices of the blocks starting at `starts`.
@@ -655,6 +731,8 @@ impl<'a> PairSource<'a> {
         }
     }
 
+    // Always: the pair loop calls it per neighbour, and the compiler left it out of line.
+    #[inline(always)]
     fn particle(&self, j: usize) -> PairParticle {
         PairParticle {
             x: self.x[j],
@@ -729,7 +807,7 @@ mod tests {
         // from the state both paths now read.
         s.compute_rates();
         let src = PairSource::of(&s.p);
-        let visc = s.params.visc;
+        let visc = s.params.pair;
         let n = s.p.len();
         // Per particle: the rates and the sums of the magnitudes of their pair terms.
         let want: Vec<(PairRates, PairRates)> = (0..n)

@@ -7,14 +7,20 @@
 //! ```text
 //! drho_i/dt += m_j v_ij . grad_i W_ij
 //! dv_i/dt   -= m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) grad_i W_ij
-//! du_i/dt   += 1/2 m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) v_ij . grad_i W_ij
+//! du_i/dt   += m_j (w P_i/rho_i^2 + (1 - w) P_j/rho_j^2 + Pi_ij/2) v_ij . grad_i W_ij
 //! mu_ij  = h_ij (v_ij . r_ij) / (r_ij^2 + eps h_ij^2)  if v_ij . r_ij < 0, else 0
 //! Pi_ij  = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij
 //! ```
 //!
+//! `w = 1/2` is the symmetric energy equation of the paper's code family (PHYSICS.md);
+//! `w = 1` the asymmetric form `du_i/dt = (P_i/rho_i^2) drho_i/dt + viscous heating`.
+//! Both conserve energy pair by pair (the two halves of a pair add up to the work of
+//! its force); the asymmetric one never cools a cold particle next to a hot one, which
+//! the symmetric one does (it drives `u < 0` at the edge of a point blast).
+//!
 //! The pressures entering here are already floored by the caller (no tension).
 
-use crate::kernel::{SUPPORT, grad_factor, grad_factor_simd};
+use crate::kernel::{SUPPORT, grad_factor, grad_factor_simd, w, w_simd};
 use crate::simd::Vf;
 
 /// Artificial-viscosity parameters (paper: `alpha = a1 = 1`, `beta = a2 = 2`).
@@ -31,6 +37,22 @@ pub struct Viscosity {
 impl Default for Viscosity {
     fn default() -> Self {
         Self { alpha: 1.0, beta: 2.0, eps: 0.01 }
+    }
+}
+
+/// Pair-interaction parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairParams {
+    /// Artificial viscosity.
+    pub visc: Viscosity,
+    /// Share `w` of particle i's own `P_i/rho_i^2` in its energy equation: 1/2
+    /// symmetric (default, the paper's form), 1 asymmetric.
+    pub u_self_weight: f32,
+}
+
+impl Default for PairParams {
+    fn default() -> Self {
+        Self { visc: Viscosity::default(), u_self_weight: 0.5 }
     }
 }
 
@@ -80,7 +102,8 @@ pub struct PairRates {
 
 /// Adds the contribution of neighbour `j` to the rates of `i` (zero outside `2 h_ij`).
 #[inline]
-pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, visc: Viscosity, acc: &mut PairRates) {
+pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: &mut PairRates) {
+    let visc = pp.visc;
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
     let r2 = dx * dx + dy * dy + dz * dz;
     let h = 0.5 * (i.h + j.h);
@@ -96,11 +119,12 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, visc: Viscosity, acc:
     let pi = (-visc.alpha * cbar * mu + visc.beta * mu * mu) / rhobar;
     let v_dot_grad = f * vr;
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
+    let w = pp.u_self_weight;
     acc.drho += j.m * v_dot_grad;
     acc.ax -= coef * dx;
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
-    acc.du += 0.5 * coef * vr;
+    acc.du += j.m * (w * i.p_rho2 + (1.0 - w) * j.p_rho2 + 0.5 * pi) * v_dot_grad;
     acc.mu_max = acc.mu_max.max(mu.abs());
 }
 
@@ -173,7 +197,8 @@ pub struct PairRatesLanes {
 /// provided they hold finite values (the drivers pad batches with finite particles).
 /// Either side may be a broadcast ([`PairLanes::splat`]).
 #[inline]
-pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, visc: Viscosity, acc: &mut PairRatesLanes) {
+pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, pp: PairParams, acc: &mut PairRatesLanes) {
+    let visc = pp.visc;
     let half = Vf::splat(0.5);
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
     let r2 = dx * dx + dy * dy + dz * dz;
@@ -189,12 +214,36 @@ pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, visc: Viscos
     let rhobar = half * (i.rho + j.rho);
     let pi = (Vf::splat(visc.beta) * mu - Vf::splat(visc.alpha) * cbar) * mu / rhobar;
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
-    acc.drho += j.m * f * vr;
+    let w = Vf::splat(pp.u_self_weight);
+    let mfv = j.m * f * vr;
+    acc.drho += mfv;
     acc.ax -= coef * dx;
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
-    acc.du += half * coef * vr;
+    acc.du += (w * i.p_rho2 + (Vf::ONE - w) * j.p_rho2 + half * pi) * mfv;
     acc.mu_max = acc.mu_max.max(mu.abs());
+}
+
+/// Kernel-sum density term: adds `m_j W(r_ij, h_ij)` to `rho` (zero outside `2 h_ij`;
+/// the self pair adds `m_i W(0, h_i)`).
+#[inline]
+pub fn accumulate_density(i: &PairParticle, j: &PairParticle, rho: &mut f32) {
+    let r2 = (i.x - j.x).powi(2) + (i.y - j.y).powi(2) + (i.z - j.z).powi(2);
+    let h = 0.5 * (i.h + j.h);
+    if r2 < (SUPPORT * h) * (SUPPORT * h) {
+        *rho += j.m * w(r2.sqrt(), h);
+    }
+}
+
+/// SIMD twin of [`accumulate_density`]; lanes whose `mask` is false add nothing.
+#[inline]
+pub fn accumulate_density_simd(i: &PairLanes, j: &PairLanes, mask: Vf, rho: &mut Vf) {
+    let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let h = Vf::splat(0.5) * (i.h + j.h);
+    let reach = Vf::splat(SUPPORT) * h;
+    let inside = mask & r2.simd_lt(reach * reach);
+    *rho += inside.select(j.m * w_simd(r2.sqrt(), h), Vf::ZERO);
 }
 
 #[cfg(test)]
@@ -228,9 +277,9 @@ mod tests {
     #[test]
     fn pair_conserves_momentum_and_energy() {
         let mut rng = Rng::new(3);
-        let visc = Viscosity::default();
         let mut tested = 0;
-        for _ in 0..5000 {
+        for trial in 0..5000 {
+            let visc = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
             let (pi, pj) = (random_particle(&mut rng), random_particle(&mut rng));
             let (mut ri, mut rj) = (PairRates::default(), PairRates::default());
             accumulate_pair(&pi, &pj, visc, &mut ri);
@@ -263,14 +312,52 @@ mod tests {
         assert!(tested > 1000, "too few interacting pairs ({tested})");
     }
 
+    /// Lane by lane against the scalar density term, masked tail included (1e-5 relative:
+    /// f32 round-off of up to 16 positive terms summed in another order).
+    #[test]
+    fn density_simd_matches_scalar() {
+        let mut rng = Rng::new(11);
+        for trial in 0..2000 {
+            let i = random_particle(&mut rng);
+            let js: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
+            let n_valid = trial % (LANES + 1);
+            let mut lanes = PairLanes::default();
+            macro_rules! fill { ($($f:ident),*) => {$( lanes.$f = Vf::new(std::array::from_fn(|k| js[k].$f)); )*}; }
+            fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
+            let mut got = Vf::ZERO;
+            accumulate_density_simd(&PairLanes::splat(&i), &lanes, tail_mask(n_valid), &mut got);
+            let mut want = 0.0f32;
+            for j in js.iter().take(n_valid) {
+                accumulate_density(&i, j, &mut want);
+            }
+            let got: f32 = got.to_array().iter().sum();
+            assert!(rel_diff(got as f64, want as f64, 1e-30) < 1e-5, "trial {trial}: {got} vs {want}");
+        }
+    }
+
+    /// The asymmetric form heats i only through its own pressure and the viscosity:
+    /// a cold particle (P_i = 0) receding from a hot one gains no energy and loses none.
+    #[test]
+    fn asymmetric_energy_never_cools_a_cold_particle() {
+        let mut rng = Rng::new(9);
+        for _ in 0..2000 {
+            let (mut pi, pj) = (random_particle(&mut rng), random_particle(&mut rng));
+            pi.p_rho2 = 0.0;
+            let pp = PairParams { u_self_weight: 1.0, ..Default::default() };
+            let mut ri = PairRates::default();
+            accumulate_pair(&pi, &pj, pp, &mut ri);
+            assert!(ri.du >= 0.0, "cold particle cooled: du = {}", ri.du);
+        }
+    }
+
     /// Lane by lane against the scalar reference, with random masks so the masked tail
     /// is covered (i broadcast, j in lanes). Tolerance: 1e-5 of the sum of the terms'
     /// magnitudes at the kernel-gradient peak (a few f32 ulps per term, 16 terms).
     #[test]
     fn simd_matches_scalar() {
         let mut rng = Rng::new(5);
-        let visc = Viscosity::default();
         for trial in 0..3000 {
+            let visc = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
             let i: PairParticle = random_particle(&mut rng);
             let js: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
             let n_valid = trial % (LANES + 1);
