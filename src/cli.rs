@@ -134,9 +134,17 @@ enum Command {
     },
     /// Verification cases: a Markdown report with figures (docs/validation/ by default).
     Validate {
-        /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), or all.
-        #[arg(default_value = "all", value_parser = ["planar", "all"])]
+        /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), sedov
+        /// (Sedov-Taylor blast), noh (Noh implosion), resolution (finished runs of one
+        /// impact compared, needs --runs), or all (every case but resolution).
+        #[arg(default_value = "all", value_parser = ["planar", "sedov", "noh", "resolution", "all"])]
         case: String,
+        /// For resolution: run directories of one impact, lowest resolution first.
+        #[arg(long, value_delimiter = ',')]
+        runs: Vec<PathBuf>,
+        /// For resolution: the comparison time (us).
+        #[arg(long = "t-us", default_value_t = 3.0)]
+        t_us: f64,
         /// Small particle counts (the CI version).
         #[arg(long)]
         quick: bool,
@@ -526,22 +534,87 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Validate { case: _, quick, out: dir } => {
-            let (path, results) = crate::validate::planar_report(&dir, quick).map_err(anyhow::Error::msg)?;
-            writeln!(out, "v_km_s,p_sph_gpa,p_hugoniot_gpa,us_sph_km_s,us_hugoniot_km_s,wall_s")?;
-            for r in &results {
+        Command::Validate { case, quick, out: dir, runs, t_us } => {
+            let all = case == "all";
+            if case == "resolution" {
+                let (path, figs) =
+                    crate::resolution::resolution_report(&dir, &runs, t_us).map_err(anyhow::Error::msg)?;
+                writeln!(out, "particles,ncc,v_max_over_vi,m_vi,m_2vi,target_2vi,downstream,upstream,p_peak_gpa")?;
+                for f in &figs {
+                    writeln!(
+                        out,
+                        "{},{:.4},{:.4},{:.4e},{:.4e},{},{:.4e},{:.4e},{:.3}",
+                        f.particles,
+                        f.ncc,
+                        f.v_max,
+                        f.m_vi,
+                        f.m_2vi,
+                        f.target_2vi,
+                        f.downstream,
+                        f.upstream,
+                        f.p_peak.0 / 1e9
+                    )?;
+                }
+                eprintln!("wrote {}", path.display());
+                return Ok(());
+            }
+            if all || case == "planar" {
+                let (path, results) = crate::validate::planar_report(&dir, quick).map_err(anyhow::Error::msg)?;
+                writeln!(out, "v_km_s,p_sph_gpa,p_hugoniot_gpa,us_sph_km_s,us_hugoniot_km_s,wall_s")?;
+                for r in &results {
+                    writeln!(
+                        out,
+                        "{:.1},{:.4},{:.4},{:.4},{:.4},{:.1}",
+                        r.v / 1e3,
+                        r.end.p / 1e9,
+                        r.hugoniot.p / 1e9,
+                        r.us / 1e3,
+                        r.hugoniot.us / 1e3,
+                        r.wall_s
+                    )?;
+                }
+                eprintln!("wrote {}", path.display());
+            }
+            if all || case == "sedov" {
+                let (path, r) = crate::validate::sedov_report(&dir, quick).map_err(anyhow::Error::msg)?;
+                writeln!(out, "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s")?;
+                for p in &r.points {
+                    writeln!(
+                        out,
+                        "{:.3},{:.5},{:.5},{:.3},{:.3e},{:.1}",
+                        p.t * 1e3,
+                        p.r_exact,
+                        p.r_sph,
+                        p.peak,
+                        r.energy_drift,
+                        r.wall_s
+                    )?;
+                }
+                eprintln!("wrote {}", path.display());
+            }
+            if all || case == "noh" {
+                let (path, r) = crate::validate::noh_report(&dir, quick).map_err(anyhow::Error::msg)?;
                 writeln!(
                     out,
-                    "{:.1},{:.4},{:.4},{:.4},{:.4},{:.1}",
-                    r.v / 1e3,
-                    r.end.p / 1e9,
-                    r.hugoniot.p / 1e9,
-                    r.us / 1e3,
-                    r.hugoniot.us / 1e3,
-                    r.wall_s
+                    "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s"
                 )?;
+                for p in &r.points {
+                    writeln!(
+                        out,
+                        "{:.3},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.3e},{:.1}",
+                        p.t,
+                        p.r_exact,
+                        p.r_sph,
+                        p.plateau,
+                        p.peak,
+                        p.inflow_error,
+                        p.inner_speed,
+                        r.energy_drift,
+                        r.wall_s
+                    )?;
+                }
+                eprintln!("wrote {}", path.display());
             }
-            eprintln!("wrote {}", path.display());
             Ok(())
         }
         Command::Analyze { what } => analyze(what, &lib, &mut out),

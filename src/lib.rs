@@ -7,6 +7,7 @@
 #![deny(missing_docs)]
 
 pub mod analysis;
+pub mod analytic;
 pub mod bench;
 pub mod cli;
 pub mod config;
@@ -18,6 +19,7 @@ pub mod materials;
 pub mod neighbours;
 pub mod order;
 pub mod particles;
+pub mod resolution;
 pub mod run;
 pub mod setup;
 pub mod snapshot;

@@ -246,3 +246,397 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
     std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((path, results))
 }
+
+/// Gas cases: one body of ideal gas (`gamma = 5/3`, kernel-sum density, asymmetric
+/// energy equation) on an FCC lattice `a_m`; `shape` gives its `shape` and extent keys,
+/// `sph_extra` more `[sph]` keys.
+fn gas_config(t_end_s: f64, a_m: f64, rho: f64, shape: &str, sph_extra: &str) -> String {
+    format!(
+        "[run]\nt_start_us = 0.0\nt_end_us = {t}\n[sph]\ndensity = \"summation\"\nenergy_equation = \"asymmetric\"\n{sph_extra}\
+         [output]\nsnapshot_interval_us = {t}\n[output.history]\nevery_steps = 0\n\
+         [[material]]\nname = \"gas-5/3\"\neos = \"ideal_gas\"\ngamma = {g}\n[lattice]\nspacing_mm = {a}\n\
+         [[body]]\nname = \"gas\"\nmaterial = \"gas-5/3\"\nrho_kg_m3 = {rho}\nu_mj_kg = 1e-12\n{shape}",
+        t = t_end_s * 1e6,
+        g = 5.0 / 3.0,
+        a = a_m * 1e3,
+    )
+}
+
+/// Builds a gas case; `prepare` edits the initial particles (energy deposit, velocities).
+fn gas_solver(text: &str, prepare: impl FnOnce(&mut Particles)) -> Result<Solver, String> {
+    let (cfg, lib) =
+        Config::parse(text, Path::new("gas.toml"), &MaterialLibrary::builtin()).map_err(|e| e.to_string())?;
+    let setup = Setup::from_config(&cfg, &lib);
+    let mut p = setup.build(cfg.sph.eta);
+    prepare(&mut p);
+    let eos = setup.materials.iter().map(|m| m.eos).collect();
+    let params = crate::solver::Params::from_config(&cfg.sph);
+    Ok(Solver::from_particles(p, eos, params, 0.0, 0))
+}
+
+/// Advances `s` to exactly `t` (s).
+fn advance_to(s: &mut Solver, t: f64) -> Result<(), String> {
+    while s.t < t * (1.0 - 1e-12) {
+        s.advance(t - s.t).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// Radial bins of width `dr` about the origin: per bin the mean radius, density, radial
+/// velocity and pressure of its particles (empty bins are left out).
+pub fn radial_profile(p: &Particles, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
+    let nb = (r_max / dr).ceil() as usize;
+    let mut acc = vec![[0.0f64; 5]; nb];
+    for k in 0..p.len() {
+        let (x, y, z) = (p.x[k] as f64, p.y[k] as f64, p.z[k] as f64);
+        let r = (x * x + y * y + z * z).sqrt();
+        let b = (r / dr) as usize;
+        if b >= nb {
+            continue;
+        }
+        let vr = if r > 0.0 { (x * p.vx[k] as f64 + y * p.vy[k] as f64 + z * p.vz[k] as f64) / r } else { 0.0 };
+        let a = &mut acc[b];
+        a[0] += 1.0;
+        a[1] += r;
+        a[2] += p.rho[k] as f64;
+        a[3] += vr;
+        a[4] += p.p[k] as f64;
+    }
+    acc.iter().filter(|a| a[0] > 0.0).map(|a| [a[1] / a[0], a[2] / a[0], a[3] / a[0], a[4] / a[0]]).collect()
+}
+
+/// The shock radius of a binned density profile: the middle of the steepest descent
+/// beyond the peak. SPH spreads the jump over about `2h` with a symmetric kernel, so the
+/// steepest point of the smeared front stays at the jump while the peak falls short of
+/// the exact compression (the peak lies inside the shock, a half-peak level outside).
+pub fn shock_radius_steepest(profile: &[[f64; 4]]) -> Option<f64> {
+    let peak = profile.iter().enumerate().max_by(|a, b| a.1[1].total_cmp(&b.1[1]))?.0;
+    profile[peak..]
+        .windows(2)
+        .map(|w| ((w[1][1] - w[0][1]) / (w[1][0] - w[0][0]), 0.5 * (w[0][0] + w[1][0])))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, r)| r)
+}
+
+/// Writes a radial profile `[r, rho, v_r, P]` beside the exact state as CSV.
+fn write_profile(path: &Path, profile: &[[f64; 4]], exact: impl Fn(f64) -> (f64, f64, f64)) -> Result<(), String> {
+    let mut csv = String::from("r_m,rho_sph,v_r_sph,p_sph,rho_exact,v_r_exact,p_exact\n");
+    for b in profile {
+        let (rho, v, p) = exact(b[0]);
+        let _ = writeln!(csv, "{:.5},{:.5e},{:.5e},{:.5e},{:.5e},{:.5e},{:.5e}", b[0], b[1], b[2], b[3], rho, v, p);
+    }
+    std::fs::write(path, csv).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// One measurement time of the Sedov case.
+#[derive(Clone, Copy, Debug)]
+pub struct SedovPoint {
+    /// Time (s).
+    pub t: f64,
+    /// Self-similar shock radius (m).
+    pub r_exact: f64,
+    /// SPH shock radius (m), [`shock_radius_steepest`].
+    pub r_sph: f64,
+    /// Peak binned SPH density over `rho1`.
+    pub peak: f64,
+}
+
+/// The Sedov run.
+#[derive(Clone, Debug)]
+pub struct SedovResult {
+    /// The three measurement times.
+    pub points: Vec<SedovPoint>,
+    /// Final radial profile `[r, rho, v_r, P]`.
+    pub profile: Vec<[f64; 4]>,
+    /// Relative total-energy change over the run.
+    pub energy_drift: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Smoothing length of the undisturbed gas (m).
+    pub h0: f64,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+/// Sedov-Taylor blast: `E = 1 J` in a unit cube of gas (`rho1 = 1 kg/m^3`, cold:
+/// `u = 1e-6 J/kg`), deposited with kernel weights `W(r, h0)` over the particles within
+/// `2 h0` of the centre; measured when the exact shock is at 0.2, 0.275 and 0.35 m
+/// (inside the cube's half-width 0.5 m).
+pub fn run_sedov(a_m: f64) -> Result<SedovResult, String> {
+    let (e, rho1) = (1.0, 1.0);
+    let sedov = crate::analytic::Sedov::new(5.0 / 3.0);
+    let time_at = |r: f64| ((r / sedov.xi0).powi(5) * rho1 / e).sqrt();
+    let t_end = time_at(0.35);
+    let cube = "shape = \"box\"\nmin_mm = [-500, -500, -500]\nmax_mm = [500, 500, 500]\n";
+    let text = gas_config(t_end, a_m, rho1, cube, "");
+    let clock = std::time::Instant::now();
+    let mut deposited = Ok(());
+    let mut s = gas_solver(&text, |p| {
+        let h0 = p.h0[0];
+        let w: Vec<f32> = (0..p.len())
+            .map(|k| ejecta_kernels::kernel::w((p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt(), h0))
+            .collect();
+        let norm: f64 = (0..p.len()).map(|k| (p.m[k] * w[k]) as f64).sum();
+        if norm <= 0.0 {
+            deposited = Err("no particle within 2 h0 of the centre".to_string());
+            return;
+        }
+        for (k, wk) in w.iter().enumerate() {
+            p.u[k] += (e * *wk as f64 / norm) as f32;
+        }
+    })?;
+    deposited?;
+    let e0 = s.diagnostics().e_tot();
+    let h0 = s.p.h0[0] as f64;
+    let mut points = Vec::new();
+    let mut profile = Vec::new();
+    for r in [0.2, 0.275, 0.35] {
+        let t = time_at(r);
+        advance_to(&mut s, t)?;
+        profile = radial_profile(&s.p, 0.25 * a_m, 0.5);
+        let r_sph = shock_radius_steepest(&profile).ok_or("no shock front in the density profile")?;
+        let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max) / rho1;
+        points.push(SedovPoint { t, r_exact: sedov.shock_radius(e, rho1, t), r_sph, peak });
+    }
+    let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
+    Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s: clock.elapsed().as_secs_f64() })
+}
+
+/// Runs the Sedov case and writes `sedov.md` and its profile plots into `out`.
+/// `quick`: lattice a = 40 mm (62,500 particles), otherwise 20 mm (500,000).
+pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), String> {
+    let a = if quick { 0.04 } else { 0.02 };
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let r = run_sedov(a)?;
+    let sedov = crate::analytic::Sedov::new(5.0 / 3.0);
+    let mut md = String::new();
+    let _ = writeln!(md, "# Sedov-Taylor point blast, 3D, gamma = 5/3\n");
+    let _ = writeln!(
+        md,
+        "E = 1 J deposited with kernel weights within 2 h0 of the centre of a 1 m cube of cold ideal gas \
+         (rho1 = 1 kg/m^3, u = 1e-6 J/kg), FCC lattice a = {} mm, {} particles, h0 = {:.1} mm; kernel-sum density \
+         and the asymmetric energy equation (`[sph] density = \"summation\"`, `energy_equation = \"asymmetric\"`). \
+         The exact solution is integrated in the project (`src/analytic.rs`): xi0 = {:.4} (literature 1.1517). \
+         SPH shock radius: the middle of the steepest descent of the density profile (bins of a/4) beyond its peak, where a kernel-smeared jump keeps the position of the exact one (the peak lies inside it, a half-peak level outside). \
+         **Pass: within 3% of R = xi0 (E t^2/rho1)^(1/5) at all three times.** Reproduce: `ejecta validate sedov{}`.\n",
+        a * 1e3,
+        r.particles,
+        r.h0 * 1e3,
+        sedov.xi0,
+        if quick { " --quick" } else { "" }
+    );
+    let _ = writeln!(md, "| t (ms) | R exact (m) | R SPH (m) | difference | peak rho/rho1 (exact 4) | pass |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for p in &r.points {
+        let d = p.r_sph / p.r_exact - 1.0;
+        let _ = writeln!(
+            md,
+            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.2} | {} |",
+            p.t * 1e3,
+            p.r_exact,
+            p.r_sph,
+            100.0 * d,
+            p.peak,
+            if d.abs() < 0.03 { "pass" } else { "**fail**" }
+        );
+    }
+    let _ = writeln!(md, "\nTotal energy change over the run: {:+.2e}. Wall time {:.0} s.\n", r.energy_drift, r.wall_s);
+    let t = r.points.last().expect("three points").t;
+    let exact: Vec<[f64; 4]> = (1..=400)
+        .map(|k| {
+            let rr = 0.5 * k as f64 / 400.0;
+            let (rho, v, p) = sedov.state(1.0, 1.0, t, rr);
+            [rr, rho, v, p]
+        })
+        .collect();
+    for (name, col, label) in
+        [("rho", 1, "density (kg/m^3)"), ("v", 2, "radial velocity (m/s)"), ("p", 3, "pressure (Pa)")]
+    {
+        let series = vec![
+            Series {
+                label: "self-similar".into(),
+                points: exact.iter().map(|b| (b[0], b[col])).collect(),
+                style: Style::Line,
+                color: 0,
+            },
+            Series {
+                label: "SPH (radial bins)".into(),
+                points: r.profile.iter().map(|b| (b[0], b[col])).collect(),
+                style: Style::Points,
+                color: 1,
+            },
+        ];
+        let png = out.join(format!("sedov_{name}.png"));
+        let title = format!("Sedov blast at t = {:.1} ms: {label}", t * 1e3);
+        plot::xy(&png, &title, "r (m)", label, &series).map_err(|e| e.to_string())?;
+        let _ = writeln!(md, "![{label}](sedov_{name}.png)\n");
+    }
+    write_profile(&out.join("sedov_profile.csv"), &r.profile, |rr| sedov.state(1.0, 1.0, t, rr))?;
+    let path = out.join("sedov.md");
+    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((path, r))
+}
+
+/// One measurement time of the Noh case.
+#[derive(Clone, Copy, Debug)]
+pub struct NohPoint {
+    /// Time (s).
+    pub t: f64,
+    /// Exact shock radius `t/3` (m).
+    pub r_exact: f64,
+    /// SPH shock radius (m), [`shock_radius_steepest`].
+    pub r_sph: f64,
+    /// Mean SPH density over `r_exact/4 < r < 3 r_exact/4` (exact 64).
+    pub plateau: f64,
+    /// Highest binned SPH density (just behind the front).
+    pub peak: f64,
+    /// Largest deviation of the binned inflow density from `rho0 (1 + t/r)^2`, over
+    /// `1.5 R_sph < r < 0.5 (1 - t)` (a kinematic result SPH must reproduce).
+    pub inflow_error: f64,
+    /// Largest `|v_r|/v0` of the bins inside `0.75 r_exact` (exact: at rest).
+    pub inner_speed: f64,
+}
+
+/// The Noh run.
+#[derive(Clone, Debug)]
+pub struct NohResult {
+    /// The three measurement times.
+    pub points: Vec<NohPoint>,
+    /// Final radial profile `[r, rho, v_r, P]`.
+    pub profile: Vec<[f64; 4]>,
+    /// Relative total-energy change over the run.
+    pub energy_drift: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+/// Noh implosion: a ball of cold gas (`rho0 = 1 kg/m^3`, radius 1 m) streaming at
+/// 1 m/s towards its centre, measured at t = 0.2, 0.3 and 0.4 s (shock at 0.07-0.13 m;
+/// the free outer edge, at `1 - t`, stays far outside it: its low kernel-sum density
+/// would otherwise enter the inflow profile). `h` may shrink
+/// to `h0/5` (the plateau is compressed 64-fold, `h` 4-fold).
+pub fn run_noh(a_m: f64) -> Result<NohResult, String> {
+    let noh = crate::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
+    let ball = "shape = \"sphere\"\ncentre_mm = [0, 0, 0]\nradius_mm = 1000\n";
+    let text = gas_config(0.4, a_m, noh.rho0, ball, "h_min_factor = 0.2\n");
+    let clock = std::time::Instant::now();
+    let mut s = gas_solver(&text, |p| {
+        for k in 0..p.len() {
+            let r = (p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt();
+            if r > 0.0 {
+                let f = -(noh.v0 as f32) / r;
+                (p.vx[k], p.vy[k], p.vz[k]) = (f * p.x[k], f * p.y[k], f * p.z[k]);
+            }
+        }
+    })?;
+    let e0 = s.diagnostics().e_tot();
+    let mut points = Vec::new();
+    let mut profile = Vec::new();
+    for t in [0.2, 0.3, 0.4] {
+        advance_to(&mut s, t)?;
+        let r_exact = noh.shock_radius(t);
+        profile = radial_profile(&s.p, 0.25 * a_m, 0.5);
+        let inner: Vec<f64> =
+            profile.iter().filter(|b| b[0] > 0.25 * r_exact && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
+        if inner.is_empty() {
+            return Err(format!("no particles inside the shock at t = {t} s"));
+        }
+        let plateau = inner.iter().sum::<f64>() / inner.len() as f64;
+        let r_sph = shock_radius_steepest(&profile).ok_or("no shock front in the density profile")?;
+        let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
+        let inflow_error = profile
+            .iter()
+            .filter(|b| b[0] > 1.5 * r_sph && b[0] < 0.5 * (1.0 - t))
+            .map(|b| (b[1] / noh.state(t, b[0]).0 - 1.0).abs())
+            .fold(0.0, f64::max);
+        let inner_speed =
+            profile.iter().filter(|b| b[0] < 0.75 * r_exact).map(|b| b[2].abs() / noh.v0).fold(0.0, f64::max);
+        points.push(NohPoint { t, r_exact, r_sph, plateau, peak, inflow_error, inner_speed });
+    }
+    let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
+    Ok(NohResult { points, profile, energy_drift, particles: s.p.len(), wall_s: clock.elapsed().as_secs_f64() })
+}
+
+/// Runs the Noh case and writes `noh.md` and `noh_rho.png` into `out`.
+/// `quick`: lattice a = 60 mm, otherwise 40 mm.
+pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), String> {
+    let a = if quick { 0.06 } else { 0.04 };
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let r = run_noh(a)?;
+    let noh = crate::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
+    let mut md = String::new();
+    let _ = writeln!(md, "# Noh implosion, 3D, gamma = 5/3\n");
+    let _ = writeln!(
+        md,
+        "A ball of cold ideal gas (radius 1 m, rho0 = 1 kg/m^3, u = 1e-6 J/kg) streaming radially inward at \
+         1 m/s; FCC lattice a = {} mm, {} particles; kernel-sum density, asymmetric energy equation, \
+         alpha = 1, beta = 2. Exact: a shock moving out at t/3 with density 64 behind it and \
+         rho0 (1 + t/r)^2 ahead of it. Plateau: mean SPH density of the bins between a quarter and three \
+         quarters of the exact shock radius; shock radius as in the Sedov case (steepest descent of the \
+         density profile). **Pass: plateau within 10% of 64 and shock radius within 5% of t/3.** These \
+         bounds are wider than Sedov's because SPH with this viscosity is known to undershoot the Noh \
+         plateau: the shock heats the gas it first stops too much (wall heating), so the gas near the \
+         centre stays hotter and less dense than 64, and the shock runs slightly ahead. Reproduce: \
+         `ejecta validate noh{}`.\n",
+        a * 1e3,
+        r.particles,
+        if quick { " --quick" } else { "" }
+    );
+    let _ = writeln!(
+        md,
+        "| t (s) | R exact t/3 (m) | R SPH (m) | difference | plateau rho | vs 64 | peak rho | inflow rho error | max inner abs(v_r)/v0 | pass |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
+    for p in &r.points {
+        let (dr, dp) = (p.r_sph / p.r_exact - 1.0, p.plateau / noh.plateau() - 1.0);
+        let _ = writeln!(
+            md,
+            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.1} | {:+.1}% | {:.1} | {:.1}% | {:.3} | {} |",
+            p.t,
+            p.r_exact,
+            p.r_sph,
+            100.0 * dr,
+            p.plateau,
+            100.0 * dp,
+            p.peak,
+            100.0 * p.inflow_error,
+            p.inner_speed,
+            if dr.abs() < 0.05 && dp.abs() < 0.10 { "pass" } else { "**fail**" }
+        );
+    }
+    let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
+    let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
+    let _ = writeln!(
+        md,
+        "\nShock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s against the exact {:.4} m/s ({:+.1}%): \
+         the front moves at the Rankine-Hugoniot speed; its offset is made at start-up, when the shock forms at \
+         the centre within a few h. Total energy change over the run: {:+.2e}. Wall time {:.0} s.\n",
+        first.t,
+        last.t,
+        speed,
+        noh.shock_radius(1.0),
+        100.0 * (speed / noh.shock_radius(1.0) - 1.0),
+        r.energy_drift,
+        r.wall_s
+    );
+    let t = last.t;
+    write_profile(&out.join("noh_profile.csv"), &r.profile, |rr| noh.state(t, rr))?;
+    let exact: Vec<(f64, f64)> = (1..=400).map(|k| 0.5 * k as f64 / 400.0).map(|rr| (rr, noh.state(t, rr).0)).collect();
+    let series = vec![
+        Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 },
+        Series {
+            label: "SPH (radial bins)".into(),
+            points: r.profile.iter().map(|b| (b[0], b[1])).collect(),
+            style: Style::Points,
+            color: 1,
+        },
+    ];
+    let title = format!("Noh implosion at t = {t:.2} s: density");
+    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series).map_err(|e| e.to_string())?;
+    let _ = writeln!(md, "![density](noh_rho.png)\n");
+    let path = out.join("noh.md");
+    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((path, r))
+}

@@ -22,3 +22,60 @@ fn quick_planar_validation_writes_its_report_and_agrees_with_the_hugoniot() {
     assert!(md.contains("| v (km/s) |") && md.contains("Pass: P and U_s within 3%"));
     assert!(dir.join("planar.png").metadata().unwrap().len() > 0);
 }
+
+fn csv_rows(out: &str, header_start: &str) -> Vec<Vec<f64>> {
+    let mut lines = out.lines().skip_while(|l| !l.starts_with(header_start));
+    assert!(lines.next().is_some(), "no {header_start} block in:\n{out}");
+    lines
+        .take_while(|l| !l.is_empty() && l.as_bytes()[0].is_ascii_digit())
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
+/// Sedov at the quick lattice (a = 40 mm, h0 = 30 mm): the shock radius within 3% (the
+/// criterion of the full case) plus the binning error of the estimator, a/4 over R
+/// (5% at R = 0.2 m, 2.9% at 0.35 m); the peak compression can approach but not pass the
+/// strong-shock limit 4 (+10% for f32 and summation noise); energy conserved to 2e-3 (the
+/// kernel-sum density is not exactly consistent with the P dV work of the energy
+/// equation: -5e-4 measured at two resolutions).
+#[test]
+fn quick_sedov_blast_follows_the_similarity_solution() {
+    let dir = scratch("validate_sedov");
+    let out = ejecta_ok(&["validate", "sedov", "--quick", "--out", dir.to_str().unwrap()]);
+    let rows = csv_rows(&out, "sedov_t_ms");
+    assert_eq!(rows.len(), 3);
+    for row in rows {
+        let (r_exact, r_sph, peak, drift) = (row[1], row[2], row[3], row[4]);
+        let bound = 0.03 + 0.25 * 0.04 / r_exact;
+        assert!((r_sph / r_exact - 1.0).abs() < bound, "R {r_sph} vs {r_exact} m (bound {bound})");
+        assert!(peak > 1.5 && peak < 4.4, "peak compression {peak}");
+        assert!(drift.abs() < 2e-3, "energy drift {drift}");
+    }
+    let md = std::fs::read_to_string(dir.join("sedov.md")).unwrap();
+    assert!(md.contains("Pass: within 3%"));
+    for f in ["sedov_rho.png", "sedov_v.png", "sedov_p.png", "sedov_profile.csv"] {
+        assert!(dir.join(f).metadata().unwrap().len() > 0, "{f}");
+    }
+}
+
+/// Noh at the quick lattice: what SPH must reproduce whatever its resolution. The inflow
+/// ahead of the shock is kinematic: density rho0 (1 + t/r)^2 within 3%; the shocked gas
+/// is at rest (|v_r| < 0.1 v0); energy is conserved to 1e-3; and the front moves at the
+/// Rankine-Hugoniot speed v0/3 within 15% between t = 0.2 and 0.4 s. (The plateau
+/// density and the front's offset are resolution-limited: see docs/validation/noh.md.)
+#[test]
+fn quick_noh_implosion_has_the_exact_inflow_and_shock_speed() {
+    let dir = scratch("validate_noh");
+    let out = ejecta_ok(&["validate", "noh", "--quick", "--out", dir.to_str().unwrap()]);
+    let rows = csv_rows(&out, "noh_t_s");
+    assert_eq!(rows.len(), 3);
+    for row in &rows {
+        let (inflow, inner, drift) = (row[5], row[6], row[7]);
+        assert!(inflow < 0.03, "inflow density error {inflow}");
+        assert!(inner < 0.1, "shocked gas moving at {inner} v0");
+        assert!(drift.abs() < 1e-3, "energy drift {drift}");
+    }
+    let speed = (rows[2][2] - rows[0][2]) / (rows[2][0] - rows[0][0]);
+    assert!((speed * 3.0 - 1.0).abs() < 0.15, "shock speed {speed} m/s against 1/3");
+    assert!(dir.join("noh_rho.png").metadata().unwrap().len() > 0);
+}

@@ -1,0 +1,257 @@
+//! `ejecta validate resolution`: the same impact at two or more resolutions, compared
+//! as the paper compares them (section 3, Figs. 6-9, S15).
+//!
+//! From finished runs (the runs themselves take from minutes to hours, so this case
+//! reads them rather than starting them): the projected binary images side by side at
+//! one time and their normalized cross-correlation with the first run's; the edge
+//! velocities per survey line; the fastest ejecta; the mass faster than `v_i` and
+//! `2 v_i`; the number of target particles faster than `2 v_i`; downstream against
+//! upstream ejecta mass; the peak pressure reached in the first 0.4 us against the
+//! planar-impact estimate for the normal velocity component; the cumulative mass curves
+//! overlaid; and mass, momentum and energy conservation from each run's log.
+
+use crate::analysis::Run;
+use crate::analysis::image::Fov;
+use crate::analysis::plot::{self, Series, Style};
+use crate::analysis::report::{ncc_of, snapshot_edge, survey};
+use crate::analysis::velocities::{cumulative_mass, direction_deg};
+use crate::materials::MaterialLibrary;
+use ::image::{GrayImage, Luma};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Survey-line angles and frame times of the edge velocities (the `analyze edges` defaults).
+const ANGLES: [f64; 9] = [15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0];
+
+/// What one run gives.
+#[derive(Clone, Debug)]
+pub struct RunFigures {
+    /// Run directory.
+    pub dir: PathBuf,
+    /// Particles.
+    pub particles: usize,
+    /// NCC of its binary image with the first run's.
+    pub ncc: f64,
+    /// Fastest ejecta over `v_i`.
+    pub v_max: f64,
+    /// Ejecta mass faster than `v_i` and `2 v_i`, over the projectile mass.
+    pub m_vi: f64,
+    /// See `m_vi`.
+    pub m_2vi: f64,
+    /// Target particles faster than `2 v_i` (ejecta).
+    pub target_2vi: usize,
+    /// Ejecta mass moving downstream (azimuth within 90 degrees of -X) and upstream, over M_p.
+    pub downstream: f64,
+    /// See `downstream`.
+    pub upstream: f64,
+    /// Largest `p_peak` by `t = 0.4 us` (Pa) and the 99.9th percentile over the particles
+    /// that reached more than 1 GPa.
+    pub p_peak: (f64, f64),
+    /// Edge velocity per survey line (m/s), `None` where the line has no fit.
+    pub edge_v: Vec<Option<f64>>,
+    /// Cumulative mass curve `(v/v_i, M(>v)/M_p)` of all ejecta.
+    pub cumulative: Vec<(f64, f64)>,
+    /// Relative energy drift and momentum change (of the initial momentum) at the end of the log.
+    pub conservation: (f64, f64),
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// Measures one run at `t_us` (images and ejecta) with the paper's image settings.
+fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), String> {
+    let run = Run::open(dir, &MaterialLibrary::builtin()).map_err(err)?;
+    let vi = run.impact_speed().map_err(err)?;
+    let s = run.at(t_us).map_err(err)?;
+    let binary = snapshot_edge(&s, fov, gamma).map_err(err)?.1.processed;
+    let (z, vx, vy, vz, m) = (s.f32("z"), s.f32("vx"), s.f32("vy"), s.f32("vz"), s.f32("m"));
+    let (z, vx, vy, vz, m) = (z.map_err(err)?, vx.map_err(err)?, vy.map_err(err)?, vz.map_err(err)?, m.map_err(err)?);
+    let n_proj = run.n_projectile();
+    let m_proj: f64 = m[..n_proj].iter().map(|&v| v as f64).sum();
+    let mut ejecta = Vec::new();
+    let (mut target_2vi, mut down, mut up) = (0, 0.0, 0.0);
+    for k in 0..z.len() {
+        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
+        if z[k] <= 0.0 || v <= v_min {
+            continue;
+        }
+        ejecta.push((v, m[k] as f64));
+        if k >= n_proj && v > 2.0 * vi {
+            target_2vi += 1;
+        }
+        let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
+        if phi.abs() < 90.0 { down += m[k] as f64 } else { up += m[k] as f64 }
+    }
+    if ejecta.is_empty() {
+        return Err(format!("{}: no ejecta at t = {t_us} us", dir.display()));
+    }
+    let above = |f: f64| ejecta.iter().filter(|e| e.0 > f * vi).map(|e| e.1).sum::<f64>() / m_proj;
+    let (m_vi, m_2vi) = (above(1.0), above(2.0));
+    let cumulative: Vec<(f64, f64)> =
+        cumulative_mass(&mut ejecta, m_proj).into_iter().map(|(v, cm)| (v / vi, cm)).collect();
+    let v_max = cumulative.first().map_or(0.0, |c| c.0);
+    // Peak pressure of the contact: the snapshot closest to 0.4 us.
+    let early = run
+        .snapshots
+        .iter()
+        .min_by(|a, b| (a.2 - 0.4e-6).abs().total_cmp(&(b.2 - 0.4e-6).abs()))
+        .expect("a run has snapshots");
+    let s_early = crate::snapshot::Snapshot::open(&early.1).map_err(err)?;
+    let mut peaks: Vec<f32> = s_early.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
+    peaks.sort_by(f32::total_cmp);
+    let p_peak = match peaks.last() {
+        Some(&top) => (top as f64, peaks[(peaks.len() as f64 * 0.999) as usize] as f64),
+        None => (0.0, 0.0),
+    };
+    let mut frames = Vec::new();
+    for t in [2.0, 2.2, 2.4, 2.6, 2.8, 3.0].into_iter().filter(|&t| t <= t_us + 1e-9) {
+        let sf = run.at(t).map_err(err)?;
+        frames.push((sf.header.time_s, snapshot_edge(&sf, fov, gamma).map_err(err)?.1));
+    }
+    let edge_v = survey(&frames, fov, &ANGLES).iter().map(|l| l.fit.map(|f| f.slope)).collect();
+    let conservation = log_conservation(&dir.join("log.csv"))?;
+    let fig = RunFigures {
+        dir: dir.to_owned(),
+        particles: z.len(),
+        ncc: 1.0,
+        v_max,
+        m_vi,
+        m_2vi,
+        target_2vi,
+        downstream: down / m_proj,
+        upstream: up / m_proj,
+        p_peak,
+        edge_v,
+        cumulative,
+        conservation,
+    };
+    Ok((fig, binary))
+}
+
+/// Energy drift and momentum change (relative to the initial momentum) at the last row
+/// of a run's `log.csv` (columns: step, t_us, dt_ns, e_kin, e_int, e_tot, px, py, pz, ...).
+pub fn log_conservation(path: &Path) -> Result<(f64, f64), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let header: Vec<&str> =
+        text.lines().next().ok_or_else(|| format!("{}: empty", path.display()))?.split(',').collect();
+    let col = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
+    };
+    let (e, px, py, pz) = (col("e_tot_j")?, col("px")?, col("py")?, col("pz")?);
+    let rows: Vec<Vec<f64>> =
+        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
+    let (first, last) = (rows.first().ok_or("no rows")?, rows.last().ok_or("no rows")?);
+    let p = |r: &Vec<f64>| [r[px], r[py], r[pz]];
+    let (p0, p1) = (p(first), p(last));
+    let dp = ((p1[0] - p0[0]).powi(2) + (p1[1] - p0[1]).powi(2) + (p1[2] - p0[2]).powi(2)).sqrt();
+    let norm = (p0[0].powi(2) + p0[1].powi(2) + p0[2].powi(2)).sqrt();
+    Ok((last[e] / first[e] - 1.0, dp / norm))
+}
+
+/// Places binary images side by side with a grey 8-pixel gap.
+fn side_by_side(images: &[GrayImage]) -> GrayImage {
+    let gap = 8;
+    let w: u32 = images.iter().map(|i| i.width()).sum::<u32>() + gap * (images.len() as u32 - 1);
+    let h = images.iter().map(|i| i.height()).max().unwrap_or(0);
+    let mut out = GrayImage::from_pixel(w, h, Luma([128]));
+    let mut x0 = 0;
+    for img in images {
+        for (x, y, p) in img.enumerate_pixels() {
+            out.put_pixel(x0 + x, y, *p);
+        }
+        x0 += img.width() + gap;
+    }
+    out
+}
+
+/// Compares `runs` (lowest resolution first) at `t_us` and writes `resolution.md` with
+/// its figures into `out`. The paper's settings: the default field of view, Gamma = 3,
+/// ejecta faster than 0.5 km/s above the surface.
+pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(PathBuf, Vec<RunFigures>), String> {
+    if runs.len() < 2 {
+        return Err("resolution needs two or more finished runs of one impact: --runs LOW,HIGH".into());
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let fov = Fov { x0: -30e-3, x1: 20e-3, z0: 0.0, z1: 31.25e-3, nx: 400, nz: 250 };
+    let mut figs = Vec::new();
+    let mut images = Vec::new();
+    for dir in runs {
+        let (f, img) = measure(dir, t_us, &fov, 3, 500.0)?;
+        figs.push(f);
+        images.push(img);
+    }
+    for k in 1..figs.len() {
+        figs[k].ncc = ncc_of(&images[0], &images[k], "resolution images").map_err(err)?;
+    }
+    side_by_side(&images).save(out.join("resolution_images.png")).map_err(err)?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Resolution study: the 45-degree, 3.56 km/s impact\n");
+    let _ = writeln!(
+        md,
+        "Runs, lowest resolution first, compared at t = {t_us} us with the paper's image settings (field of view \
+         X -30..20 mm, Z 0..31.25 mm, 400 x 250 pixels, Gamma = 3, closing then opening) and ejecta = particles \
+         above z = 0 faster than 0.5 km/s. Reproduce: `ejecta validate resolution --runs {}`.\n",
+        runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>().join(",")
+    );
+    let _ = writeln!(
+        md,
+        "| run | particles | NCC with first | v_max / v_i | M(>v_i)/M_p | M(>2v_i)/M_p | target particles > 2 v_i | downstream / upstream ejecta mass | p_peak max by 0.4 us (GPa) | p_peak 99.9% (GPa) | energy drift | momentum change |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for f in &figs {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.3} | {:.3} | {:.3e} | {:.3e} | {} | {:.3} / {:.3} = {:.2} | {:.2} | {:.2} | {:+.1e} | {:.1e} |",
+            f.dir.display(),
+            f.particles,
+            f.ncc,
+            f.v_max,
+            f.m_vi,
+            f.m_2vi,
+            f.target_2vi,
+            f.downstream,
+            f.upstream,
+            f.downstream / f.upstream,
+            f.p_peak.0 / 1e9,
+            f.p_peak.1 / 1e9,
+            f.conservation.0,
+            f.conservation.1
+        );
+    }
+    let _ = writeln!(md, "\n![Binary images, lowest resolution left](resolution_images.png)\n");
+    let _ = writeln!(md, "## Edge velocity per survey line (km/s), frames 2.0-{t_us} us\n");
+    let _ = writeln!(
+        md,
+        "| angle (deg) | {} |",
+        figs.iter().map(|f| f.particles.to_string()).collect::<Vec<_>>().join(" | ")
+    );
+    let _ = writeln!(md, "|---|{}", "---|".repeat(figs.len()));
+    for (a, angle) in ANGLES.iter().enumerate() {
+        let cells: Vec<String> =
+            figs.iter().map(|f| f.edge_v[a].map_or("-".into(), |v| format!("{:.2}", v / 1e3))).collect();
+        let _ = writeln!(md, "| {angle:.0} | {} |", cells.join(" | "));
+    }
+    let series: Vec<Series> = figs
+        .iter()
+        .enumerate()
+        .map(|(k, f)| Series {
+            label: format!("{} particles", f.particles),
+            points: f.cumulative.iter().map(|&(v, m)| (v, m.log10())).collect(),
+            style: Style::Line,
+            color: k,
+        })
+        .collect();
+    plot::xy(
+        &out.join("resolution_cumulative.png"),
+        "Cumulative ejecta mass",
+        "v_ej / v_i",
+        "log10 M(> v_ej) / M_p",
+        &series,
+    )
+    .map_err(err)?;
+    let _ = writeln!(md, "\n![Cumulative ejecta mass](resolution_cumulative.png)\n");
+    let path = out.join("resolution.md");
+    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((path, figs))
+}
