@@ -136,10 +136,12 @@ enum Command {
     Validate {
         /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), sedov
         /// (Sedov-Taylor blast), noh (Noh implosion), resolution (finished runs of one
-        /// impact compared, needs --runs), or all (every case but resolution).
-        #[arg(default_value = "all", value_parser = ["planar", "sedov", "noh", "resolution", "all"])]
+        /// impact compared, needs --runs LOW,HIGH), findings (the paper's findings on
+        /// finished runs, needs --runs OBLIQUE,VERTICAL), or all (the cases that run
+        /// their own simulations: planar, sedov, noh).
+        #[arg(default_value = "all", value_parser = ["planar", "sedov", "noh", "resolution", "findings", "all"])]
         case: String,
-        /// For resolution: run directories of one impact, lowest resolution first.
+        /// For resolution and findings: run directories (see the case).
         #[arg(long, value_delimiter = ',')]
         runs: Vec<PathBuf>,
         /// For resolution: the comparison time (us).
@@ -555,6 +557,33 @@ fn run(cli: Cli) -> Result<()> {
                         f.p_peak.0 / 1e9
                     )?;
                 }
+                eprintln!("wrote {}", path.display());
+                return Ok(());
+            }
+            if case == "findings" {
+                let [oblique, vertical] = runs.as_slice() else {
+                    bail!(
+                        "findings needs --runs OBLIQUE,VERTICAL (two finished impact runs), got {} directories",
+                        runs.len()
+                    );
+                };
+                let (path, f) =
+                    crate::resolution::findings_report(&dir, oblique, vertical).map_err(anyhow::Error::msg)?;
+                writeln!(
+                    out,
+                    "faster_than_vi,mass_faster_than_vi,target_2vi,downstream,upstream,azimuth_spread,azimuth_sd"
+                )?;
+                writeln!(
+                    out,
+                    "{},{:.4e},{},{:.4e},{:.4e},{:.4},{:.4}",
+                    f.faster_than_vi.0,
+                    f.faster_than_vi.1,
+                    f.target_2vi,
+                    f.down_up.0,
+                    f.down_up.1,
+                    f.azimuth.1,
+                    f.azimuth.2
+                )?;
                 eprintln!("wrote {}", path.display());
                 return Ok(());
             }

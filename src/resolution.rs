@@ -255,3 +255,174 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
     std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((path, figs))
 }
+
+/// The paper's findings measured on one oblique and one vertical run.
+#[derive(Clone, Debug)]
+pub struct Findings {
+    /// Oblique run: ejecta faster than `v_i` (count, mass over M_p).
+    pub faster_than_vi: (usize, f64),
+    /// Oblique run: target particles faster than `2 v_i`.
+    pub target_2vi: usize,
+    /// Oblique run: downstream and upstream ejecta mass over M_p.
+    pub down_up: (f64, f64),
+    /// Vertical run: ejecta mass per 30-degree azimuth bin over M_p, and its
+    /// (max - min)/mean and standard deviation / mean.
+    pub azimuth: (Vec<f64>, f64, f64),
+    /// Per run (oblique, vertical): largest `p_peak` by 0.4 us, its 99.9th percentile
+    /// over particles above 1 GPa, and the planar estimate for `v_i sin(angle)` (Pa).
+    pub contact: [Triple; 2],
+    /// Per run: time of the snapshot nearest `1.9 t_s` over `t_s`, and the largest and
+    /// 99th-percentile pressure of target particles at the root of the ejecta
+    /// (`0 < z < 2 h0` above the pre-impact surface).
+    pub root: [Triple; 2],
+}
+
+fn ejecta_of(s: &crate::snapshot::Snapshot, v_min: f64) -> Result<Vec<(usize, f64, f64, f64)>, String> {
+    let (z, vx, vy, vz, m) = (s.f32("z"), s.f32("vx"), s.f32("vy"), s.f32("vz"), s.f32("m"));
+    let (z, vx, vy, vz, m) = (z.map_err(err)?, vx.map_err(err)?, vy.map_err(err)?, vz.map_err(err)?, m.map_err(err)?);
+    Ok((0..z.len())
+        .filter_map(|k| {
+            let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
+            let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
+            (z[k] > 0.0 && v > v_min).then_some((k, v, m[k] as f64, phi))
+        })
+        .collect())
+}
+
+/// Largest value and the `q`-quantile of `v`.
+fn top_and_quantile(mut v: Vec<f32>, q: f64) -> (f64, f64) {
+    v.sort_by(f32::total_cmp);
+    match v.last() {
+        Some(&top) => (top as f64, v[((v.len() - 1) as f64 * q) as usize] as f64),
+        None => (0.0, 0.0),
+    }
+}
+
+/// `(a, b, c)` figures of one run, as in [`Findings::contact`] and [`Findings::root`].
+type Triple = (f64, f64, f64);
+
+/// Contact and root pressures of an impact run.
+fn pressures(run: &Run) -> Result<(Triple, Triple), String> {
+    let vi = run.impact_speed().map_err(err)?;
+    let angle = run.cfg.impact.as_ref().map_or(90.0, |i| i.angle_deg);
+    let nearest = |t: f64| {
+        run.snapshots.iter().min_by(|a, b| (a.2 - t).abs().total_cmp(&(b.2 - t).abs())).expect("a run has snapshots")
+    };
+    let early = crate::snapshot::Snapshot::open(&nearest(0.4e-6).1).map_err(err)?;
+    let peaks: Vec<f32> = early.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
+    let (top, q) = top_and_quantile(peaks, 0.999);
+    let target = &run.setup.materials[run.setup.bodies[1].mat as usize];
+    let rho0 = target.rho0().ok_or("the target is not a solid")?;
+    let planar = crate::hugoniot::planar_impact(&target.eos, rho0, vi * angle.to_radians().sin()).map_err(err)?.p;
+    let ts = 2.0 * run.setup.bodies[0].radius / vi;
+    let snap = nearest(1.9 * ts);
+    let s = crate::snapshot::Snapshot::open(&snap.1).map_err(err)?;
+    let (z, p, h0) = (s.f32("z").map_err(err)?, s.f32("p").map_err(err)?, s.f32("h0").map_err(err)?);
+    let n_proj = run.n_projectile();
+    let root: Vec<f32> = (n_proj..z.len()).filter(|&k| z[k] > 0.0 && z[k] < 2.0 * h0[k]).map(|k| p[k]).collect();
+    let (rmax, r99) = top_and_quantile(root, 0.99);
+    Ok(((top, q, planar), (snap.2 / ts, rmax, r99)))
+}
+
+/// Measures the findings on `oblique` and `vertical` at their last snapshots (ejecta)
+/// and writes `findings.md` into `out`.
+pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(PathBuf, Findings), String> {
+    let lib = MaterialLibrary::builtin();
+    let (ob, ve) = (Run::open(oblique, &lib).map_err(err)?, Run::open(vertical, &lib).map_err(err)?);
+    let vi = ob.impact_speed().map_err(err)?;
+    let v_min = 500.0;
+    let mass_of = |run: &Run| -> Result<f64, String> {
+        let s = run.at(run.snapshots[0].2 * 1e6).map_err(err)?;
+        Ok(s.f32("m").map_err(err)?[..run.n_projectile()].iter().map(|&m| m as f64).sum())
+    };
+    let s = ob.last().map_err(err)?;
+    let t_ob = s.header.time_s;
+    let ej = ejecta_of(&s, v_min)?;
+    let mp = mass_of(&ob)?;
+    let fast: Vec<_> = ej.iter().filter(|e| e.1 > vi).collect();
+    let faster_than_vi = (fast.len(), fast.iter().map(|e| e.2).sum::<f64>() / mp);
+    let target_2vi = ej.iter().filter(|e| e.0 >= ob.n_projectile() && e.1 > 2.0 * vi).count();
+    let down = ej.iter().filter(|e| e.3.abs() < 90.0).map(|e| e.2).sum::<f64>() / mp;
+    let up = ej.iter().filter(|e| e.3.abs() >= 90.0).map(|e| e.2).sum::<f64>() / mp;
+    let sv = ve.last().map_err(err)?;
+    let t_ve = sv.header.time_s;
+    let mpv = mass_of(&ve)?;
+    let mut bins = vec![0.0; 12];
+    for e in ejecta_of(&sv, v_min)? {
+        bins[(((e.3 + 180.0) / 30.0) as usize).min(11)] += e.2 / mpv;
+    }
+    let mean = bins.iter().sum::<f64>() / 12.0;
+    let spread = (bins.iter().copied().fold(f64::MIN, f64::max) - bins.iter().copied().fold(f64::MAX, f64::min)) / mean;
+    let sd = (bins.iter().map(|b| (b - mean).powi(2)).sum::<f64>() / 12.0).sqrt() / mean;
+    let (c_ob, r_ob) = pressures(&ob)?;
+    let (c_ve, r_ve) = pressures(&ve)?;
+    let f = Findings {
+        faster_than_vi,
+        target_2vi,
+        down_up: (down, up),
+        azimuth: (bins, spread, sd),
+        contact: [c_ob, c_ve],
+        root: [r_ob, r_ve],
+    };
+    let mut md = String::new();
+    let _ = writeln!(md, "# The paper's findings, measured\n");
+    let _ = writeln!(
+        md,
+        "Oblique run `{}` ({} particles, ejecta at t = {:.2} us) and vertical run `{}` ({} particles, ejecta at \
+         t = {:.2} us). Ejecta: particles above z = 0 faster than 0.5 km/s. Reproduce: `ejecta validate findings \
+         --runs {},{}`.\n",
+        oblique.display(),
+        s.header.n_particles,
+        t_ob * 1e6,
+        vertical.display(),
+        sv.header.n_particles,
+        t_ve * 1e6,
+        oblique.display(),
+        vertical.display()
+    );
+    let _ = writeln!(md, "| finding (paper) | measured |");
+    let _ = writeln!(md, "|---|---|");
+    let _ = writeln!(
+        md,
+        "| 45 deg: ejecta faster than v_i exist | {} particles, {:.3e} M_p |",
+        f.faster_than_vi.0, f.faster_than_vi.1
+    );
+    let _ = writeln!(md, "| 45 deg: target particles faster than 2 v_i exist | {} |", f.target_2vi);
+    let _ = writeln!(
+        md,
+        "| 45 deg: downstream against upstream ejecta mass | {:.3} against {:.3} M_p (ratio {:.2}) |",
+        down,
+        up,
+        down / up
+    );
+    let _ = writeln!(
+        md,
+        "| 90 deg: azimuthal symmetry (ejecta mass in 12 bins of 30 deg) | (max - min)/mean = {:.3}, sd/mean = {:.3} |",
+        f.azimuth.1, f.azimuth.2
+    );
+    for (name, c) in [("45 deg", f.contact[0]), ("90 deg", f.contact[1])] {
+        let _ = writeln!(
+            md,
+            "| {name}: peak pressure at the contact (by 0.4 us) against the planar estimate for v_i sin(angle) | max {:.2} GPa, 99.9th percentile {:.2} GPa, planar {:.2} GPa (max/planar {:.2}) |",
+            c.0 / 1e9,
+            c.1 / 1e9,
+            c.2 / 1e9,
+            c.0 / c.2
+        );
+    }
+    for (name, r) in [("45 deg", f.root[0]), ("90 deg", f.root[1])] {
+        let _ = writeln!(
+            md,
+            "| {name}: pressure at the root of the ejecta (target, 0 < z < 2 h0) at t = {:.2} t_s (paper: > 1 GPa at 45 deg, far lower at 90) | max {:.3} GPa, 99th percentile {:.3} GPa |",
+            r.0,
+            r.1 / 1e9,
+            r.2 / 1e9
+        );
+    }
+    let _ = writeln!(md, "\nEjecta mass per azimuth bin (90 deg, from -180 deg), over M_p:\n");
+    let _ = writeln!(md, "{}", f.azimuth.0.iter().map(|b| format!("{b:.3e}")).collect::<Vec<_>>().join(", "));
+    let path = out.join("findings.md");
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((path, f))
+}

@@ -621,6 +621,28 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), Strin
         r.energy_drift,
         r.wall_s
     );
+    // Where the plateau deficit comes from: the specific energy u = P/((gamma-1) rho) of
+    // the innermost bin and of the bin with the highest density, against v0^2/2.
+    let u_of = |b: &[f64; 4]| b[3] / ((noh.gamma - 1.0) * b[1]);
+    if let (Some(centre), Some(front)) = (r.profile.first(), r.profile.iter().max_by(|a, b| a[1].total_cmp(&b[1]))) {
+        let _ = writeln!(
+            md,
+            "Where the deficit comes from, at t = {:.1} s: the innermost bin (r = {:.3} m) has rho = {:.1} and \
+             u = P/((gamma-1) rho) = {:.2} J/kg, the densest bin (r = {:.3} m) rho = {:.1} and u = {:.2} J/kg, \
+             against the exact u = v0^2/2 = 0.5 J/kg. The gas near the centre was over-heated when the shock formed \
+             there (wall heating, made by the artificial viscosity with no heat conduction), so it sits at higher \
+             entropy and lower density; behind the front the energy is right but the jump is smeared over the \
+             kernel support. Both shrink with resolution: compare `--quick` (a = 60 mm) with the default \
+             (a = 40 mm).\n",
+            last.t,
+            centre[0],
+            centre[1],
+            u_of(centre),
+            front[0],
+            front[1],
+            u_of(front)
+        );
+    }
     let t = last.t;
     write_profile(&out.join("noh_profile.csv"), &r.profile, |rr| noh.state(t, rr))?;
     let exact: Vec<(f64, f64)> = (1..=400).map(|k| 0.5 * k as f64 / 400.0).map(|rr| (rr, noh.state(t, rr).0)).collect();
