@@ -164,3 +164,25 @@ fn histories_slices_and_laboratory_frames() {
         assert!(dir.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f}");
     }
 }
+
+/// `validate findings` on the smoke impact (45 degrees) given as both runs: the oblique
+/// impact throws more ejecta mass downstream than upstream (the paper's finding, and the
+/// momentum of the projectile's horizontal component), and the vertical-symmetry
+/// figures of a 45-degree run show its asymmetry. Missing runs are a one-line error.
+#[test]
+fn findings_on_an_oblique_run() {
+    let run = smoke_run("analysis_findings");
+    let r = run.to_str().unwrap();
+    let out_dir = run.join("validation");
+    let out = ejecta_ok(&["validate", "findings", "--runs", &format!("{r},{r}"), "--out", out_dir.to_str().unwrap()]);
+    let row: Vec<f64> = out.lines().nth(1).unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+    let (down, up, spread) = (row[3], row[4], row[5]);
+    assert!(down > up, "downstream {down} against upstream {up} M_p");
+    assert!(spread > 0.5, "a 45-degree impact is not azimuthally symmetric: spread {spread}");
+    let md = std::fs::read_to_string(out_dir.join("findings.md")).unwrap();
+    assert!(md.contains("pressure at the root of the ejecta") && md.contains("planar"));
+    let one = ejecta(&["validate", "findings", "--runs", r]);
+    assert_one_line_error(&one, &["findings needs --runs OBLIQUE,VERTICAL"]);
+    let res = ejecta(&["validate", "resolution", "--runs", r]);
+    assert_one_line_error(&res, &["resolution needs two or more finished runs"]);
+}
