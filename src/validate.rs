@@ -612,12 +612,16 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), Strin
         md,
         "\nShock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s against the exact {:.4} m/s ({:+.1}%): \
          the front moves at the Rankine-Hugoniot speed; its offset is made at start-up, when the shock forms at \
-         the centre within a few h. Total energy change over the run: {:+.2e}. Wall time {:.0} s.\n",
+         the centre within a few h. Mass conservation across the moving front, rho2 = rho1 (1 + v0/D) with the \
+         inflow density rho1 = {:.1} just ahead of the SPH front, implies a post-shock density of {:.1} (exact 64): running ahead of the exact front, the SPH front \
+         meets inflow compressed less than the exact 16 and stops it into a lower-density state. Total energy change over the run: {:+.2e}. Wall time {:.0} s.\n",
         first.t,
         last.t,
         speed,
         noh.shock_radius(1.0),
         100.0 * (speed / noh.shock_radius(1.0) - 1.0),
+        noh.state(last.t, last.r_sph).0,
+        noh.state(last.t, last.r_sph).0 * (1.0 + noh.v0 / speed),
         r.energy_drift,
         r.wall_s
     );
