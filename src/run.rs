@@ -46,9 +46,16 @@ pub enum RunError {
         /// Particles in the setup.
         count: usize,
     },
-    /// The solver met a NaN or an infinity.
+    /// The solver met a NaN or an infinity. (Not a `#[source]`: the message already
+    /// holds it, and error reports print sources after the message.)
     #[error("run stopped: {0}")]
-    NonFinite(#[from] NonFinite),
+    NonFinite(NonFinite),
+}
+
+impl From<NonFinite> for RunError {
+    fn from(e: NonFinite) -> Self {
+        RunError::NonFinite(e)
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {

@@ -431,27 +431,27 @@ impl Solver {
                         }
                     });
             }
-            for (y, yh, rate) in [(&p.u, &mut p.u_half, &p.du), (&p.rho, &mut p.rho_half, &p.drho)] {
-                (y.par_chunks(CH), yh.par_chunks_mut(CH), rate.par_chunks(CH)).into_par_iter().for_each(
-                    |(y, yh, r)| {
-                        for k in 0..y.len() {
-                            yh[k] = y[k] + r[k] * hdt;
-                        }
-                    },
-                );
-            }
+            (p.u.par_chunks(CH), p.u_half.par_chunks_mut(CH), p.du.par_chunks(CH)).into_par_iter().for_each(
+                |(u, uh, du)| {
+                    for k in 0..u.len() {
+                        uh[k] = u[k] + du[k] * hdt;
+                    }
+                },
+            );
             (
+                p.rho.par_chunks(CH),
+                p.rho_half.par_chunks_mut(CH),
                 p.h.par_chunks(CH),
                 p.h_half.par_chunks_mut(CH),
-                p.rho.par_chunks(CH),
                 p.drho.par_chunks(CH),
                 p.h0.par_chunks(CH),
             )
                 .into_par_iter()
-                .for_each(|(h, hh, rho, drho, h0)| {
-                    for k in 0..h.len() {
-                        let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
-                        hh[k] = (h[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+                .for_each(|(rho, rh, h, hh, drho, h0)| {
+                    for k in 0..rho.len() {
+                        let (r, hk) = log_density_step(rho[k], h[k], drho[k], hdt);
+                        rh[k] = r;
+                        hh[k] = hk.clamp(hmin * h0[k], hmax * h0[k]);
                     }
                 });
             kick_from_half(p, hdt, hmin, hmax, continuity);
@@ -584,11 +584,23 @@ fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32, continuity:
         .into_par_iter()
         .for_each(|(rho, rh, h, hh, drho, h0)| {
             for k in 0..rho.len() {
-                let dh = -(h[k] / (3.0 * rho[k])) * drho[k];
-                rho[k] = rh[k] + drho[k] * hdt;
-                h[k] = (hh[k] + dh * hdt).clamp(hmin * h0[k], hmax * h0[k]);
+                // The log rate belongs to the state the rates were computed at (rho, h).
+                let (r, hk) = log_density_step(rh[k], hh[k], drho[k] * rh[k] / rho[k], hdt);
+                rho[k] = r;
+                h[k] = hk.clamp(hmin * h0[k], hmax * h0[k]);
             }
         });
+}
+
+/// One continuity step of length `dt` from `(rho, h)` with the rate `drho` taken at that
+/// density: `d ln rho/dt = drho/rho` and `h ~ rho^(-1/3)` integrated exactly over the
+/// step, so `rho` stays positive. The linear update `rho + drho dt` does not: a sparse
+/// ejecta particle whose neighbours recede loses over 35% of its density per step, and
+/// at n_imp = 1e5 one went below zero at 1.26 us, where the Tillotson pressure is NaN.
+#[inline]
+fn log_density_step(rho: f32, h: f32, drho: f32, dt: f32) -> (f32, f32) {
+    let x = drho / rho * dt;
+    (rho * x.exp(), h * (-x / 3.0).exp())
 }
 
 /// The pair-loop skeleton of the density and rate passes (rayon over blocks, i-particles
@@ -788,6 +800,18 @@ mod tests {
         // The NaN spreads to neighbours within the step; the first reported is in
         // storage order, so check the message form rather than the exact id.
         assert!(e.to_string().contains("at step 2"), "{e}");
+    }
+
+    /// The log-density step: positive for any expansion rate, first order equal to the
+    /// linear update, and h rho^(1/3) held fixed.
+    #[test]
+    fn log_density_step_stays_positive_and_keeps_h_rho_third() {
+        let (rho, h) = (1200.0f32, 1e-4f32);
+        let (r, hh) = log_density_step(rho, h, -1200.0 * 3e9, 1e-9);
+        assert!(r > 0.0 && r < 0.06 * rho, "rho {r}");
+        assert!(((hh * r.cbrt()) / (h * rho.cbrt()) - 1.0).abs() < 1e-5);
+        let (r, _) = log_density_step(rho, h, 1e9, 1e-9);
+        assert!((r - (rho + 1.0)).abs() < 1e-3, "small step {r}");
     }
 
     /// The SIMD pair loop (blocks, box pre-filter, lanes) against the scalar kernel over
