@@ -100,6 +100,19 @@ pub enum DensityMethod {
     Summation,
 }
 
+/// The form of the continuity equation (with `density = "continuity"`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ContinuityForm {
+    /// `drho_i/dt = rho_i sum_j (m_j/rho_j) v_ij . grad W` (`-rho div v`): an expanding
+    /// particle's density decays, never reaches zero.
+    #[default]
+    Volume,
+    /// `drho_i/dt = sum_j m_j v_ij . grad W` (PHYSICS.md): runs the density of sparse
+    /// vapour to zero at n_imp = 1e5 once `h` sits at its clamp.
+    Standard,
+}
+
 /// How a pair's work is split in the energy equation (both conserve energy exactly).
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -141,6 +154,8 @@ pub struct SphSection {
     pub density: DensityMethod,
     /// `"symmetric"` (default) or `"asymmetric"`.
     pub energy_equation: EnergyEquation,
+    /// `"volume"` (default) or `"standard"`.
+    pub continuity: ContinuityForm,
 }
 
 impl Default for SphSection {
@@ -159,6 +174,7 @@ impl Default for SphSection {
             sort_interval: 10,
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,
+            continuity: ContinuityForm::Volume,
         }
     }
 }

@@ -16,7 +16,7 @@
 //! particle's `h0`. The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
-use crate::config::{DensityMethod, EnergyEquation, SphSection};
+use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
 use crate::neighbours::BlockPairs;
 use crate::order::Orderer;
 use crate::particles::Particles;
@@ -83,6 +83,10 @@ impl Params {
                 u_self_weight: match s.energy_equation {
                     EnergyEquation::Symmetric => 0.5,
                     EnergyEquation::Asymmetric => 1.0,
+                },
+                drho_volume: match s.continuity {
+                    ContinuityForm::Volume => 1.0,
+                    ContinuityForm::Standard => 0.0,
                 },
             },
             density: s.density,

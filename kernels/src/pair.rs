@@ -5,12 +5,19 @@
 //! `grad_i W_ij = F(r_ij, h_ij) r_ij` ([`crate::kernel::grad_factor`]):
 //!
 //! ```text
-//! drho_i/dt += m_j v_ij . grad_i W_ij
+//! drho_i/dt += m_j (rho_i/rho_j)^k v_ij . grad_i W_ij
 //! dv_i/dt   -= m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) grad_i W_ij
 //! du_i/dt   += m_j (w P_i/rho_i^2 + (1 - w) P_j/rho_j^2 + Pi_ij/2) v_ij . grad_i W_ij
 //! mu_ij  = h_ij (v_ij . r_ij) / (r_ij^2 + eps h_ij^2)  if v_ij . r_ij < 0, else 0
 //! Pi_ij  = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij
 //! ```
+//!
+//! `k = 0` is the standard continuity equation (PHYSICS.md); `k = 1` the volume form
+//! `drho_i/dt = -rho_i (div v)_i` with the SPH divergence `sum_j (m_j/rho_j) v_ji . grad W`
+//! (Monaghan 1992, section 2.4): its relative rate does not grow as `rho_i` falls, so an
+//! expanding particle cannot run its density to zero in a finite time, which the
+//! standard form does once `h` sits at its clamp (n_imp = 1e5 at 1.26 us: a vapour
+//! particle went from 11 to 0 kg/m^3 in ten steps at a constant `drho/dt`).
 //!
 //! `w = 1/2` is the symmetric energy equation of the paper's code family (PHYSICS.md);
 //! `w = 1` the asymmetric form `du_i/dt = (P_i/rho_i^2) drho_i/dt + viscous heating`.
@@ -48,11 +55,14 @@ pub struct PairParams {
     /// Share `w` of particle i's own `P_i/rho_i^2` in its energy equation: 1/2
     /// symmetric (default, the paper's form), 1 asymmetric.
     pub u_self_weight: f32,
+    /// Exponent `k` of `(rho_i/rho_j)^k` in the continuity term: 0 standard, 1 the
+    /// volume form (default).
+    pub drho_volume: f32,
 }
 
 impl Default for PairParams {
     fn default() -> Self {
-        Self { visc: Viscosity::default(), u_self_weight: 0.5 }
+        Self { visc: Viscosity::default(), u_self_weight: 0.5, drho_volume: 1.0 }
     }
 }
 
@@ -120,7 +130,8 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     let v_dot_grad = f * vr;
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
     let w = pp.u_self_weight;
-    acc.drho += j.m * v_dot_grad;
+    let k = pp.drho_volume;
+    acc.drho += j.m * v_dot_grad * (k * (i.rho / j.rho) + (1.0 - k));
     acc.ax -= coef * dx;
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
@@ -216,7 +227,8 @@ pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, pp: PairPara
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
     let w = Vf::splat(pp.u_self_weight);
     let mfv = j.m * f * vr;
-    acc.drho += mfv;
+    let k = Vf::splat(pp.drho_volume);
+    acc.drho += mfv * (k * (i.rho / j.rho) + (Vf::ONE - k));
     acc.ax -= coef * dx;
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
@@ -279,7 +291,11 @@ mod tests {
         let mut rng = Rng::new(3);
         let mut tested = 0;
         for trial in 0..5000 {
-            let visc = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
+            let visc = PairParams {
+                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
+                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
+                ..Default::default()
+            };
             let (pi, pj) = (random_particle(&mut rng), random_particle(&mut rng));
             let (mut ri, mut rj) = (PairRates::default(), PairRates::default());
             accumulate_pair(&pi, &pj, visc, &mut ri);
@@ -306,8 +322,11 @@ mod tests {
                 "energy not conserved: work {work_i} + {work_j}, heat {heat}"
             );
             assert_eq!(ri.mu_max, rj.mu_max);
-            // Continuity: m_j v_ij.grad W is symmetric up to the masses.
-            assert!(rel_diff((ri.drho / pj.m) as f64, (rj.drho / pi.m) as f64, 1e-30) < 1e-5);
+            // Continuity: m_j (rho_i/rho_j)^k v_ij.grad W is symmetric up to those factors.
+            let k = visc.drho_volume;
+            let fi = pj.m * (k * pi.rho / pj.rho + 1.0 - k);
+            let fj = pi.m * (k * pj.rho / pi.rho + 1.0 - k);
+            assert!(rel_diff((ri.drho / fi) as f64, (rj.drho / fj) as f64, 1e-30) < 1e-5);
         }
         assert!(tested > 1000, "too few interacting pairs ({tested})");
     }
@@ -357,7 +376,11 @@ mod tests {
     fn simd_matches_scalar() {
         let mut rng = Rng::new(5);
         for trial in 0..3000 {
-            let visc = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
+            let visc = PairParams {
+                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
+                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
+                ..Default::default()
+            };
             let i: PairParticle = random_particle(&mut rng);
             let js: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
             let n_valid = trial % (LANES + 1);
