@@ -341,7 +341,9 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
     let mp = mass_of(&ob)?;
     let fast: Vec<_> = ej.iter().filter(|e| e.1 > vi).collect();
     let faster_than_vi = (fast.len(), fast.iter().map(|e| e.2).sum::<f64>() / mp);
-    let target_2vi = ej.iter().filter(|e| e.0 >= ob.n_projectile() && e.1 > 2.0 * vi).count();
+    // n_projectile() counts the lattice: once, not per particle.
+    let n_proj = ob.n_projectile();
+    let target_2vi = ej.iter().filter(|e| e.0 >= n_proj && e.1 > 2.0 * vi).count();
     let down = ej.iter().filter(|e| e.3.abs() < 90.0).map(|e| e.2).sum::<f64>() / mp;
     let up = ej.iter().filter(|e| e.3.abs() >= 90.0).map(|e| e.2).sum::<f64>() / mp;
     let sv = ve.last().map_err(err)?;
