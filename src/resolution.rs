@@ -65,45 +65,12 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
     let vi = run.impact_speed().map_err(err)?;
     let s = run.at(t_us).map_err(err)?;
     let binary = snapshot_edge(&s, fov, gamma).map_err(err)?.1.processed;
-    let (z, vx, vy, vz, m) = (s.f32("z"), s.f32("vx"), s.f32("vy"), s.f32("vz"), s.f32("m"));
-    let (z, vx, vy, vz, m) = (z.map_err(err)?, vx.map_err(err)?, vy.map_err(err)?, vz.map_err(err)?, m.map_err(err)?);
-    let n_proj = run.n_projectile();
-    let m_proj: f64 = m[..n_proj].iter().map(|&v| v as f64).sum();
-    let mut ejecta = Vec::new();
-    let (mut target_2vi, mut down, mut up) = (0, 0.0, 0.0);
-    for k in 0..z.len() {
-        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-        if z[k] <= 0.0 || v <= v_min {
-            continue;
-        }
-        ejecta.push((v, m[k] as f64));
-        if k >= n_proj && v > 2.0 * vi {
-            target_2vi += 1;
-        }
-        let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
-        if phi.abs() < 90.0 { down += m[k] as f64 } else { up += m[k] as f64 }
-    }
-    if ejecta.is_empty() {
+    let e = ejecta_stats(&s, run.n_projectile(), vi, v_min)?;
+    if e.cumulative.is_empty() {
         return Err(format!("{}: no ejecta at t = {t_us} us", dir.display()));
     }
-    let above = |f: f64| ejecta.iter().filter(|e| e.0 > f * vi).map(|e| e.1).sum::<f64>() / m_proj;
-    let (m_vi, m_2vi) = (above(1.0), above(2.0));
-    let cumulative: Vec<(f64, f64)> =
-        cumulative_mass(&mut ejecta, m_proj).into_iter().map(|(v, cm)| (v / vi, cm)).collect();
-    let v_max = cumulative.first().map_or(0.0, |c| c.0);
-    // Peak pressure of the contact: the snapshot closest to 0.4 us.
-    let early = run
-        .snapshots
-        .iter()
-        .min_by(|a, b| (a.2 - 0.4e-6).abs().total_cmp(&(b.2 - 0.4e-6).abs()))
-        .expect("a run has snapshots");
-    let s_early = crate::snapshot::Snapshot::open(&early.1).map_err(err)?;
-    let mut peaks: Vec<f32> = s_early.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
-    peaks.sort_by(f32::total_cmp);
-    let p_peak = match peaks.last() {
-        Some(&top) => (top as f64, peaks[(peaks.len() as f64 * 0.999) as usize] as f64),
-        None => (0.0, 0.0),
-    };
+    let v_max = e.cumulative.first().map_or(0.0, |c| c.0);
+    let p_peak = contact_peak(&run)?;
     let mut frames = Vec::new();
     for t in [2.0, 2.2, 2.4, 2.6, 2.8, 3.0].into_iter().filter(|&t| t <= t_us + 1e-9) {
         let sf = run.at(t).map_err(err)?;
@@ -113,17 +80,17 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
     let conservation = log_conservation(&dir.join("log.csv"))?;
     let fig = RunFigures {
         dir: dir.to_owned(),
-        particles: z.len(),
+        particles: s.header.n_particles as usize,
         ncc: 1.0,
         v_max,
-        m_vi,
-        m_2vi,
-        target_2vi,
-        downstream: down / m_proj,
-        upstream: up / m_proj,
+        m_vi: e.faster_than_vi.1,
+        m_2vi: e.m_2vi,
+        target_2vi: e.target_2vi,
+        downstream: e.downstream,
+        upstream: e.upstream,
         p_peak,
         edge_v,
-        cumulative,
+        cumulative: e.cumulative,
         conservation,
     };
     Ok((fig, binary))
@@ -277,16 +244,76 @@ pub struct Findings {
     pub root: [Triple; 2],
 }
 
-fn ejecta_of(s: &crate::snapshot::Snapshot, v_min: f64) -> Result<Vec<(usize, f64, f64, f64)>, String> {
+/// The ejecta of a snapshot (above z = 0, faster than `v_min`) summed up, masses over
+/// the projectile mass (particles `0..n_proj`).
+struct EjectaStats {
+    /// Count and mass faster than `v_i`.
+    faster_than_vi: (usize, f64),
+    /// Mass faster than `2 v_i`.
+    m_2vi: f64,
+    /// Target particles faster than `2 v_i`.
+    target_2vi: usize,
+    /// Mass moving downstream (azimuth within 90 degrees of -X) and upstream.
+    downstream: f64,
+    upstream: f64,
+    /// Mass per 30-degree bin of azimuth, from -180 degrees.
+    azimuth: [f64; 12],
+    /// `(v/v_i, M(>v)/M_p)`, fastest first.
+    cumulative: Vec<(f64, f64)>,
+}
+
+fn ejecta_stats(s: &crate::snapshot::Snapshot, n_proj: usize, vi: f64, v_min: f64) -> Result<EjectaStats, String> {
     let (z, vx, vy, vz, m) = (s.f32("z"), s.f32("vx"), s.f32("vy"), s.f32("vz"), s.f32("m"));
     let (z, vx, vy, vz, m) = (z.map_err(err)?, vx.map_err(err)?, vy.map_err(err)?, vz.map_err(err)?, m.map_err(err)?);
-    Ok((0..z.len())
-        .filter_map(|k| {
-            let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-            let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
-            (z[k] > 0.0 && v > v_min).then_some((k, v, m[k] as f64, phi))
-        })
-        .collect())
+    let mp: f64 = m[..n_proj].iter().map(|&v| v as f64).sum();
+    let mut e = EjectaStats {
+        faster_than_vi: (0, 0.0),
+        m_2vi: 0.0,
+        target_2vi: 0,
+        downstream: 0.0,
+        upstream: 0.0,
+        azimuth: [0.0; 12],
+        cumulative: Vec::new(),
+    };
+    let mut speeds = Vec::new();
+    for k in 0..z.len() {
+        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
+        if z[k] <= 0.0 || v <= v_min {
+            continue;
+        }
+        let mk = m[k] as f64 / mp;
+        speeds.push((v, m[k] as f64));
+        if v > vi {
+            e.faster_than_vi.0 += 1;
+            e.faster_than_vi.1 += mk;
+        }
+        if v > 2.0 * vi {
+            e.m_2vi += mk;
+            e.target_2vi += usize::from(k >= n_proj);
+        }
+        let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
+        if phi.abs() < 90.0 {
+            e.downstream += mk
+        } else {
+            e.upstream += mk
+        }
+        e.azimuth[(((phi + 180.0) / 30.0) as usize).min(11)] += mk;
+    }
+    e.cumulative = cumulative_mass(&mut speeds, mp).into_iter().map(|(v, cm)| (v / vi, cm)).collect();
+    Ok(e)
+}
+
+/// The snapshot of `run` nearest to `t` (s).
+fn nearest_snapshot(run: &Run, t: f64) -> &Path {
+    &run.snapshots.iter().min_by(|a, b| (a.2 - t).abs().total_cmp(&(b.2 - t).abs())).expect("a run has snapshots").1
+}
+
+/// The contact's peak pressure (Pa): the largest `p_peak` at the snapshot nearest
+/// 0.4 us, and the 99.9th percentile over the particles above 1 GPa.
+fn contact_peak(run: &Run) -> Result<(f64, f64), String> {
+    let s = crate::snapshot::Snapshot::open(nearest_snapshot(run, 0.4e-6)).map_err(err)?;
+    let peaks: Vec<f32> = s.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
+    Ok(top_and_quantile(peaks, 0.999))
 }
 
 /// Largest value and the `q`-quantile of `v`.
@@ -305,23 +332,17 @@ type Triple = (f64, f64, f64);
 fn pressures(run: &Run) -> Result<(Triple, Triple), String> {
     let vi = run.impact_speed().map_err(err)?;
     let angle = run.cfg.impact.as_ref().map_or(90.0, |i| i.angle_deg);
-    let nearest = |t: f64| {
-        run.snapshots.iter().min_by(|a, b| (a.2 - t).abs().total_cmp(&(b.2 - t).abs())).expect("a run has snapshots")
-    };
-    let early = crate::snapshot::Snapshot::open(&nearest(0.4e-6).1).map_err(err)?;
-    let peaks: Vec<f32> = early.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
-    let (top, q) = top_and_quantile(peaks, 0.999);
+    let (top, q) = contact_peak(run)?;
     let target = &run.setup.materials[run.setup.bodies[1].mat as usize];
     let rho0 = target.rho0().ok_or("the target is not a solid")?;
     let planar = crate::hugoniot::planar_impact(&target.eos, rho0, vi * angle.to_radians().sin()).map_err(err)?.p;
     let ts = 2.0 * run.setup.bodies[0].radius / vi;
-    let snap = nearest(1.9 * ts);
-    let s = crate::snapshot::Snapshot::open(&snap.1).map_err(err)?;
+    let s = crate::snapshot::Snapshot::open(nearest_snapshot(run, 1.9 * ts)).map_err(err)?;
     let (z, p, h0) = (s.f32("z").map_err(err)?, s.f32("p").map_err(err)?, s.f32("h0").map_err(err)?);
     let n_proj = run.n_projectile();
     let root: Vec<f32> = (n_proj..z.len()).filter(|&k| z[k] > 0.0 && z[k] < 2.0 * h0[k]).map(|k| p[k]).collect();
     let (rmax, r99) = top_and_quantile(root, 0.99);
-    Ok(((top, q, planar), (snap.2 / ts, rmax, r99)))
+    Ok(((top, q, planar), (s.header.time_s / ts, rmax, r99)))
 }
 
 /// Measures the findings on `oblique` and `vertical` at their last snapshots (ejecta)
@@ -331,28 +352,13 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
     let (ob, ve) = (Run::open(oblique, &lib).map_err(err)?, Run::open(vertical, &lib).map_err(err)?);
     let vi = ob.impact_speed().map_err(err)?;
     let v_min = 500.0;
-    let mass_of = |run: &Run| -> Result<f64, String> {
-        let s = run.at(run.snapshots[0].2 * 1e6).map_err(err)?;
-        Ok(s.f32("m").map_err(err)?[..run.n_projectile()].iter().map(|&m| m as f64).sum())
-    };
     let s = ob.last().map_err(err)?;
     let t_ob = s.header.time_s;
-    let ej = ejecta_of(&s, v_min)?;
-    let mp = mass_of(&ob)?;
-    let fast: Vec<_> = ej.iter().filter(|e| e.1 > vi).collect();
-    let faster_than_vi = (fast.len(), fast.iter().map(|e| e.2).sum::<f64>() / mp);
-    // n_projectile() counts the lattice: once, not per particle.
-    let n_proj = ob.n_projectile();
-    let target_2vi = ej.iter().filter(|e| e.0 >= n_proj && e.1 > 2.0 * vi).count();
-    let down = ej.iter().filter(|e| e.3.abs() < 90.0).map(|e| e.2).sum::<f64>() / mp;
-    let up = ej.iter().filter(|e| e.3.abs() >= 90.0).map(|e| e.2).sum::<f64>() / mp;
+    let e = ejecta_stats(&s, ob.n_projectile(), vi, v_min)?;
+    let (faster_than_vi, target_2vi, down, up) = (e.faster_than_vi, e.target_2vi, e.downstream, e.upstream);
     let sv = ve.last().map_err(err)?;
     let t_ve = sv.header.time_s;
-    let mpv = mass_of(&ve)?;
-    let mut bins = vec![0.0; 12];
-    for e in ejecta_of(&sv, v_min)? {
-        bins[(((e.3 + 180.0) / 30.0) as usize).min(11)] += e.2 / mpv;
-    }
+    let bins = ejecta_stats(&sv, ve.n_projectile(), ve.impact_speed().map_err(err)?, v_min)?.azimuth.to_vec();
     let mean = bins.iter().sum::<f64>() / 12.0;
     let spread = (bins.iter().copied().fold(f64::MIN, f64::max) - bins.iter().copied().fold(f64::MAX, f64::min)) / mean;
     let sd = (bins.iter().map(|b| (b - mean).powi(2)).sum::<f64>() / 12.0).sqrt() / mean;

@@ -276,19 +276,7 @@ impl Solver {
         let clock = Instant::now();
         let p = &mut self.p;
         let pp = self.params.pair;
-        let src = PairSource {
-            x: &p.x,
-            y: &p.y,
-            z: &p.z,
-            vx: &p.vx,
-            vy: &p.vy,
-            vz: &p.vz,
-            h: &p.h,
-            m: &p.m,
-            rho: &p.rho,
-            p_rho2: &p.p_rho2,
-            c: &p.c,
-        };
+        let src = pair_source!(p, &p.rho);
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
         for_each_block_pairs(
             &self.blocks,
@@ -312,20 +300,8 @@ impl Solver {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let src = PairSource {
-            x: &p.x,
-            y: &p.y,
-            z: &p.z,
-            vx: &p.vx,
-            vy: &p.vy,
-            vz: &p.vz,
-            h: &p.h,
-            m: &p.m,
-            // Not read by the density term; `rho` itself is the output.
-            rho: &p.rho_half,
-            p_rho2: &p.p_rho2,
-            c: &p.c,
-        };
+        // The density term does not read `rho` (it is the output): any slice will do.
+        let src = pair_source!(p, &p.rho_half);
         for_each_block_pairs(
             &self.blocks,
             &src,
@@ -715,6 +691,27 @@ impl VectorBox {
     }
 }
 
+/// A [`PairSource`] over the particles `$p` with density slice `$rho`, borrowing field by
+/// field so that the passes can write other fields of `$p` meanwhile.
+macro_rules! pair_source {
+    ($p:ident, $rho:expr) => {
+        PairSource {
+            x: &$p.x,
+            y: &$p.y,
+            z: &$p.z,
+            vx: &$p.vx,
+            vy: &$p.vy,
+            vz: &$p.vz,
+            h: &$p.h,
+            m: &$p.m,
+            rho: $rho,
+            p_rho2: &$p.p_rho2,
+            c: &$p.c,
+        }
+    };
+}
+use pair_source;
+
 /// Borrowed particle fields the pair loop reads.
 struct PairSource<'a> {
     x: &'a [f32],
@@ -732,19 +729,7 @@ struct PairSource<'a> {
 
 impl<'a> PairSource<'a> {
     fn of(p: &'a Particles) -> Self {
-        PairSource {
-            x: &p.x,
-            y: &p.y,
-            z: &p.z,
-            vx: &p.vx,
-            vy: &p.vy,
-            vz: &p.vz,
-            h: &p.h,
-            m: &p.m,
-            rho: &p.rho,
-            p_rho2: &p.p_rho2,
-            c: &p.c,
-        }
+        pair_source!(p, &p.rho)
     }
 
     // Always: the pair loop calls it per neighbour, and the compiler left it out of line.

@@ -119,12 +119,6 @@ pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<Plana
     let clock = std::time::Instant::now();
     let mut s = Solver::new(&setup, &cfg.sph);
     let half_width = (0.25 * lateral_mm * 1e-3) as f32;
-    let advance_to = |s: &mut Solver, t: f64| -> Result<(), String> {
-        while s.t < t * (1.0 - 1e-12) {
-            s.advance(t - s.t).map_err(|e| e.to_string())?;
-        }
-        Ok(())
-    };
     // U_s: least-squares slope of the front position over every step of the second
     // half (one front position moves in lattice-plane jumps of a/2).
     advance_to(&mut s, 0.5 * t_end)?;
