@@ -224,9 +224,11 @@ mod tests {
 
     fn check(mut p: Particles, block_size: usize) {
         let mut ord = Orderer::default();
-        ord.sort(&mut p);
         let mut bp = BlockPairs::default();
-        bp.partition(ord.keys(), block_size);
+        ord.sort_in_blocks(&mut p, |keys| {
+            bp.partition(keys, block_size);
+            bp.starts.clone()
+        });
         assert!((0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty()));
         bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
         let want = brute_force(&p);

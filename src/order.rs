@@ -6,6 +6,7 @@
 
 use crate::particles::Particles;
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
+use ejecta_kernels::simd::LANES;
 use rayon::prelude::*;
 
 /// Reusable buffers for re-sorting.
@@ -74,6 +75,30 @@ pub fn radix_sort(
 impl Orderer {
     /// Sorts every field of `p` by the Morton key of its position.
     pub fn sort(&mut self, p: &mut Particles) {
+        self.sort_keys(p);
+        p.permute(&self.perm, &mut self.scratch);
+    }
+
+    /// Sorts every field of `p` by Morton key, lets `partition` cut the sorted keys
+    /// into blocks (it returns the block starts, with `n` last), and within each block
+    /// orders the particles so that every run of [`LANES`] is a compact cluster
+    /// ([`compact_lanes`]); one permutation moves all fields.
+    pub fn sort_in_blocks(&mut self, p: &mut Particles, partition: impl FnOnce(&[u64]) -> Vec<u32>) {
+        self.sort_keys(p);
+        let starts = partition(&self.keys);
+        let mut blocks = Vec::with_capacity(starts.len());
+        let mut rest = &mut self.perm[..];
+        for w in starts.windows(2) {
+            let (head, tail) = rest.split_at_mut((w[1] - w[0]) as usize);
+            blocks.push(head);
+            rest = tail;
+        }
+        blocks.into_par_iter().for_each(|block| compact_lanes(block, [&p.x, &p.y, &p.z]));
+        p.permute(&self.perm, &mut self.scratch);
+    }
+
+    /// Morton keys of `p` sorted, with the permutation that sorts them.
+    fn sort_keys(&mut self, p: &Particles) {
         let n = p.len();
         let (lo, hi) = bounding_box(&p.x, &p.y, &p.z);
         let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max).max(f32::MIN_POSITIVE);
@@ -88,18 +113,39 @@ impl Orderer {
         self.perm.clear();
         self.perm.extend(0..n as u32);
         radix_sort(&mut self.keys, &mut self.perm, &mut self.keys_tmp, &mut self.perm_tmp, 63);
-        p.permute(&self.perm, &mut self.scratch);
-    }
-
-    /// The Morton keys of the last sort, in the store's order.
-    pub fn keys(&self) -> &[u64] {
-        &self.keys
     }
 
     /// Bytes held per particle by the sort buffers.
     pub fn bytes_per_particle() -> usize {
         2 * 8 + 3 * 4
     }
+}
+
+/// Reorders the particle indices `idx` of one block so that each run of [`LANES`]
+/// (the i-vectors of the pair loop) is a compact cluster: recursive median splits on
+/// the longest axis of the bounding box, cut at multiples of [`LANES`]. Consecutive
+/// Morton keys straddle the octree sub-cells of a block that is not a multiple of
+/// [`LANES`] and make elongated vectors: at n_imp = 1e4 their boxes measured
+/// 3.2 x 2.4 x 1.7 spacings against about 1.5 for a compact cluster of 16.
+pub fn compact_lanes(idx: &mut [u32], pos: [&[f32]; 3]) {
+    if idx.len() <= LANES {
+        return;
+    }
+    let mut lo = [f32::MAX; 3];
+    let mut hi = [f32::MIN; 3];
+    for &k in idx.iter() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(pos[a][k as usize]);
+            hi[a] = hi[a].max(pos[a][k as usize]);
+        }
+    }
+    let axis = (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).expect("three axes");
+    let cut = idx.len().div_ceil(LANES) / 2 * LANES;
+    let c = pos[axis];
+    idx.select_nth_unstable_by(cut, |&a, &b| c[a as usize].total_cmp(&c[b as usize]));
+    let (left, right) = idx.split_at_mut(cut);
+    compact_lanes(left, pos);
+    compact_lanes(right, pos);
 }
 
 #[cfg(test)]
@@ -149,5 +195,33 @@ mod tests {
         let mut ids = p.id.clone();
         ids.sort();
         assert_eq!(ids, (0..n as u32).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn compact_lanes_makes_compact_runs_of_a_shuffled_grid() {
+        // A 4 x 4 x 8 grid in a scrambled order: every run of 16 must come out as a
+        // 2 x 2 x 4 or 2 x 4 x 2 (or 4 x 2 x 2) brick, extents summing to 5 spacings.
+        let n = 128usize;
+        let site = |k: usize| [(k % 4) as f32, (k / 4 % 4) as f32, (k / 16) as f32];
+        let (mut x, mut y, mut z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for k in 0..n {
+            let s = site((k * 37 + 11) % n);
+            (x[k], y[k], z[k]) = (s[0], s[1], s[2]);
+        }
+        let mut idx: Vec<u32> = (0..n as u32).collect();
+        compact_lanes(&mut idx, [&x, &y, &z]);
+        let mut sorted = idx.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..n as u32).collect::<Vec<_>>(), "not a permutation");
+        for run in idx.chunks(LANES) {
+            let ext: f32 = [&x, &y, &z]
+                .iter()
+                .map(|c| {
+                    let v = run.iter().map(|&k| c[k as usize]);
+                    v.clone().fold(f32::MIN, f32::max) - v.fold(f32::MAX, f32::min)
+                })
+                .sum();
+            assert_eq!(ext, 5.0, "run {run:?}");
+        }
     }
 }

@@ -264,8 +264,11 @@ impl Solver {
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
     fn sort(&mut self) {
         let clock = Instant::now();
-        self.orderer.sort(&mut self.p);
-        self.blocks.partition(self.orderer.keys(), self.params.block_size);
+        let (blocks, size) = (&mut self.blocks, self.params.block_size);
+        self.orderer.sort_in_blocks(&mut self.p, |keys| {
+            blocks.partition(keys, size);
+            blocks.starts.clone()
+        });
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
 
