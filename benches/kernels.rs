@@ -8,7 +8,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairRates, PairRatesLanes, accumulate_pair, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
 };
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
@@ -77,16 +77,22 @@ fn pair(c: &mut Criterion) {
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
     let visc = PairParams::default();
+    // Both sides of each of the 16 x 128 pairs: the scalar reference evaluates every
+    // pair twice (i from j, j from i), the symmetric SIMD kernel once, with the partner
+    // sums of each j reduced once per j (as the pair loop does).
     let mut g = c.benchmark_group("pair_16x128");
     g.bench_function("scalar", |b| {
         b.iter(|| {
             let mut s = 0.0;
-            for i in &is {
-                let mut acc = PairRates::default();
-                for j in &js {
+            for j in &js {
+                let mut acc_j = PairRates::default();
+                for i in &is {
+                    let mut acc = PairRates::default();
                     accumulate_pair(i, j, visc, &mut acc);
+                    accumulate_pair(j, i, visc, &mut acc_j);
+                    s += acc.ax;
                 }
-                s += acc.ax;
+                s += acc_j.ax;
             }
             black_box(s)
         })
@@ -94,13 +100,24 @@ fn pair(c: &mut Criterion) {
     let mut iv = PairLanes::default();
     macro_rules! fill { ($($f:ident),*) => {$( iv.$f = Vf::new(std::array::from_fn(|k| is[k].$f)); )*}; }
     fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
+    let iv = iv.with_factors(visc);
     g.bench_function("simd", |b| {
         b.iter(|| {
-            let mut acc = PairRatesLanes::default();
+            let mut acc = PairSums::default();
+            let mut s = 0.0;
             for j in &js {
-                accumulate_pair_simd(&iv, &PairLanes::splat(j), tail_mask(LANES), visc, &mut acc);
+                let mut acc_j = PairSums::default();
+                accumulate_pair_simd(
+                    &iv,
+                    &PairLanes::splat(j).with_factors(visc),
+                    tail_mask(LANES),
+                    visc,
+                    &mut acc,
+                    &mut acc_j,
+                );
+                s += acc_j.rates_of_one(j, visc).ax;
             }
-            black_box(acc.ax.to_array().iter().sum::<f32>())
+            black_box(acc.ax.to_array().iter().sum::<f32>() + s)
         })
     });
     g.finish();
@@ -129,7 +146,10 @@ fn morton(c: &mut Criterion) {
 
 criterion_group! {
     name = benches;
-    config = Criterion::default().measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
+    config = Criterion::default()
+        .without_plots()
+        .measurement_time(std::time::Duration::from_secs(2))
+        .warm_up_time(std::time::Duration::from_millis(500));
     targets = kernel, tillotson, pair, morton
 }
 criterion_main!(benches);

@@ -28,9 +28,10 @@ pub struct BenchReport {
     pub wall_s: f64,
     /// Particle-steps per second.
     pub particle_steps_per_s: f64,
-    /// Pair-loop wall time per interacting pair, ns.
+    /// Pair-loop wall time per interacting pair (each pair is evaluated once, for both
+    /// particles), ns.
     pub ns_per_pair: f64,
-    /// Interacting neighbours per particle.
+    /// Interacting neighbours per particle (twice the pairs per particle).
     pub pairs_per_particle: f64,
     /// Interacting pairs / lane slots of the pair loop.
     pub lane_efficiency: f64,
@@ -102,7 +103,7 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
         wall_s,
         particle_steps_per_s: (n as f64 * steps as f64) / wall_s,
         ns_per_pair: timings.rates / steps as f64 / pairs as f64 * 1e9,
-        pairs_per_particle: pairs as f64 / n as f64,
+        pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,
         bytes_per_particle: store as f64 + lists as f64 / n as f64,
         peak_rss_mib: peak_rss_mib(),

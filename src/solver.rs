@@ -22,8 +22,9 @@ use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
+use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairRatesLanes, Viscosity, accumulate_density_simd, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairSums, Viscosity, accumulate_density_simd, accumulate_pair_simd,
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
@@ -273,21 +274,14 @@ impl Solver {
     }
 
     /// Rebuilds the block boxes and pair lists and evaluates drho/dt, dv/dt, du/dt and
-    /// max |mu| (SIMD over i-particles in lanes, rayon over blocks).
+    /// max |mu| (symmetric pair loop, SIMD lanes, rayon over tiles).
     fn compute_rates(&mut self) {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let pp = self.params.pair;
-        let src = pair_source!(p, &p.rho);
+        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        for_each_block_pairs(
-            &self.blocks,
-            &src,
-            outputs,
-            |i, j, mask, acc: &mut PairRatesLanes| accumulate_pair_simd(i, j, mask, pp, acc),
-            |a| [a.drho, a.ax, a.ay, a.az, a.du, a.mu_max],
-        );
+        for_each_pair(&self.blocks, &pass.src, &pass, outputs);
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -304,14 +298,8 @@ impl Solver {
         let clock = Instant::now();
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
-        let src = pair_source!(p, &p.rho_half);
-        for_each_block_pairs(
-            &self.blocks,
-            &src,
-            [&mut p.rho[..]],
-            |i, j, mask, acc: &mut Vf| accumulate_density_simd(i, j, mask, acc),
-            |a| [*a],
-        );
+        let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
+        for_each_pair(&self.blocks, &pass.src, &pass, [&mut p.rho[..]]);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -323,9 +311,10 @@ impl Solver {
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
-    /// Pairs within reach (`r < h_i + h_j`, self pairs excluded) and the lane slots the
-    /// pair loop spends on them (i-vectors times the j that pass the box test), for the
-    /// lane efficiency. Scalar and slow: for benchmarks.
+    /// Pairs within reach (`r < h_i + h_j`, each pair once, self pairs excluded) and
+    /// the lane slots the symmetric pair loop spends on them (i-vectors times the
+    /// partners that pass the box test), for the lane efficiency. Scalar and slow: for
+    /// benchmarks.
     pub fn count_pairs(&self) -> (u64, u64) {
         let p = &self.p;
         let b = &self.blocks;
@@ -336,23 +325,18 @@ impl Solver {
                 let range = b.range(blk);
                 let mut hits = 0u64;
                 let mut slots = 0u64;
-                for s in range.clone().step_by(LANES) {
-                    let vb = VectorBox::of(&src, s, range.end.min(s + LANES));
-                    for &jb in b.neighbours(blk) {
+                for &jb in b.neighbours(blk).iter().filter(|&&jb| jb as usize >= blk) {
+                    let later = |i: usize, j: usize| jb as usize > blk || j > i;
+                    for s in range.clone().step_by(LANES) {
+                        let vb = VectorBox::of(&src, s, range.end.min(s + LANES));
                         for j in b.range(jb as usize) {
-                            if vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
+                            if later(s, j) && vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
                                 slots += LANES as u64;
                             }
                         }
                     }
-                }
-                for i in range {
-                    for &jb in b.neighbours(blk) {
-                        for j in b.range(jb as usize) {
-                            if p.within_reach(i, j) {
-                                hits += 1;
-                            }
-                        }
+                    for i in range.clone() {
+                        hits += b.range(jb as usize).filter(|&j| later(i, j) && p.within_reach(i, j)).count() as u64;
                     }
                 }
                 (hits, slots)
@@ -586,61 +570,265 @@ fn log_density_step(rho: f32, h: f32, drho: f32, dt: f32) -> (f32, f32) {
     (rho * x.exp(), h * (-x / 3.0).exp())
 }
 
-/// The pair-loop skeleton of the density and rate passes (rayon over blocks, i-particles
-/// in SIMD lanes): for every i-vector, `pair(i, j, mask, acc)` is called with each
-/// neighbour `j` broadcast to all lanes, then `finish(acc)` gives the `N` outputs of
-/// the vector, stored into `outputs` at the i-particles.
-///
-/// Each i-vector (up to [`LANES`] particles of a block) has its own box; the particles
-/// of the neighbour blocks are first tested against it in lanes, and only those that
-/// can reach one of its particles are broadcast.
-fn for_each_block_pairs<A, const N: usize>(
-    blocks: &BlockPairs,
-    src: &PairSource,
-    outputs: [&mut [f32]; N],
-    pair: impl Fn(&PairLanes, &PairLanes, Vf, &mut A) + Sync,
-    finish: impl Fn(&A) -> [Vf; N] + Sync,
-) where
-    A: Default + Copy + Send,
-{
-    let mut per_field = outputs.map(|f| split_blocks(f, &blocks.starts).into_iter());
-    let per_block: Vec<[&mut [f32]; N]> =
-        (0..blocks.n_blocks()).map(|_| per_field.each_mut().map(|f| f.next().expect("one slice per block"))).collect();
-    per_block.into_par_iter().enumerate().for_each(|(b, mut out)| {
-        let range = blocks.range(b);
-        let nv = range.len().div_ceil(LANES);
-        let mut iv = [PairLanes::default(); MAX_BLOCK_VECTORS];
-        let mut acc = [A::default(); MAX_BLOCK_VECTORS];
-        let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
-        let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
-        for v in 0..nv {
-            let s = range.start + v * LANES;
-            iv[v] = src.lanes(s);
-            masks[v] = tail_mask(range.end - s);
-            boxes[v] = VectorBox::of(src, s, range.end.min(s + LANES));
+/// Tiles of the symmetric pair loop: contiguous runs of blocks, each worked through by
+/// one thread in a fixed order. A fixed count (not one per thread) makes every sum come
+/// out the same whatever the number of threads.
+const TILES: usize = 64;
+
+/// One symmetric pass over the pairs: what is evaluated per pair and how the sums of a
+/// particle become its `N` outputs.
+trait PairPass<const N: usize>: Sync {
+    /// Particles in lanes (an i-vector, or one partner broadcast).
+    type Lanes: Copy + Default;
+    /// Per-lane sums.
+    type Sums: Copy + Default;
+    /// Outputs combined by `max`, not by sum.
+    const MAX: [bool; N];
+    /// The i-vector starting at particle `s` (padded past the end).
+    fn lanes(&self, s: usize) -> Self::Lanes;
+    /// Particle `j` in every lane.
+    fn splat(&self, j: usize) -> Self::Lanes;
+    /// Adds the pairs `(i[k], j[k])` of the lanes in `mask` to both particles' sums.
+    fn pair(&self, i: &Self::Lanes, j: &Self::Lanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
+    /// The outputs of the i-vector `i` from its sums.
+    fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
+    /// The outputs of particle `j` from its sums spread over the lanes.
+    fn finish_one(&self, j: usize, sums: &Self::Sums) -> [f32; N];
+}
+
+/// Adds (or, for `MAX` fields, takes the max of) `vals` into `out` at `at`.
+#[inline]
+fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; N], max: [bool; N]) {
+    for ((o, v), m) in out.iter_mut().zip(vals).zip(max) {
+        let o = &mut o[at..at + v.len()];
+        if m {
+            o.iter_mut().zip(v).for_each(|(o, &v)| *o = o.max(v));
+        } else {
+            o.iter_mut().zip(v).for_each(|(o, &v)| *o += v);
         }
-        for &jb in blocks.neighbours(b) {
-            let jr = blocks.range(jb as usize);
-            for js in jr.clone().step_by(LANES) {
-                let jmask = tail_mask(jr.end - js);
-                let (jx, jy, jz) = (load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0));
-                let jh = load(src.h, js, 0.0);
+    }
+}
+
+/// The symmetric pair loop of the density and rate passes: every pair within reach is
+/// evaluated once and adds to both particles, half the kernel work of a loop that
+/// visits each pair from both sides.
+///
+/// Block `A` takes its neighbour blocks `B >= A` (in `A` itself only the pairs `i < j`).
+/// Its i-particles sit in SIMD lanes, each i-vector with its own box; the particles of
+/// `B` are tested against the boxes in lanes, and each one that can reach a vector is
+/// broadcast once to all the vectors it can reach, its own sums gathered in lanes and
+/// reduced once. Partner sums for blocks of the same tile are added directly; those for
+/// other tiles are kept per block and added after every tile is done, in tile order,
+/// so the result does not depend on the schedule.
+fn for_each_pair<P: PairPass<N>, const N: usize>(
+    blocks: &BlockPairs,
+    pos: &PairSource,
+    pass: &P,
+    mut outputs: [&mut [f32]; N],
+) {
+    const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
+    let nb = blocks.n_blocks();
+    let nt = TILES.min(nb).max(1);
+    let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
+    let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
+    fn per_tile<'a, const N: usize>(outputs: &'a mut [&mut [f32]; N], starts: &[u32]) -> Vec<[&'a mut [f32]; N]> {
+        let mut per_field = outputs.each_mut().map(|f| split_blocks(f, starts).into_iter());
+        (1..starts.len()).map(|_| per_field.each_mut().map(|f| f.next().expect("one slice per tile"))).collect()
+    }
+    let exports: Vec<Exports> = per_tile(&mut outputs, &tile_starts)
+        .into_par_iter()
+        .enumerate()
+        .map(|(t, mut out)| {
+            let (b0, b1) = (bounds[t], bounds[t + 1]);
+            let base = tile_starts[t] as usize;
+            out.iter_mut().for_each(|f| f.fill(0.0));
+            let mut exports = Exports::of_tile(blocks, b0..b1, N);
+            let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
+            for a in b0..b1 {
+                let range = blocks.range(a);
+                let nv = range.len().div_ceil(LANES);
+                let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
+                let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
+                let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
+                let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
                 for v in 0..nv {
-                    let mut bits = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
-                    while bits != 0 {
-                        let k = bits.trailing_zeros() as usize;
-                        bits &= bits - 1;
-                        pair(&iv[v], &PairLanes::splat(&src.particle(js + k)), masks[v], &mut acc[v]);
+                    let s = range.start + v * LANES;
+                    iv[v] = pass.lanes(s);
+                    masks[v] = tail_mask(range.end - s);
+                    boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
+                }
+                for &jb in blocks.neighbours(a).iter().filter(|&&jb| jb as usize >= a) {
+                    let jr = blocks.range(jb as usize);
+                    let same = jb as usize == a;
+                    jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
+                    for js in jr.clone().step_by(LANES) {
+                        let jmask = tail_mask(jr.end - js);
+                        let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
+                        let jh = load(pos.h, js, 0.0);
+                        let mut bits = [0u32; MAX_BLOCK_VECTORS];
+                        let mut any = 0u32;
+                        for v in 0..nv {
+                            bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
+                            any |= bits[v];
+                        }
+                        while any != 0 {
+                            let k = any.trailing_zeros() as usize;
+                            any &= any - 1;
+                            let j = js + k;
+                            let jl = pass.splat(j);
+                            let mut sj = P::Sums::default();
+                            for v in (0..nv).filter(|&v| bits[v] >> k & 1 != 0) {
+                                let s = range.start + v * LANES;
+                                let mask = match same {
+                                    false => masks[v],
+                                    true if j > s => masks[v] & tail_mask(j - s),
+                                    true => continue,
+                                };
+                                pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
+                            }
+                            for (row, x) in jbuf.iter_mut().zip(pass.finish_one(j, &sj)) {
+                                row[j - jr.start] = x;
+                            }
+                        }
+                    }
+                    let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
+                    if (b0..b1).contains(&(jb as usize)) {
+                        combine(&mut out, jr.start - base, vals, P::MAX);
+                    } else {
+                        let mut rows = exports.rows(jb).chunks_mut(jr.len());
+                        let mut rows: [&mut [f32]; N] = std::array::from_fn(|_| rows.next().expect("N rows"));
+                        combine(&mut rows, 0, vals, P::MAX);
                     }
                 }
+                for (v, sums) in acc.iter().take(nv).enumerate() {
+                    let s = range.start + v * LANES;
+                    let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
+                    let n = (range.end - s).min(LANES);
+                    combine(&mut out, s - base, lanes.each_ref().map(|l| &l[..n]), P::MAX);
+                }
             }
-        }
-        for (v, a) in acc.iter().take(nv).enumerate() {
-            for (field, value) in out.iter_mut().zip(finish(a)) {
-                store(value, field, v * LANES);
+            exports
+        })
+        .collect();
+    per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
+        let base = tile_starts[t] as usize;
+        // Only earlier tiles export to this one (partners are later blocks).
+        for e in &exports[..t] {
+            let lo = e.blocks.partition_point(|&b| (b as usize) < bounds[t]);
+            let hi = e.blocks.partition_point(|&b| (b as usize) < bounds[t + 1]);
+            for (k, &jb) in e.blocks[lo..hi].iter().enumerate() {
+                let jr = blocks.range(jb as usize);
+                let vals = &e.sums[e.offsets[lo + k] as usize..e.offsets[lo + k + 1] as usize];
+                let rows: [&[f32]; N] = std::array::from_fn(|f| &vals[f * jr.len()..(f + 1) * jr.len()]);
+                combine(&mut out, jr.start - base, rows, P::MAX);
             }
         }
     });
+}
+
+/// The partner sums a tile owes to the blocks of later tiles: one dense run of `N`
+/// rows per block, found by binary search.
+struct Exports {
+    /// The later-tile blocks that neighbour a block of the tile, sorted.
+    blocks: Vec<u32>,
+    /// Offsets of their runs in `sums`, plus the end.
+    offsets: Vec<u32>,
+    sums: Vec<f32>,
+}
+
+impl Exports {
+    fn of_tile(bp: &BlockPairs, tile: std::ops::Range<usize>, n: usize) -> Self {
+        let end = tile.end;
+        let mut blocks: Vec<u32> =
+            tile.flat_map(|a| bp.neighbours(a).iter().copied()).filter(|&b| b as usize >= end).collect();
+        blocks.sort_unstable();
+        blocks.dedup();
+        let mut offsets = Vec::with_capacity(blocks.len() + 1);
+        let mut total = 0u32;
+        offsets.push(0);
+        for &b in &blocks {
+            total += (n * bp.range(b as usize).len()) as u32;
+            offsets.push(total);
+        }
+        Exports { blocks, offsets, sums: vec![0.0; total as usize] }
+    }
+
+    /// The rows of block `b`.
+    fn rows(&mut self, b: u32) -> &mut [f32] {
+        let k = self.blocks.binary_search(&b).expect("a later-tile neighbour");
+        &mut self.sums[self.offsets[k] as usize..self.offsets[k + 1] as usize]
+    }
+}
+
+/// The rates pass: continuity, momentum, energy and max |mu| ([`accumulate_pair_simd`]).
+struct RatesPass<'a> {
+    src: PairSource<'a>,
+    pp: PairParams,
+}
+
+impl PairPass<6> for RatesPass<'_> {
+    type Lanes = PairLanes;
+    type Sums = PairSums;
+    const MAX: [bool; 6] = [false, false, false, false, false, true];
+
+    fn lanes(&self, s: usize) -> PairLanes {
+        self.src.lanes(s).with_factors(self.pp)
+    }
+
+    #[inline(always)]
+    fn splat(&self, j: usize) -> PairLanes {
+        PairLanes::splat(&self.src.particle(j)).with_factors(self.pp)
+    }
+
+    #[inline(always)]
+    fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut PairSums, sj: &mut PairSums) {
+        accumulate_pair_simd(i, j, mask, self.pp, si, sj);
+    }
+
+    fn finish_lanes(&self, i: &PairLanes, sums: &PairSums) -> [Vf; 6] {
+        let r = sums.rates(i, self.pp);
+        [r.drho, r.ax, r.ay, r.az, r.du, r.mu_max]
+    }
+
+    #[inline(always)]
+    fn finish_one(&self, j: usize, sums: &PairSums) -> [f32; 6] {
+        let r = sums.rates_of_one(&self.src.particle(j), self.pp);
+        [r.drho, r.ax, r.ay, r.az, r.du, r.mu_max]
+    }
+}
+
+/// The kernel-sum density pass ([`accumulate_density_simd`]), self term included.
+struct DensityPass<'a> {
+    src: PairSource<'a>,
+}
+
+impl PairPass<1> for DensityPass<'_> {
+    type Lanes = PairLanes;
+    type Sums = Vf;
+    const MAX: [bool; 1] = [false];
+
+    fn lanes(&self, s: usize) -> PairLanes {
+        self.src.lanes(s)
+    }
+
+    #[inline(always)]
+    fn splat(&self, j: usize) -> PairLanes {
+        PairLanes::splat(&self.src.particle(j))
+    }
+
+    #[inline(always)]
+    fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut Vf, sj: &mut Vf) {
+        accumulate_density_simd(i, j, mask, si, sj);
+    }
+
+    fn finish_lanes(&self, i: &PairLanes, sums: &Vf) -> [Vf; 1] {
+        [*sums + i.m * w_simd(Vf::ZERO, i.h)]
+    }
+
+    #[inline(always)]
+    fn finish_one(&self, _: usize, sums: &Vf) -> [f32; 1] {
+        [sums.reduce_add()]
+    }
 }
 
 /// Splits `field` into the disjoint mutable slices of the blocks starting at `starts`.
@@ -767,6 +955,8 @@ impl<'a> PairSource<'a> {
             rho: load(self.rho, s, 1.0),
             p_rho2: load(self.p_rho2, s, 0.0),
             c: load(self.c, s, 0.0),
+            g: Vf::ZERO,
+            pw: Vf::ZERO,
         }
     }
 }
@@ -873,5 +1063,26 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The symmetric loop's sums are made in a fixed order (tiles, then exports in tile
+    /// order): one thread and three give the same bits.
+    #[test]
+    fn rates_do_not_depend_on_the_thread_count() {
+        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+        for _ in 0..5 {
+            s.advance(1.0).unwrap();
+        }
+        assert!(s.blocks.n_blocks() > TILES, "the case must span every tile");
+        let rates = |threads: usize, s: &mut Solver| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| s.compute_rates());
+            [&s.p.drho, &s.p.ax, &s.p.ay, &s.p.az, &s.p.du, &s.p.mu_max]
+                .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        let one = rates(1, &mut s);
+        assert_eq!(rates(3, &mut s), one);
     }
 }

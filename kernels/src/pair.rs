@@ -28,7 +28,7 @@
 //! The pressures entering here are already floored by the caller (no tension).
 
 use crate::kernel::{SUPPORT, grad_factor, grad_factor_simd, w, w_simd};
-use crate::simd::Vf;
+use crate::simd::{Vf, max_lane, sum8};
 
 /// Artificial-viscosity parameters (paper: `alpha = a1 = 1`, `beta = a2 = 2`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,7 +139,8 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     acc.mu_max = acc.mu_max.max(mu.abs());
 }
 
-/// A lane-width batch of [`PairParticle`]s (one field per SIMD vector).
+/// A lane-width batch of [`PairParticle`]s (one field per SIMD vector), with the two
+/// per-particle factors of the symmetric kernel ([`PairLanes::with_factors`]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PairLanes {
     /// Position (m).
@@ -164,10 +165,15 @@ pub struct PairLanes {
     pub p_rho2: Vf,
     /// Sound speed (m/s).
     pub c: Vf,
+    /// `g = m (k/rho + 1 - k)`: the continuity weight this particle gives its partners.
+    pub g: Vf,
+    /// `(1 - w) P/rho^2`: the share of its pressure this particle gives its partners'
+    /// energy equations.
+    pub pw: Vf,
 }
 
 impl PairLanes {
-    /// Every lane set to the one particle `p` (broadcast).
+    /// Every lane set to the one particle `p` (broadcast); factors left at zero.
     #[inline]
     pub fn splat(p: &PairParticle) -> Self {
         Self {
@@ -182,11 +188,20 @@ impl PairLanes {
             rho: Vf::splat(p.rho),
             p_rho2: Vf::splat(p.p_rho2),
             c: Vf::splat(p.c),
+            g: Vf::ZERO,
+            pw: Vf::ZERO,
         }
+    }
+
+    /// With the factors `g` and `pw` of [`accumulate_pair_simd`] for parameters `pp`.
+    #[inline]
+    pub fn with_factors(self, pp: PairParams) -> Self {
+        let k = Vf::splat(pp.drho_volume);
+        Self { g: self.m * (k / self.rho + (Vf::ONE - k)), pw: Vf::splat(1.0 - pp.u_self_weight) * self.p_rho2, ..self }
     }
 }
 
-/// Accumulated rates in lanes (lane `k` belongs to the i-particle in lane `k`).
+/// Accumulated rates in lanes (lane `k` belongs to the particle in lane `k`).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PairRatesLanes {
     /// `drho/dt`.
@@ -203,12 +218,79 @@ pub struct PairRatesLanes {
     pub mu_max: Vf,
 }
 
-/// SIMD twin of [`accumulate_pair`]: lane `k` adds the contribution of `j[k]` to the
-/// rates of `i[k]`. Lanes whose `mask` is false, or outside `2 h_ij`, add nothing,
-/// provided they hold finite values (the drivers pad batches with finite particles).
-/// Either side may be a broadcast ([`PairLanes::splat`]).
+/// Sums over neighbours `b` of a particle `a` from which its rates follow
+/// ([`PairSums::rates`]): each pair term splits into a factor of `a`, applied once at the
+/// end, and a sum over `b`, so that one evaluation of a pair serves both particles.
+///
+/// ```text
+/// g  = sum_b g_b fvr                  drho_a = (k rho_a + 1 - k) g      (k = 0 or 1)
+/// m  = sum_b m_b fvr                  du_a   = w (P_a/rho_a^2) m + u
+/// u  = sum_b m_b fvr (pw_b + Pi/2)    dv_a   = -sum_b m_b q (r_a - r_b)
+/// fvr = F(r, h_ab) v_ab . r_ab        q      = (P_a/rho_a^2 + P_b/rho_b^2 + Pi) F
+/// ```
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairSums {
+    /// Continuity sum.
+    pub g: Vf,
+    /// Mass-weighted `v . grad W` sum.
+    pub m: Vf,
+    /// Energy sum.
+    pub u: Vf,
+    /// `dvx/dt`.
+    pub ax: Vf,
+    /// `dvy/dt`.
+    pub ay: Vf,
+    /// `dvz/dt`.
+    pub az: Vf,
+    /// `max |mu|`.
+    pub mu_max: Vf,
+}
+
+impl PairSums {
+    /// The rates of the particles `p` in lanes from their sums.
+    #[inline]
+    pub fn rates(&self, p: &PairLanes, pp: PairParams) -> PairRatesLanes {
+        let k = Vf::splat(pp.drho_volume);
+        PairRatesLanes {
+            drho: (k * p.rho + (Vf::ONE - k)) * self.g,
+            ax: self.ax,
+            ay: self.ay,
+            az: self.az,
+            du: Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u,
+            mu_max: self.mu_max,
+        }
+    }
+
+    /// The rates of the one particle `p` whose sums are spread over the lanes.
+    #[inline]
+    pub fn rates_of_one(&self, p: &PairParticle, pp: PairParams) -> PairRates {
+        let [g, m, u, ax, ay, az, _, _] = sum8([self.g, self.m, self.u, self.ax, self.ay, self.az, Vf::ZERO, Vf::ZERO]);
+        let k = pp.drho_volume;
+        PairRates {
+            drho: (k * p.rho + (1.0 - k)) * g,
+            ax,
+            ay,
+            az,
+            du: pp.u_self_weight * p.p_rho2 * m + u,
+            mu_max: max_lane(self.mu_max),
+        }
+    }
+}
+
+/// SIMD twin of [`accumulate_pair`], symmetric: the pair of lane `k` is evaluated once
+/// and adds to the sums of both particles, `si` for `i[k]` and `sj` for `j[k]`
+/// ([`PairSums`]; `i` and `j` need their [`PairLanes::with_factors`]). Lanes whose
+/// `mask` is false, or outside `2 h_ij`, add nothing, provided they hold finite values
+/// (the drivers pad batches with finite particles). Either side may be a broadcast.
 #[inline]
-pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, pp: PairParams, acc: &mut PairRatesLanes) {
+pub fn accumulate_pair_simd(
+    i: &PairLanes,
+    j: &PairLanes,
+    mask: Vf,
+    pp: PairParams,
+    si: &mut PairSums,
+    sj: &mut PairSums,
+) {
     let visc = pp.visc;
     let half = Vf::splat(0.5);
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
@@ -220,20 +302,29 @@ pub fn accumulate_pair_simd(i: &PairLanes, j: &PairLanes, mask: Vf, pp: PairPara
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     let vr = dvx * dx + dvy * dy + dvz * dz;
     let mu = h * vr / (r2 + Vf::splat(visc.eps) * h * h);
-    let mu = (inside & vr.simd_lt(Vf::ZERO)).select(mu, Vf::ZERO);
+    let mu = (inside & vr.simd_lt(Vf::ZERO)).select(mu, Vf::ZERO).abs();
     let cbar = half * (i.c + j.c);
     let rhobar = half * (i.rho + j.rho);
-    let pi = (Vf::splat(visc.beta) * mu - Vf::splat(visc.alpha) * cbar) * mu / rhobar;
-    let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
-    let w = Vf::splat(pp.u_self_weight);
-    let mfv = j.m * f * vr;
-    let k = Vf::splat(pp.drho_volume);
-    acc.drho += mfv * (k * (i.rho / j.rho) + (Vf::ONE - k));
-    acc.ax -= coef * dx;
-    acc.ay -= coef * dy;
-    acc.az -= coef * dz;
-    acc.du += (w * i.p_rho2 + (Vf::ONE - w) * j.p_rho2 + half * pi) * mfv;
-    acc.mu_max = acc.mu_max.max(mu.abs());
+    let pi = (Vf::splat(visc.beta) * mu + Vf::splat(visc.alpha) * cbar) * mu / rhobar;
+    let fvr = f * vr;
+    let q = (i.p_rho2 + j.p_rho2 + pi) * f;
+    let half_pi = half * pi;
+    let (mfv_i, mfv_j) = (i.m * fvr, j.m * fvr);
+    let (qi, qj) = (j.m * q, i.m * q);
+    si.g += j.g * fvr;
+    si.m += mfv_j;
+    si.u += mfv_j * (j.pw + half_pi);
+    si.ax -= qi * dx;
+    si.ay -= qi * dy;
+    si.az -= qi * dz;
+    si.mu_max = si.mu_max.max(mu);
+    sj.g += i.g * fvr;
+    sj.m += mfv_i;
+    sj.u += mfv_i * (i.pw + half_pi);
+    sj.ax += qj * dx;
+    sj.ay += qj * dy;
+    sj.az += qj * dz;
+    sj.mu_max = sj.mu_max.max(mu);
 }
 
 /// Kernel-sum density term: adds `m_j W(r_ij, h_ij)` to `rho` (zero outside `2 h_ij`;
@@ -247,15 +338,18 @@ pub fn accumulate_density(i: &PairParticle, j: &PairParticle, rho: &mut f32) {
     }
 }
 
-/// SIMD twin of [`accumulate_density`]; lanes whose `mask` is false add nothing.
+/// SIMD twin of [`accumulate_density`], symmetric: lane `k` adds `m_j W` to `rho_i`
+/// and `m_i W` to `rho_j`; lanes whose `mask` is false add nothing.
 #[inline]
-pub fn accumulate_density_simd(i: &PairLanes, j: &PairLanes, mask: Vf, rho: &mut Vf) {
+pub fn accumulate_density_simd(i: &PairLanes, j: &PairLanes, mask: Vf, rho_i: &mut Vf, rho_j: &mut Vf) {
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
     let r2 = dx * dx + dy * dy + dz * dz;
     let h = Vf::splat(0.5) * (i.h + j.h);
     let reach = Vf::splat(SUPPORT) * h;
     let inside = mask & r2.simd_lt(reach * reach);
-    *rho += inside.select(j.m * w_simd(r2.sqrt(), h), Vf::ZERO);
+    let wij = inside.select(w_simd(r2.sqrt(), h), Vf::ZERO);
+    *rho_i += j.m * wij;
+    *rho_j += i.m * wij;
 }
 
 #[cfg(test)]
@@ -331,7 +425,7 @@ mod tests {
         assert!(tested > 1000, "too few interacting pairs ({tested})");
     }
 
-    /// Lane by lane against the scalar density term, masked tail included (1e-5 relative:
+    /// Both ways against the scalar density term, masked tail included (1e-5 relative:
     /// f32 round-off of up to 16 positive terms summed in another order).
     #[test]
     fn density_simd_matches_scalar() {
@@ -343,14 +437,20 @@ mod tests {
             let mut lanes = PairLanes::default();
             macro_rules! fill { ($($f:ident),*) => {$( lanes.$f = Vf::new(std::array::from_fn(|k| js[k].$f)); )*}; }
             fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
-            let mut got = Vf::ZERO;
-            accumulate_density_simd(&PairLanes::splat(&i), &lanes, tail_mask(n_valid), &mut got);
-            let mut want = 0.0f32;
-            for j in js.iter().take(n_valid) {
-                accumulate_density(&i, j, &mut want);
+            let (mut got_i, mut got_j) = (Vf::ZERO, Vf::ZERO);
+            accumulate_density_simd(&PairLanes::splat(&i), &lanes, tail_mask(n_valid), &mut got_i, &mut got_j);
+            let mut want_i = 0.0f32;
+            for (k, j) in js.iter().enumerate() {
+                let mut want_j = 0.0f32;
+                if k < n_valid {
+                    accumulate_density(&i, j, &mut want_i);
+                    accumulate_density(j, &i, &mut want_j);
+                }
+                let got = got_j.to_array()[k];
+                assert!(rel_diff(got as f64, want_j as f64, 1e-30) < 1e-5, "trial {trial} lane {k}: {got} vs {want_j}");
             }
-            let got: f32 = got.to_array().iter().sum();
-            assert!(rel_diff(got as f64, want as f64, 1e-30) < 1e-5, "trial {trial}: {got} vs {want}");
+            let got: f32 = got_i.to_array().iter().sum();
+            assert!(rel_diff(got as f64, want_i as f64, 1e-30) < 1e-5, "trial {trial}: {got} vs {want_i}");
         }
     }
 
@@ -369,66 +469,90 @@ mod tests {
         }
     }
 
-    /// Lane by lane against the scalar reference, with random masks so the masked tail
-    /// is covered (i broadcast, j in lanes). Tolerance: 1e-5 of the sum of the terms'
-    /// magnitudes at the kernel-gradient peak (a few f32 ulps per term, 16 terms).
+    /// Magnitudes of the five summed rate terms of `one` (the pair `a`, `b`) as if the
+    /// pair sat at the peak of the kernel gradient: each term is proportional to
+    /// `grad_factor`, whose f32 error is a few ulps of its peak `3/(pi h^5)` (the
+    /// cancellation in `(2 - q)^2` near the edge).
+    fn lifted(a: &PairParticle, b: &PairParticle, one: &PairRates) -> [f64; 5] {
+        let h = 0.5 * (a.h + b.h);
+        let r = ((a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2)).sqrt();
+        let f = grad_factor(r, h) as f64;
+        let f_peak = 3.0 / (std::f64::consts::PI * (h as f64).powi(5));
+        let lift = if f != 0.0 { f_peak / f.abs() } else { 0.0 };
+        [one.drho, one.ax, one.ay, one.az, one.du].map(|v| v.abs() as f64 * lift)
+    }
+
+    fn assert_rates_close(got: [f32; 6], want: &PairRates, scale: [f64; 5], what: &str) {
+        let want_v = [want.drho, want.ax, want.ay, want.az, want.du];
+        for k in 0..5 {
+            assert!(
+                (got[k] as f64 - want_v[k] as f64).abs() <= 1e-5 * scale[k].max(1e-30),
+                "{what} component {k}: {} vs {}",
+                got[k],
+                want_v[k]
+            );
+        }
+        assert!(
+            rel_diff(got[5] as f64, want.mu_max as f64, 1e-30) < 1e-5,
+            "{what} mu_max: {} vs {}",
+            got[5],
+            want.mu_max
+        );
+    }
+
+    /// The symmetric SIMD kernel against the scalar reference both ways, as the pair
+    /// loop calls it (i in lanes, j broadcast): lane `k` of i's rates is
+    /// `accumulate_pair(i_k, j)`, and the lane totals of j's sums give the sum over `k`
+    /// of `accumulate_pair(j, i_k)`. Random masks cover the tail. Tolerance: 1e-5 of the
+    /// terms' magnitudes at the kernel-gradient peak (a few f32 ulps per term, 16 terms).
     #[test]
-    fn simd_matches_scalar() {
+    fn simd_matches_scalar_both_ways() {
         let mut rng = Rng::new(5);
         for trial in 0..3000 {
-            let visc = PairParams {
+            let pp = PairParams {
                 u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
                 drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
                 ..Default::default()
             };
-            let i: PairParticle = random_particle(&mut rng);
-            let js: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
+            let j: PairParticle = random_particle(&mut rng);
+            let is: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
             let n_valid = trial % (LANES + 1);
             let mut lanes = PairLanes::default();
             macro_rules! fill {
                 ($($f:ident),*) => {$(
                     let mut a = [0.0f32; LANES];
-                    for k in 0..LANES { a[k] = js[k].$f; }
-                    // Lanes past the tail hold an interacting particle (i itself moved a
+                    for k in 0..LANES { a[k] = is[k].$f; }
+                    // Lanes past the tail hold an interacting particle (j itself moved a
                     // little): only the mask can hide them.
-                    for v in a.iter_mut().skip(n_valid) { *v = i.$f * 1.001; }
+                    for v in a.iter_mut().skip(n_valid) { *v = j.$f * 1.001; }
                     lanes.$f = Vf::new(a);
                 )*};
             }
             fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
-            let mut acc = PairRatesLanes::default();
-            accumulate_pair_simd(&PairLanes::splat(&i), &lanes, tail_mask(n_valid), visc, &mut acc);
-            let sum = |a: Vf| a.to_array().iter().map(|&v| v as f64).sum::<f64>();
-            let mut reference = PairRates::default();
-            let mut scale = [0.0f64; 5];
-            for j in js.iter().take(n_valid) {
-                let mut one = PairRates::default();
-                accumulate_pair(&i, j, visc, &mut one);
-                // Each term is proportional to grad_factor, whose f32 error is a few ulps
-                // of its peak 3/(pi h^5) (the cancellation in (2 - q)^2 near the edge).
-                // Scale every term as if it sat at that peak.
-                let h = 0.5 * (i.h + j.h);
-                let r = ((i.x - j.x).powi(2) + (i.y - j.y).powi(2) + (i.z - j.z).powi(2)).sqrt();
-                let f = grad_factor(r, h) as f64;
-                let f_peak = 3.0 / (std::f64::consts::PI * (h as f64).powi(5));
-                let lift = if f != 0.0 { f_peak / f.abs() } else { 0.0 };
-                for (s, v) in scale.iter_mut().zip([one.drho, one.ax, one.ay, one.az, one.du]) {
-                    *s += v.abs() as f64 * lift;
+            let il = lanes.with_factors(pp);
+            let jl = PairLanes::splat(&j).with_factors(pp);
+            let (mut si, mut sj) = (PairSums::default(), PairSums::default());
+            accumulate_pair_simd(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
+            let ri = si.rates(&il, pp);
+            let lanes_of = |v: Vf| v.to_array();
+            let ri = [ri.drho, ri.ax, ri.ay, ri.az, ri.du, ri.mu_max].map(lanes_of);
+            let mut want_j = PairRates::default();
+            let mut scale_j = [0.0f64; 5];
+            for (k, i) in is.iter().enumerate() {
+                let mut want_i = PairRates::default();
+                if k < n_valid {
+                    accumulate_pair(i, &j, pp, &mut want_i);
+                    let mut one = PairRates::default();
+                    accumulate_pair(&j, i, pp, &mut one);
+                    scale_j.iter_mut().zip(lifted(&j, i, &one)).for_each(|(s, v)| *s += v);
+                    accumulate_pair(&j, i, pp, &mut want_j);
                 }
-                accumulate_pair(&i, j, visc, &mut reference);
+                let got = std::array::from_fn(|f| ri[f][k]);
+                assert_rates_close(got, &want_i, lifted(i, &j, &want_i), &format!("trial {trial} lane {k} (i side)"));
             }
-            let got = [sum(acc.drho), sum(acc.ax), sum(acc.ay), sum(acc.az), sum(acc.du)];
-            let want = [reference.drho, reference.ax, reference.ay, reference.az, reference.du];
-            for k in 0..5 {
-                assert!(
-                    (got[k] - want[k] as f64).abs() <= 1e-5 * scale[k].max(1e-30),
-                    "trial {trial} component {k}: {} vs {}",
-                    got[k],
-                    want[k]
-                );
-            }
-            let mu_simd = acc.mu_max.to_array().iter().fold(0.0f32, |a, &b| a.max(b));
-            assert!(rel_diff(mu_simd as f64, reference.mu_max as f64, 1e-30) < 1e-5);
+            let rj = sj.rates_of_one(&j, pp);
+            let got = [rj.drho, rj.ax, rj.ay, rj.az, rj.du, rj.mu_max];
+            assert_rates_close(got, &want_j, scale_j, &format!("trial {trial} (j side)"));
         }
     }
 }

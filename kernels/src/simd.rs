@@ -53,6 +53,61 @@ pub fn store(v: Vf, s: &mut [f32], start: usize) {
     }
 }
 
+/// The lane totals of eight vectors, `[v[0].reduce_add(), ..., v[7].reduce_add()]`, by a
+/// transposing tree: 23 permutes and adds for all eight where separate reductions take
+/// about 64 (the symmetric pair loop reduces its partner sums once per partner).
+#[inline]
+pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use safe_arch::{add_m512, cast_to_m512_from_m512i, cast_to_m512i_from_m512, m512, m512i, permute2_i32_m512i};
+        // Adds the lanes `lo` of (a, b) to the lanes `hi` (indices 16.. pick from b).
+        fn fold(a: m512, b: m512, lo: [i32; 16], hi: [i32; 16]) -> m512 {
+            let (a, b) = (cast_to_m512i_from_m512(a), cast_to_m512i_from_m512(b));
+            let pick = |idx: [i32; 16]| cast_to_m512_from_m512i(permute2_i32_m512i(a, m512i::from(idx), b));
+            add_m512(pick(lo), pick(hi))
+        }
+        let m: [m512; 8] = bytemuck::cast(v);
+        // 16 -> 8 lanes each: [a | b] in 8-lane halves.
+        const L1: ([i32; 16], [i32; 16]) = (
+            [0, 1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21, 22, 23],
+            [8, 9, 10, 11, 12, 13, 14, 15, 24, 25, 26, 27, 28, 29, 30, 31],
+        );
+        let [ab, cd, ef, gh] = [(0, 1), (2, 3), (4, 5), (6, 7)].map(|(x, y)| fold(m[x], m[y], L1.0, L1.1));
+        // 8 -> 4: [a | b | c | d] in 4-lane quarters.
+        const L2: ([i32; 16], [i32; 16]) = (
+            [0, 1, 2, 3, 8, 9, 10, 11, 16, 17, 18, 19, 24, 25, 26, 27],
+            [4, 5, 6, 7, 12, 13, 14, 15, 20, 21, 22, 23, 28, 29, 30, 31],
+        );
+        let (abcd, efgh) = (fold(ab, cd, L2.0, L2.1), fold(ef, gh, L2.0, L2.1));
+        // 4 -> 2, interleaving: [a a e e | b b f f | c c g g | d d h h].
+        const L3: ([i32; 16], [i32; 16]) = (
+            [0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29],
+            [2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31],
+        );
+        let t = fold(abcd, efgh, L3.0, L3.1);
+        // 2 -> 1: even lanes hold a, e, b, f, c, g, d, h.
+        const L4: ([i32; 16], [i32; 16]) = (
+            [0, 2, 4, 6, 8, 10, 12, 14, 0, 2, 4, 6, 8, 10, 12, 14],
+            [1, 3, 5, 7, 9, 11, 13, 15, 1, 3, 5, 7, 9, 11, 13, 15],
+        );
+        let out: [f32; 16] = fold(t, t, L4.0, L4.1).into();
+        [out[0], out[2], out[4], out[6], out[1], out[3], out[5], out[7]]
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+    {
+        v.map(|x| x.reduce_add())
+    }
+}
+
+/// The largest lane of `v` (a halving tree).
+#[inline]
+pub fn max_lane(v: Vf) -> f32 {
+    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
+    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.max(hi));
+    lo.max(hi).to_array().into_iter().fold(f32::MIN, f32::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,5 +131,17 @@ mod tests {
         let mut out = vec![0.0f32; 4];
         store(Vf::splat(7.0), &mut out, 1);
         assert_eq!(out, vec![0.0, 7.0, 7.0, 7.0]);
+    }
+
+    #[test]
+    fn sum8_and_max_lane_match_scalar_folds() {
+        let v: [Vf; 8] = std::array::from_fn(|k| Vf::new(std::array::from_fn(|l| ((k * 16 + l) as f32).sin() * 3.0)));
+        let got = sum8(v);
+        for (k, x) in v.iter().enumerate() {
+            let want: f32 = x.to_array().iter().sum();
+            assert!((got[k] - want).abs() <= 1e-5, "vector {k}: {} against {want}", got[k]);
+            let want_max = x.to_array().iter().copied().fold(f32::MIN, f32::max);
+            assert_eq!(max_lane(*x), want_max);
+        }
     }
 }
