@@ -21,6 +21,7 @@ use crate::neighbours::BlockPairs;
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
+use ejecta_kernels::continuity::log_density_step_simd;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
@@ -415,10 +416,15 @@ impl Solver {
             )
                 .into_par_iter()
                 .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    for k in 0..rho.len() {
-                        let (r, hk) = log_density_step(rho[k], h[k], drho[k], hdt);
-                        rh[k] = r;
-                        hh[k] = hk.clamp(hmin * h0[k], hmax * h0[k]);
+                    for s in (0..rho.len()).step_by(LANES) {
+                        let (r, hk) = log_density_step_simd(
+                            load(rho, s, 1.0),
+                            load(h, s, 1.0),
+                            load(drho, s, 0.0),
+                            Vf::splat(hdt),
+                        );
+                        store(r, rh, s);
+                        store(clamp_h(hk, load(h0, s, 1.0), hmin, hmax), hh, s);
                     }
                 });
             kick_from_half(p, hdt, hmin, hmax, continuity);
@@ -550,24 +556,21 @@ fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32, continuity:
     )
         .into_par_iter()
         .for_each(|(rho, rh, h, hh, drho, h0)| {
-            for k in 0..rho.len() {
+            for s in (0..rho.len()).step_by(LANES) {
                 // The log rate belongs to the state the rates were computed at (rho, h).
-                let (r, hk) = log_density_step(rh[k], hh[k], drho[k] * rh[k] / rho[k], hdt);
-                rho[k] = r;
-                h[k] = hk.clamp(hmin * h0[k], hmax * h0[k]);
+                let (r_half, r_now) = (load(rh, s, 1.0), load(rho, s, 1.0));
+                let rate = load(drho, s, 0.0) * r_half / r_now;
+                let (r, hk) = log_density_step_simd(r_half, load(hh, s, 1.0), rate, Vf::splat(hdt));
+                store(r, rho, s);
+                store(clamp_h(hk, load(h0, s, 1.0), hmin, hmax), h, s);
             }
         });
 }
 
-/// One continuity step of length `dt` from `(rho, h)` with the rate `drho` taken at that
-/// density: `d ln rho/dt = drho/rho` and `h ~ rho^(-1/3)` integrated exactly over the
-/// step, so `rho` stays positive. The linear update `rho + drho dt` does not: a sparse
-/// ejecta particle whose neighbours recede loses over 35% of its density per step, and
-/// at n_imp = 1e5 one went below zero at 1.26 us, where the Tillotson pressure is NaN.
+/// `h` within `[hmin h0, hmax h0]`.
 #[inline]
-fn log_density_step(rho: f32, h: f32, drho: f32, dt: f32) -> (f32, f32) {
-    let x = drho / rho * dt;
-    (rho * x.exp(), h * (-x / 3.0).exp())
+fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
+    h.max(Vf::splat(hmin) * h0).min(Vf::splat(hmax) * h0)
 }
 
 /// Tiles of the symmetric pair loop: contiguous runs of blocks, each worked through by
@@ -982,18 +985,6 @@ mod tests {
         // The NaN spreads to neighbours within the step; the first reported is in
         // storage order, so check the message form rather than the exact id.
         assert!(e.to_string().contains("at step 2"), "{e}");
-    }
-
-    /// The log-density step: positive for any expansion rate, first order equal to the
-    /// linear update, and h rho^(1/3) held fixed.
-    #[test]
-    fn log_density_step_stays_positive_and_keeps_h_rho_third() {
-        let (rho, h) = (1200.0f32, 1e-4f32);
-        let (r, hh) = log_density_step(rho, h, -1200.0 * 3e9, 1e-9);
-        assert!(r > 0.0 && r < 0.06 * rho, "rho {r}");
-        assert!(((hh * r.cbrt()) / (h * rho.cbrt()) - 1.0).abs() < 1e-5);
-        let (r, _) = log_density_step(rho, h, 1e9, 1e-9);
-        assert!((r - (rho + 1.0)).abs() < 1e-3, "small step {r}");
     }
 
     /// The SIMD pair loop (blocks, box pre-filter, lanes) against the scalar kernel over

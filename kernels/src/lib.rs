@@ -8,11 +8,13 @@
 //! - [`eos`]: Tillotson (1962) and ideal-gas equations of state with analytic sound speed.
 //! - [`pair`]: continuity, momentum and energy rates of one SPH pair with von
 //!   Neumann-Richtmyer artificial viscosity in Monaghan's form.
+//! - [`continuity`]: the log-form continuity step.
 //! - [`morton`]: Z-order keys, 21 bits per axis in a `u64`.
 //! - [`timestep`]: the CFL and acceleration time-step criteria.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod continuity;
 pub mod eos;
 pub mod kernel;
 pub mod morton;
