@@ -109,7 +109,7 @@ fn pair(c: &mut Criterion) {
                 let mut acc_j = PairSums::default();
                 accumulate_pair_simd(
                     &iv,
-                    &PairLanes::splat(j).with_factors(visc),
+                    &PairLanes::splat_with_factors(j, visc),
                     tail_mask(LANES),
                     visc,
                     &mut acc,

@@ -647,16 +647,19 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
             out.iter_mut().for_each(|f| f.fill(0.0));
             let mut exports = Exports::of_tile(blocks, b0..b1, N);
             let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
+            // Per-block state, set for the block's `nv` vectors only (clearing all
+            // MAX_BLOCK_VECTORS entries per block was 6% of the pass's instructions).
+            let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
+            let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
+            let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
+            let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
             for a in b0..b1 {
                 let range = blocks.range(a);
                 let nv = range.len().div_ceil(LANES);
-                let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
-                let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
-                let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
-                let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
                 for v in 0..nv {
                     let s = range.start + v * LANES;
                     iv[v] = pass.lanes(s);
+                    acc[v] = P::Sums::default();
                     masks[v] = tail_mask(range.end - s);
                     boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
                 }
@@ -780,7 +783,7 @@ impl PairPass<6> for RatesPass<'_> {
 
     #[inline(always)]
     fn splat(&self, j: usize) -> PairLanes {
-        PairLanes::splat(&self.src.particle(j)).with_factors(self.pp)
+        PairLanes::splat_with_factors(&self.src.particle(j), self.pp)
     }
 
     #[inline(always)]

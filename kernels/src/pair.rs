@@ -193,6 +193,19 @@ impl PairLanes {
         }
     }
 
+    /// [`PairLanes::splat`] with the factors of [`PairLanes::with_factors`], computed
+    /// once in scalar (the pair loop broadcasts every partner: a vector division each
+    /// would be wasted on identical lanes).
+    #[inline]
+    pub fn splat_with_factors(p: &PairParticle, pp: PairParams) -> Self {
+        let k = pp.drho_volume;
+        Self {
+            g: Vf::splat(p.m * (k / p.rho + (1.0 - k))),
+            pw: Vf::splat((1.0 - pp.u_self_weight) * p.p_rho2),
+            ..Self::splat(p)
+        }
+    }
+
     /// With the factors `g` and `pw` of [`accumulate_pair_simd`] for parameters `pp`.
     #[inline]
     pub fn with_factors(self, pp: PairParams) -> Self {
@@ -530,7 +543,7 @@ mod tests {
             }
             fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
             let il = lanes.with_factors(pp);
-            let jl = PairLanes::splat(&j).with_factors(pp);
+            let jl = if trial % 2 == 0 { PairLanes::splat(&j).with_factors(pp) } else { PairLanes::splat_with_factors(&j, pp) };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
             accumulate_pair_simd(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
             let ri = si.rates(&il, pp);
