@@ -146,7 +146,8 @@ impl BenchReport {
 pub const RECORD_HEADER: &str =
     "config,particles,threads,steps,step_s,particle_steps_per_s,ns_per_pair,bytes_per_particle,peak_rss_mib";
 
-/// Appends `r` to `csv` (creating it with a header) and redraws `csv` with extension
+/// Appends `r` to `csv` (creating it with a header; an earlier row of the same config
+/// and thread count is replaced) and redraws `csv` with extension
 /// `.png`: wall time per step against particle count, one series per thread count.
 pub fn record(
     csv: &std::path::Path,
@@ -156,10 +157,20 @@ pub fn record(
     use crate::analysis::AnalysisError;
     use crate::analysis::plot::{self, Series, Style};
     let io = |e: std::io::Error| AnalysisError::Output { path: csv.to_owned(), message: e.to_string() };
-    let mut text = if csv.exists() { std::fs::read_to_string(csv).map_err(io)? } else { format!("{RECORD_HEADER}\n") };
+    let text = if csv.exists() { std::fs::read_to_string(csv).map_err(io)? } else { format!("{RECORD_HEADER}\n") };
     if !text.starts_with(RECORD_HEADER) {
         return Err(AnalysisError::Run(format!("{}: not a bench record (header differs)", csv.display())));
     }
+    // The latest measurement of a case (config and thread count) replaces earlier ones.
+    let threads = r.threads.to_string();
+    let mut text: String = text
+        .lines()
+        .filter(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            !(f.first() == Some(&config) && f.get(2) == Some(&threads.as_str()))
+        })
+        .flat_map(|l| [l, "\n"])
+        .collect();
     text.push_str(&format!(
         "{config},{},{},{},{:.6},{:.4e},{:.3},{:.1},{:.1}\n",
         r.particles,
@@ -201,4 +212,47 @@ pub fn record(
         &series,
     )?;
     Ok(png)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(particles: usize, threads: usize, step_s: f64) -> BenchReport {
+        BenchReport {
+            particles,
+            steps: 1,
+            threads,
+            setup_s: 0.0,
+            wall_s: step_s,
+            particle_steps_per_s: particles as f64 / step_s,
+            ns_per_pair: 1.0,
+            pairs_per_particle: 50.0,
+            lane_efficiency: 0.2,
+            bytes_per_particle: 140.0,
+            peak_rss_mib: 1.0,
+            timings: StepTimings::default(),
+            snapshot_write_s: 0.0,
+            snapshot_bytes_per_particle: 85.0,
+        }
+    }
+
+    /// A new measurement of a case replaces the old row; other cases are kept.
+    #[test]
+    fn record_keeps_the_latest_row_per_config_and_thread_count() {
+        let dir = std::env::temp_dir().join(format!("ejecta-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("scaling.csv");
+        record(&csv, "a.toml", &report(1000, 2, 0.5)).unwrap();
+        record(&csv, "a.toml", &report(1000, 1, 0.9)).unwrap();
+        record(&csv, "b.toml", &report(9000, 2, 4.0)).unwrap();
+        record(&csv, "a.toml", &report(1000, 2, 0.25)).unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let rows: Vec<&str> = text.lines().skip(1).collect();
+        assert_eq!(rows.len(), 3, "{text}");
+        assert!(rows.iter().any(|r| r.starts_with("a.toml,1000,2,1,0.250000,")), "{text}");
+        assert!(!text.contains("0.500000"), "{text}");
+        assert!(dir.join("scaling.png").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

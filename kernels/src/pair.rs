@@ -543,7 +543,11 @@ mod tests {
             }
             fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
             let il = lanes.with_factors(pp);
-            let jl = if trial % 2 == 0 { PairLanes::splat(&j).with_factors(pp) } else { PairLanes::splat_with_factors(&j, pp) };
+            let jl = if trial % 2 == 0 {
+                PairLanes::splat(&j).with_factors(pp)
+            } else {
+                PairLanes::splat_with_factors(&j, pp)
+            };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
             accumulate_pair_simd(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
             let ri = si.rates(&il, pp);
