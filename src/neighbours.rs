@@ -186,6 +186,18 @@ impl BlockPairs {
     }
 }
 
+/// Splits `field` into the disjoint mutable slices of the runs starting at `starts`
+/// (the last entry is the end).
+pub fn split_at_starts<'a, T>(mut field: &'a mut [T], starts: &[u32]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(starts.len().saturating_sub(1));
+    for w in starts.windows(2) {
+        let (head, tail) = field.split_at_mut((w[1] - w[0]) as usize);
+        out.push(head);
+        field = tail;
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -225,10 +237,7 @@ mod tests {
     fn check(mut p: Particles, block_size: usize) {
         let mut ord = Orderer::default();
         let mut bp = BlockPairs::default();
-        ord.sort_in_blocks(&mut p, |keys| {
-            bp.partition(keys, block_size);
-            bp.starts.clone()
-        });
+        ord.sort_in_blocks(&mut p, &mut bp, block_size);
         assert!((0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty()));
         bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
         let want = brute_force(&p);

@@ -4,6 +4,7 @@
 //! inside the key grid), radix-sorted with their indices, and one permutation is
 //! applied to every field through a single scratch buffer.
 
+use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::particles::Particles;
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::simd::LANES;
@@ -73,27 +74,16 @@ pub fn radix_sort(
 }
 
 impl Orderer {
-    /// Sorts every field of `p` by the Morton key of its position.
-    pub fn sort(&mut self, p: &mut Particles) {
-        self.sort_keys(p);
-        p.permute(&self.perm, &mut self.scratch);
-    }
-
-    /// Sorts every field of `p` by Morton key, lets `partition` cut the sorted keys
-    /// into blocks (it returns the block starts, with `n` last), and within each block
-    /// orders the particles so that every run of [`LANES`] is a compact cluster
+    /// Sorts every field of `p` by Morton key, partitions `blocks` on the sorted keys
+    /// ([`BlockPairs::partition`], at most `block_size` particles each), and within each
+    /// block orders the particles so that every run of [`LANES`] is a compact cluster
     /// ([`compact_lanes`]); one permutation moves all fields.
-    pub fn sort_in_blocks(&mut self, p: &mut Particles, partition: impl FnOnce(&[u64]) -> Vec<u32>) {
+    pub fn sort_in_blocks(&mut self, p: &mut Particles, blocks: &mut BlockPairs, block_size: usize) {
         self.sort_keys(p);
-        let starts = partition(&self.keys);
-        let mut blocks = Vec::with_capacity(starts.len());
-        let mut rest = &mut self.perm[..];
-        for w in starts.windows(2) {
-            let (head, tail) = rest.split_at_mut((w[1] - w[0]) as usize);
-            blocks.push(head);
-            rest = tail;
-        }
-        blocks.into_par_iter().for_each(|block| compact_lanes(block, [&p.x, &p.y, &p.z]));
+        blocks.partition(&self.keys, block_size);
+        split_at_starts(&mut self.perm, &blocks.starts)
+            .into_par_iter()
+            .for_each(|block| compact_lanes(block, [&p.x, &p.y, &p.z]));
         p.permute(&self.perm, &mut self.scratch);
     }
 
@@ -182,7 +172,9 @@ mod tests {
             p.id[k] = k as u32;
             p.vx[k] = p.x[k] * 10.0; // a field tied to the position
         }
-        Orderer::default().sort(&mut p);
+        // Blocks of at most LANES particles: no run to compact, so the store is in
+        // plain key order.
+        Orderer::default().sort_in_blocks(&mut p, &mut BlockPairs::default(), LANES);
         let (lo, hi) = bounding_box(&p.x, &p.y, &p.z);
         let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
         let inv = MAX_COORD as f32 / side;

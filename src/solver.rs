@@ -17,7 +17,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
-use crate::neighbours::BlockPairs;
+use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
@@ -266,11 +266,7 @@ impl Solver {
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
     fn sort(&mut self) {
         let clock = Instant::now();
-        let (blocks, size) = (&mut self.blocks, self.params.block_size);
-        self.orderer.sort_in_blocks(&mut self.p, |keys| {
-            blocks.partition(keys, size);
-            blocks.starts.clone()
-        });
+        self.orderer.sort_in_blocks(&mut self.p, &mut self.blocks, self.params.block_size);
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
 
@@ -282,7 +278,7 @@ impl Solver {
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        for_each_pair(&self.blocks, &pass.src, &pass, outputs);
+        for_each_pair(&self.blocks, &pass, outputs);
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -300,7 +296,7 @@ impl Solver {
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
         let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
-        for_each_pair(&self.blocks, &pass.src, &pass, [&mut p.rho[..]]);
+        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]]);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -587,6 +583,8 @@ trait PairPass<const N: usize>: Sync {
     type Sums: Copy + Default;
     /// Outputs combined by `max`, not by sum.
     const MAX: [bool; N];
+    /// The particles (positions and `h` for the box tests).
+    fn source(&self) -> &PairSource<'_>;
     /// The i-vector starting at particle `s` (padded past the end).
     fn lanes(&self, s: usize) -> Self::Lanes;
     /// Particle `j` in every lane.
@@ -623,19 +621,14 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule.
-fn for_each_pair<P: PairPass<N>, const N: usize>(
-    blocks: &BlockPairs,
-    pos: &PairSource,
-    pass: &P,
-    mut outputs: [&mut [f32]; N],
-) {
+fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) {
     const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
     let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
     fn per_tile<'a, const N: usize>(outputs: &'a mut [&mut [f32]; N], starts: &[u32]) -> Vec<[&'a mut [f32]; N]> {
-        let mut per_field = outputs.each_mut().map(|f| split_blocks(f, starts).into_iter());
+        let mut per_field = outputs.each_mut().map(|f| split_at_starts(f, starts).into_iter());
         (1..starts.len()).map(|_| per_field.each_mut().map(|f| f.next().expect("one slice per tile"))).collect()
     }
     let exports: Vec<Exports> = per_tile(&mut outputs, &tile_starts)
@@ -644,6 +637,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         .map(|(t, mut out)| {
             let (b0, b1) = (bounds[t], bounds[t + 1]);
             let base = tile_starts[t] as usize;
+            let pos = pass.source();
             out.iter_mut().for_each(|f| f.fill(0.0));
             let mut exports = Exports::of_tile(blocks, b0..b1, N);
             let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
@@ -777,6 +771,10 @@ impl PairPass<6> for RatesPass<'_> {
     type Sums = PairSums;
     const MAX: [bool; 6] = [false, false, false, false, false, true];
 
+    fn source(&self) -> &PairSource<'_> {
+        &self.src
+    }
+
     fn lanes(&self, s: usize) -> PairLanes {
         self.src.lanes(s).with_factors(self.pp)
     }
@@ -813,6 +811,10 @@ impl PairPass<1> for DensityPass<'_> {
     type Sums = Vf;
     const MAX: [bool; 1] = [false];
 
+    fn source(&self) -> &PairSource<'_> {
+        &self.src
+    }
+
     fn lanes(&self, s: usize) -> PairLanes {
         self.src.lanes(s)
     }
@@ -835,17 +837,6 @@ impl PairPass<1> for DensityPass<'_> {
     fn finish_one(&self, _: usize, sums: &Vf) -> [f32; 1] {
         [sums.reduce_add()]
     }
-}
-
-/// Splits `field` into the disjoint mutable slices of the blocks starting at `starts`.
-fn split_blocks<'a>(mut field: &'a mut [f32], starts: &[u32]) -> Vec<&'a mut [f32]> {
-    let mut out = Vec::with_capacity(starts.len().saturating_sub(1));
-    for w in starts.windows(2) {
-        let (head, tail) = field.split_at_mut((w[1] - w[0]) as usize);
-        out.push(head);
-        field = tail;
-    }
-    out
 }
 
 /// Bounding box and largest `h` of one i-vector.
@@ -974,12 +965,20 @@ mod tests {
     use crate::materials::MaterialLibrary;
     use std::path::Path;
 
-    #[test]
-    fn a_nan_stops_the_run_naming_step_id_and_field() {
+    /// The smoke impact after `steps` steps.
+    fn smoke_after(steps: usize) -> Solver {
         let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
         let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
         let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
-        s.advance(1.0).unwrap();
+        for _ in 0..steps {
+            s.advance(1.0).unwrap();
+        }
+        s
+    }
+
+    #[test]
+    fn a_nan_stops_the_run_naming_step_id_and_field() {
+        let mut s = smoke_after(1);
         let k = s.p.id.iter().position(|&id| id == 77).unwrap();
         s.p.u[k] = f32::NAN;
         let e = s.advance(1.0).unwrap_err();
@@ -997,12 +996,7 @@ mod tests {
     /// of that sum; one missed or doubled neighbour shifts the rate by ~1/50 of it.
     #[test]
     fn simd_rates_match_the_scalar_kernel_over_all_pairs() {
-        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
-        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
-        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
-        for _ in 0..20 {
-            s.advance(1.0).unwrap();
-        }
+        let mut s = smoke_after(20);
         // The stored rates belong to the state before the closing kick: recompute them
         // from the state both paths now read.
         s.compute_rates();
@@ -1063,12 +1057,7 @@ mod tests {
     /// order): one thread and three give the same bits.
     #[test]
     fn rates_do_not_depend_on_the_thread_count() {
-        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
-        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
-        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
-        for _ in 0..5 {
-            s.advance(1.0).unwrap();
-        }
+        let mut s = smoke_after(5);
         assert!(s.blocks.n_blocks() > TILES, "the case must span every tile");
         let rates = |threads: usize, s: &mut Solver| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
