@@ -8,7 +8,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairPartner, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
 };
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
@@ -109,7 +109,7 @@ fn pair(c: &mut Criterion) {
                 let mut acc_j = PairSums::default();
                 accumulate_pair_simd(
                     &iv,
-                    &PairLanes::splat_with_factors(j, visc),
+                    &PairLanes::splat_partner(&PairPartner::of(j, visc)),
                     tail_mask(LANES),
                     visc,
                     &mut acc,

@@ -25,7 +25,8 @@ use ejecta_kernels::continuity::log_density_step_simd;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairSums, Viscosity, accumulate_density_simd, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairPartner, PairSums, Viscosity, accumulate_density_simd,
+    accumulate_pair_simd,
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
@@ -574,6 +575,9 @@ fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
 /// out the same whatever the number of threads.
 const TILES: usize = 64;
 
+/// Particles in the largest block.
+const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
+
 /// One symmetric pass over the pairs: what is evaluated per pair and how the sums of a
 /// particle become its `N` outputs.
 trait PairPass<const N: usize>: Sync {
@@ -581,20 +585,24 @@ trait PairPass<const N: usize>: Sync {
     type Lanes: Copy + Default;
     /// Per-lane sums.
     type Sums: Copy + Default;
+    /// One particle as a partner, before its broadcast.
+    type Partner: Copy + Default;
     /// Outputs combined by `max`, not by sum.
     const MAX: [bool; N];
     /// The particles (positions and `h` for the box tests).
     fn source(&self) -> &PairSource<'_>;
     /// The i-vector starting at particle `s` (padded past the end).
     fn lanes(&self, s: usize) -> Self::Lanes;
-    /// Particle `j` in every lane.
-    fn splat(&self, j: usize) -> Self::Lanes;
+    /// Particle `j` as a partner, with what its broadcast needs.
+    fn partner(&self, j: usize) -> Self::Partner;
+    /// The partner `j` in every lane.
+    fn splat(&self, j: &Self::Partner) -> Self::Lanes;
     /// Adds the pairs `(i[k], j[k])` of the lanes in `mask` to both particles' sums.
     fn pair(&self, i: &Self::Lanes, j: &Self::Lanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
     /// The outputs of the i-vector `i` from its sums.
     fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
-    /// The outputs of particle `j` from its sums spread over the lanes.
-    fn finish_one(&self, j: usize, sums: &Self::Sums) -> [f32; N];
+    /// The outputs of partner `j` from its sums spread over the lanes.
+    fn finish_one(&self, j: &Self::Partner, sums: &Self::Sums) -> [f32; N];
 }
 
 /// Adds (or, for `MAX` fields, takes the max of) `vals` into `out` at `at`.
@@ -622,7 +630,6 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule.
 fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) {
-    const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
@@ -634,81 +641,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
     let exports: Vec<Exports> = per_tile(&mut outputs, &tile_starts)
         .into_par_iter()
         .enumerate()
-        .map(|(t, mut out)| {
-            let (b0, b1) = (bounds[t], bounds[t + 1]);
-            let base = tile_starts[t] as usize;
-            let pos = pass.source();
-            out.iter_mut().for_each(|f| f.fill(0.0));
-            let mut exports = Exports::of_tile(blocks, b0..b1, N);
-            let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
-            // Per-block state, set for the block's `nv` vectors only (clearing all
-            // MAX_BLOCK_VECTORS entries per block was 6% of the pass's instructions).
-            let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
-            let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
-            let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
-            let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
-            for a in b0..b1 {
-                let range = blocks.range(a);
-                let nv = range.len().div_ceil(LANES);
-                for v in 0..nv {
-                    let s = range.start + v * LANES;
-                    iv[v] = pass.lanes(s);
-                    acc[v] = P::Sums::default();
-                    masks[v] = tail_mask(range.end - s);
-                    boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
-                }
-                for &jb in blocks.neighbours(a).iter().filter(|&&jb| jb as usize >= a) {
-                    let jr = blocks.range(jb as usize);
-                    let same = jb as usize == a;
-                    jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
-                    for js in jr.clone().step_by(LANES) {
-                        let jmask = tail_mask(jr.end - js);
-                        let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
-                        let jh = load(pos.h, js, 0.0);
-                        let mut bits = [0u32; MAX_BLOCK_VECTORS];
-                        let mut any = 0u32;
-                        for v in 0..nv {
-                            bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
-                            any |= bits[v];
-                        }
-                        while any != 0 {
-                            let k = any.trailing_zeros() as usize;
-                            any &= any - 1;
-                            let j = js + k;
-                            let jl = pass.splat(j);
-                            let mut sj = P::Sums::default();
-                            for v in (0..nv).filter(|&v| bits[v] >> k & 1 != 0) {
-                                let s = range.start + v * LANES;
-                                let mask = match same {
-                                    false => masks[v],
-                                    true if j > s => masks[v] & tail_mask(j - s),
-                                    true => continue,
-                                };
-                                pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
-                            }
-                            for (row, x) in jbuf.iter_mut().zip(pass.finish_one(j, &sj)) {
-                                row[j - jr.start] = x;
-                            }
-                        }
-                    }
-                    let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
-                    if (b0..b1).contains(&(jb as usize)) {
-                        combine(&mut out, jr.start - base, vals, P::MAX);
-                    } else {
-                        let mut rows = exports.rows(jb).chunks_mut(jr.len());
-                        let mut rows: [&mut [f32]; N] = std::array::from_fn(|_| rows.next().expect("N rows"));
-                        combine(&mut rows, 0, vals, P::MAX);
-                    }
-                }
-                for (v, sums) in acc.iter().take(nv).enumerate() {
-                    let s = range.start + v * LANES;
-                    let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
-                    let n = (range.end - s).min(LANES);
-                    combine(&mut out, s - base, lanes.each_ref().map(|l| &l[..n]), P::MAX);
-                }
-            }
-            exports
-        })
+        .map(|(t, mut out)| tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize))
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
         let base = tile_starts[t] as usize;
@@ -724,6 +657,91 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
             }
         }
     });
+}
+
+/// The pairs of the blocks `tiles` (one tile of [`for_each_pair`]) into `out`, whose
+/// slices start at particle `base`; returns what the tile owes to later tiles.
+#[inline(never)]
+fn tile_pairs<P: PairPass<N>, const N: usize>(
+    blocks: &BlockPairs,
+    pass: &P,
+    out: &mut [&mut [f32]; N],
+    tiles: std::ops::Range<usize>,
+    base: usize,
+) -> Exports {
+    let (b0, b1) = (tiles.start, tiles.end);
+    let pos = pass.source();
+    out.iter_mut().for_each(|f| f.fill(0.0));
+    let mut exports = Exports::of_tile(blocks, b0..b1, N);
+    let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
+    // Per-block state, set for the block's `nv` vectors only (clearing all
+    // MAX_BLOCK_VECTORS entries per block was 6% of the pass's instructions).
+    let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
+    let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
+    let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
+    let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
+    for a in b0..b1 {
+        let range = blocks.range(a);
+        let nv = range.len().div_ceil(LANES);
+        for v in 0..nv {
+            let s = range.start + v * LANES;
+            iv[v] = pass.lanes(s);
+            acc[v] = P::Sums::default();
+            masks[v] = tail_mask(range.end - s);
+            boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
+        }
+        for &jb in blocks.neighbours(a).iter().filter(|&&jb| jb as usize >= a) {
+            let jr = blocks.range(jb as usize);
+            let same = jb as usize == a;
+            jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
+            for js in jr.clone().step_by(LANES) {
+                let jmask = tail_mask(jr.end - js);
+                let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
+                let jh = load(pos.h, js, 0.0);
+                let mut bits = [0u32; MAX_BLOCK_VECTORS];
+                let mut any = 0u32;
+                for v in 0..nv {
+                    bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
+                    any |= bits[v];
+                }
+                while any != 0 {
+                    let k = any.trailing_zeros() as usize;
+                    any &= any - 1;
+                    let j = js + k;
+                    let jp = pass.partner(j);
+                    let jl = pass.splat(&jp);
+                    let mut sj = P::Sums::default();
+                    for v in (0..nv).filter(|&v| bits[v] >> k & 1 != 0) {
+                        let s = range.start + v * LANES;
+                        let mask = match same {
+                            false => masks[v],
+                            true if j > s => masks[v] & tail_mask(j - s),
+                            true => continue,
+                        };
+                        pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
+                    }
+                    for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
+                        row[j - jr.start] = x;
+                    }
+                }
+            }
+            let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
+            if (b0..b1).contains(&(jb as usize)) {
+                combine(out, jr.start - base, vals, P::MAX);
+            } else {
+                let mut rows = exports.rows(jb).chunks_mut(jr.len());
+                let mut rows: [&mut [f32]; N] = std::array::from_fn(|_| rows.next().expect("N rows"));
+                combine(&mut rows, 0, vals, P::MAX);
+            }
+        }
+        for (v, sums) in acc.iter().take(nv).enumerate() {
+            let s = range.start + v * LANES;
+            let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
+            let n = (range.end - s).min(LANES);
+            combine(out, s - base, lanes.each_ref().map(|l| &l[..n]), P::MAX);
+        }
+    }
+    exports
 }
 
 /// The partner sums a tile owes to the blocks of later tiles: one dense run of `N`
@@ -769,6 +787,7 @@ struct RatesPass<'a> {
 impl PairPass<6> for RatesPass<'_> {
     type Lanes = PairLanes;
     type Sums = PairSums;
+    type Partner = PairPartner;
     const MAX: [bool; 6] = [false, false, false, false, false, true];
 
     fn source(&self) -> &PairSource<'_> {
@@ -780,8 +799,13 @@ impl PairPass<6> for RatesPass<'_> {
     }
 
     #[inline(always)]
-    fn splat(&self, j: usize) -> PairLanes {
-        PairLanes::splat_with_factors(&self.src.particle(j), self.pp)
+    fn partner(&self, j: usize) -> PairPartner {
+        PairPartner::of(&self.src.particle(j), self.pp)
+    }
+
+    #[inline(always)]
+    fn splat(&self, j: &PairPartner) -> PairLanes {
+        PairLanes::splat_partner(j)
     }
 
     #[inline(always)]
@@ -795,8 +819,8 @@ impl PairPass<6> for RatesPass<'_> {
     }
 
     #[inline(always)]
-    fn finish_one(&self, j: usize, sums: &PairSums) -> [f32; 6] {
-        let r = sums.rates_of_one(&self.src.particle(j), self.pp);
+    fn finish_one(&self, j: &PairPartner, sums: &PairSums) -> [f32; 6] {
+        let r = sums.rates_of_one(&j.p, self.pp);
         [r.drho, r.ax, r.ay, r.az, r.du, r.mu_max]
     }
 }
@@ -809,6 +833,7 @@ struct DensityPass<'a> {
 impl PairPass<1> for DensityPass<'_> {
     type Lanes = PairLanes;
     type Sums = Vf;
+    type Partner = PairParticle;
     const MAX: [bool; 1] = [false];
 
     fn source(&self) -> &PairSource<'_> {
@@ -820,8 +845,13 @@ impl PairPass<1> for DensityPass<'_> {
     }
 
     #[inline(always)]
-    fn splat(&self, j: usize) -> PairLanes {
-        PairLanes::splat(&self.src.particle(j))
+    fn partner(&self, j: usize) -> PairParticle {
+        self.src.particle(j)
+    }
+
+    #[inline(always)]
+    fn splat(&self, j: &PairParticle) -> PairLanes {
+        PairLanes::splat(j)
     }
 
     #[inline(always)]
@@ -834,7 +864,7 @@ impl PairPass<1> for DensityPass<'_> {
     }
 
     #[inline(always)]
-    fn finish_one(&self, _: usize, sums: &Vf) -> [f32; 1] {
+    fn finish_one(&self, _: &PairParticle, sums: &Vf) -> [f32; 1] {
         [sums.reduce_add()]
     }
 }

@@ -91,14 +91,24 @@ pub fn dw_dr_simd(r: Vf, h: Vf) -> Vf {
 pub fn grad_factor_simd(r: Vf, h: Vf) -> Vf {
     let inv_h = Vf::ONE / h;
     let q = r * inv_h;
+    grad_factor_of_q_simd(q, inv_h, Vf::ONE / q.fast_max(Vf::ONE))
+}
+
+/// [`grad_factor_simd`] from `q = r/h`, `1/h` and `1/max(q, 1)`, for callers that get
+/// their reciprocals more cheaply than by a division each (the pair kernel takes all of
+/// its own from one). Beyond `q = 2` it is zero.
+#[inline]
+pub fn grad_factor_of_q_simd(q: Vf, inv_h: Vf, inv_q1: Vf) -> Vf {
     let inv_h2 = inv_h * inv_h;
-    let sigma_h2 = Vf::splat(1.0 / PI) * inv_h2 * inv_h2 * inv_h;
-    let inner = Vf::splat(-3.0) + Vf::splat(2.25) * q;
-    let t = (Vf::splat(2.0) - q).max(Vf::ZERO);
-    // q >= 1 in the lanes that use `outer`, so the division is safe there; elsewhere the
-    // result is discarded by the blend.
-    let outer = Vf::splat(-0.75) * t * t / q.max(Vf::ONE);
-    sigma_h2 * q.simd_lt(Vf::ONE).select(inner, outer)
+    let inv_h5 = inv_h2 * inv_h2 * inv_h;
+    // Products that do not need q are formed beside it (shorter dependency chain).
+    let inner_scale = Vf::splat(1.0 / PI) * inv_h5;
+    let outer_scale = Vf::splat(-0.75 / PI) * inv_h5 * inv_q1;
+    let inner = q.mul_add(Vf::splat(2.25), Vf::splat(-3.0)) * inner_scale;
+    let t = (Vf::splat(2.0) - q).fast_max(Vf::ZERO);
+    // `inv_q1 = 1/q` in the lanes that use `outer`; elsewhere the blend discards it.
+    let outer = t * t * outer_scale;
+    q.simd_lt(Vf::ONE).select(inner, outer)
 }
 
 #[cfg(test)]

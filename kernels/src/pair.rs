@@ -27,8 +27,11 @@
 //!
 //! The pressures entering here are already floored by the caller (no tension).
 
-use crate::kernel::{SUPPORT, grad_factor, grad_factor_simd, w, w_simd};
+use crate::kernel::{SUPPORT, grad_factor, grad_factor_of_q_simd, w, w_simd};
 use crate::simd::{Vf, max_lane, sum8};
+
+// The support test of the pair kernels is written as `r < h_i + h_j`.
+const _: () = assert!(SUPPORT == 2.0);
 
 /// Artificial-viscosity parameters (paper: `alpha = a1 = 1`, `beta = a2 = 2`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -122,6 +125,7 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     }
     let f = grad_factor(r2.sqrt(), h);
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
+    // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
     let mu = if vr < 0.0 { h * vr / (r2 + visc.eps * h * h) } else { 0.0 };
     let cbar = 0.5 * (i.c + j.c);
@@ -137,6 +141,29 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     acc.az -= coef * dz;
     acc.du += j.m * (w * i.p_rho2 + (1.0 - w) * j.p_rho2 + 0.5 * pi) * v_dot_grad;
     acc.mu_max = acc.mu_max.max(mu.abs());
+}
+
+/// A particle with the factors of [`PairLanes::with_factors`] computed once in scalar,
+/// for broadcasting as a partner ([`PairLanes::splat_partner`]): the pair loop
+/// broadcasts every partner to several i-vectors, and a vector division per broadcast
+/// would be wasted on identical lanes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairPartner {
+    /// The particle.
+    pub p: PairParticle,
+    /// `g = m (k/rho + 1 - k)`.
+    pub g: f32,
+    /// `(1 - w) P/rho^2`.
+    pub pw: f32,
+}
+
+impl PairPartner {
+    /// `p` with its factors for parameters `pp`.
+    #[inline]
+    pub fn of(p: &PairParticle, pp: PairParams) -> Self {
+        let k = pp.drho_volume;
+        Self { p: *p, g: p.m * (k / p.rho + (1.0 - k)), pw: (1.0 - pp.u_self_weight) * p.p_rho2 }
+    }
 }
 
 /// A lane-width batch of [`PairParticle`]s (one field per SIMD vector), with the two
@@ -193,17 +220,10 @@ impl PairLanes {
         }
     }
 
-    /// [`PairLanes::splat`] with the factors of [`PairLanes::with_factors`], computed
-    /// once in scalar (the pair loop broadcasts every partner: a vector division each
-    /// would be wasted on identical lanes).
+    /// The partner `j` in every lane, with its factors.
     #[inline]
-    pub fn splat_with_factors(p: &PairParticle, pp: PairParams) -> Self {
-        let k = pp.drho_volume;
-        Self {
-            g: Vf::splat(p.m * (k / p.rho + (1.0 - k))),
-            pw: Vf::splat((1.0 - pp.u_self_weight) * p.p_rho2),
-            ..Self::splat(p)
-        }
+    pub fn splat_partner(j: &PairPartner) -> Self {
+        Self { g: Vf::splat(j.g), pw: Vf::splat(j.pw), ..Self::splat(&j.p) }
     }
 
     /// With the factors `g` and `pw` of [`accumulate_pair_simd`] for parameters `pp`.
@@ -307,37 +327,53 @@ pub fn accumulate_pair_simd(
     let visc = pp.visc;
     let half = Vf::splat(0.5);
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
-    let r2 = dx * dx + dy * dy + dz * dz;
-    let h = half * (i.h + j.h);
-    let reach = Vf::splat(SUPPORT) * h;
-    let inside = mask & r2.simd_lt(reach * reach);
-    let f = inside.select(grad_factor_simd(r2.sqrt(), h), Vf::ZERO);
+    let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
+    let h_sum = i.h + j.h;
+    let h = half * h_sum;
+    // r < SUPPORT h with SUPPORT = 2: r^2 < (h_i + h_j)^2.
+    let inside = mask & r2.simd_lt(h_sum * h_sum);
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
+    // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
-    let mu = h * vr / (r2 + Vf::splat(visc.eps) * h * h);
-    let mu = (inside & vr.simd_lt(Vf::ZERO)).select(mu, Vf::ZERO).abs();
-    let cbar = half * (i.c + j.c);
     let rhobar = half * (i.rho + j.rho);
-    let pi = (Vf::splat(visc.beta) * mu + Vf::splat(visc.alpha) * cbar) * mu / rhobar;
+    // One division gives every reciprocal: 1/h, 1/max(r^2, h^2) (so 1/max(q, 1) =
+    // h r / max(r^2, h^2) where q >= 1) and 1/((r^2 + eps h^2) rhobar) for mu and Pi.
+    // It needs only r^2 and h, so it runs beside the square root instead of after it,
+    // which shortens the kernel's chain of dependent operations. Every factor is
+    // positive, so lanes outside the support stay finite too.
+    let hh = h * h;
+    let r2m = r2.fast_max(hh);
+    let den = Vf::splat(visc.eps).mul_add(hh, r2) * rhobar;
+    let (den_r2m, h_r2m, h_den) = (den * r2m, h * r2m, h * den);
+    let inv = Vf::ONE / (h * den_r2m);
+    let (inv_h, inv_den, inv_r2m) = (den_r2m * inv, h_r2m * inv, h_den * inv);
+    let r = r2.sqrt();
+    let f = grad_factor_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
+    let f = inside.select(f, Vf::ZERO);
+    // mu/rhobar for approaching pairs inside the support (|mu| = h |v.r| / (r^2 + eps h^2)).
+    let mu_rho = (inside & vr.simd_lt(Vf::ZERO)).select(-(h * vr) * inv_den, Vf::ZERO);
+    let mu = mu_rho * rhobar;
+    let cbar = half * (i.c + j.c);
+    let pi = Vf::splat(visc.beta).mul_add(mu, Vf::splat(visc.alpha) * cbar) * mu_rho;
     let fvr = f * vr;
     let q = (i.p_rho2 + j.p_rho2 + pi) * f;
     let half_pi = half * pi;
     let (mfv_i, mfv_j) = (i.m * fvr, j.m * fvr);
     let (qi, qj) = (j.m * q, i.m * q);
-    si.g += j.g * fvr;
+    si.g = j.g.mul_add(fvr, si.g);
     si.m += mfv_j;
-    si.u += mfv_j * (j.pw + half_pi);
-    si.ax -= qi * dx;
-    si.ay -= qi * dy;
-    si.az -= qi * dz;
-    si.mu_max = si.mu_max.max(mu);
-    sj.g += i.g * fvr;
+    si.u = mfv_j.mul_add(j.pw + half_pi, si.u);
+    si.ax = qi.mul_neg_add(dx, si.ax);
+    si.ay = qi.mul_neg_add(dy, si.ay);
+    si.az = qi.mul_neg_add(dz, si.az);
+    si.mu_max = si.mu_max.fast_max(mu);
+    sj.g = i.g.mul_add(fvr, sj.g);
     sj.m += mfv_i;
-    sj.u += mfv_i * (i.pw + half_pi);
-    sj.ax += qj * dx;
-    sj.ay += qj * dy;
-    sj.az += qj * dz;
-    sj.mu_max = sj.mu_max.max(mu);
+    sj.u = mfv_i.mul_add(i.pw + half_pi, sj.u);
+    sj.ax = qj.mul_add(dx, sj.ax);
+    sj.ay = qj.mul_add(dy, sj.ay);
+    sj.az = qj.mul_add(dz, sj.az);
+    sj.mu_max = sj.mu_max.fast_max(mu);
 }
 
 /// Kernel-sum density term: adds `m_j W(r_ij, h_ij)` to `rho` (zero outside `2 h_ij`;
@@ -546,7 +582,7 @@ mod tests {
             let jl = if trial % 2 == 0 {
                 PairLanes::splat(&j).with_factors(pp)
             } else {
-                PairLanes::splat_with_factors(&j, pp)
+                PairLanes::splat_partner(&PairPartner::of(&j, pp))
             };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
             accumulate_pair_simd(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
