@@ -4,12 +4,14 @@
 //! at most `B` particles sharing a key prefix, so each block is a compact cell (fixed
 //! runs of `B` straddle jumps of the Z curve and make boxes ~3x larger: measured lane
 //! efficiency 4% against 9%+ with cells). The partition is made at each re-sort; every
-//! block's bounding box and largest `h` are recomputed each step from the positions. A block pair list (CSR) gives, for each block,
-//! every block `J` whose box lies within `hmax_I + hmax_J` of its own: the largest
-//! `2 h_ij = h_i + h_j` any of their pairs can have, so no pair within reach is missed.
-//! Candidate blocks are found by descending a binary tree of merged boxes built over the
-//! blocks in Morton order, so the search is `O(n log n)` and follows the particles
-//! wherever they fly (no fixed grid).
+//! block's bounding box and largest `h` are recomputed each step from the positions. A
+//! block pair list (CSR) gives, for each block `I`, every block `J >= I` whose box lies
+//! within `hmax_I + hmax_J` of its own: the largest `2 h_ij = h_i + h_j` any of their
+//! pairs can have, so no pair within reach is missed. The pairs are found by a dual
+//! descent of a binary tree of merged boxes built over the blocks in Morton order: a
+//! node pair out of reach is dropped with everything under it, so the search is about
+//! linear in the blocks (a descent per block from the root cost 12 ms a step at
+//! n_imp = 1e4) and follows the particles wherever they fly (no fixed grid).
 
 use rayon::prelude::*;
 
@@ -104,7 +106,8 @@ impl BlockPairs {
         self.starts.push(self.n as u32);
     }
 
-    /// Neighbour blocks of block `b` (itself included).
+    /// The neighbour blocks of block `b` from `b` on (`b` itself first): each block
+    /// pair is listed once, under its first block, as the symmetric pair loop takes it.
     pub fn neighbours(&self, b: usize) -> &[u32] {
         &self.list[self.offsets[b] as usize..self.offsets[b + 1] as usize]
     }
@@ -139,50 +142,115 @@ impl BlockPairs {
                 prev.chunks(2).map(|c| if c.len() == 2 { Node::merge(&c[0], &c[1]) } else { c[0] }).collect();
             self.levels.push(next);
         }
-        let levels = &self.levels;
-        let lists: Vec<Vec<u32>> = (0..nb)
-            .into_par_iter()
-            .map(|b| {
-                let me = levels[0][b];
-                let mut out = Vec::new();
-                let mut stack = vec![(levels.len() - 1, 0usize)];
-                while let Some((lvl, idx)) = stack.pop() {
-                    let node = &levels[lvl][idx];
-                    if !me.reaches(node) {
-                        continue;
-                    }
-                    if lvl == 0 {
-                        out.push(idx as u32);
-                        continue;
-                    }
-                    let below = &levels[lvl - 1];
-                    for child in [2 * idx, 2 * idx + 1] {
-                        if child < below.len() {
-                            stack.push((lvl - 1, child));
-                        }
-                    }
-                }
-                out.sort_unstable();
-                out
-            })
-            .collect();
-        self.offsets.clear();
-        self.offsets.push(0);
+        let top = self.levels.len() - 1;
+        let pairs = self_pairs(&self.levels, top, 0);
+        // CSR by first block, each row in ascending order.
+        let mut count = vec![0u32; nb + 1];
+        for &(a, _) in &pairs {
+            count[a as usize + 1] += 1;
+        }
+        for k in 0..nb {
+            count[k + 1] += count[k];
+        }
+        self.offsets.clone_from(&count);
         self.list.clear();
-        for l in &lists {
-            self.list.extend_from_slice(l);
-            self.offsets.push(self.list.len() as u32);
+        self.list.resize(pairs.len(), 0);
+        for &(a, b) in &pairs {
+            self.list[count[a as usize] as usize] = b;
+            count[a as usize] += 1;
+        }
+        for a in 0..nb {
+            let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
+            self.list[s..e].sort_unstable();
         }
     }
+}
 
-    /// Number of candidate (i, j) particle pairs the lists make the pair loop visit.
-    pub fn candidate_pairs(&self) -> u64 {
-        (0..self.n_blocks())
-            .map(|b| {
-                let ni = self.range(b).len() as u64;
-                self.neighbours(b).iter().map(|&j| ni * self.range(j as usize).len() as u64).sum::<u64>()
-            })
-            .sum()
+/// Levels at and above this one are split between rayon tasks (a node there spans at
+/// least 2^PARALLEL_LEVEL blocks).
+const PARALLEL_LEVEL: usize = 6;
+
+/// The children of node `idx` of level `lvl` (`lvl >= 1`) that exist.
+fn children(levels: &[Vec<Node>], lvl: usize, idx: usize) -> impl Iterator<Item = usize> {
+    let below = levels[lvl - 1].len();
+    [2 * idx, 2 * idx + 1].into_iter().filter(move |&c| c < below)
+}
+
+/// The block pairs `(a, b)`, `a <= b`, within reach under node `idx` of level `lvl`.
+fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
+    if lvl == 0 {
+        return vec![(idx as u32, idx as u32)];
+    }
+    let kids: Vec<usize> = children(levels, lvl, idx).collect();
+    let mut out = Vec::new();
+    let mut parts = |a: Vec<(u32, u32)>| out.extend(a);
+    match kids[..] {
+        [c] => parts(self_pairs(levels, lvl - 1, c)),
+        [c, d] if lvl >= PARALLEL_LEVEL => {
+            let ((x, y), z) = rayon::join(
+                || rayon::join(|| self_pairs(levels, lvl - 1, c), || self_pairs(levels, lvl - 1, d)),
+                || cross_pairs(levels, (lvl - 1, c), (lvl - 1, d)),
+            );
+            parts(x);
+            parts(y);
+            parts(z);
+        }
+        [c, d] => {
+            parts(self_pairs(levels, lvl - 1, c));
+            parts(self_pairs(levels, lvl - 1, d));
+            let mut z = Vec::new();
+            cross_into(levels, (lvl - 1, c), (lvl - 1, d), &mut z);
+            parts(z);
+        }
+        _ => unreachable!("a node has one or two children"),
+    }
+    out
+}
+
+/// The block pairs within reach between node `m` and the later node `n` ((level,
+/// index) each; every block under `m` precedes every block under `n`).
+fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+        // Split the higher node between two tasks.
+        let (parts, other, split_m) = if m.0 >= n.0 { (m, n, true) } else { (n, m, false) };
+        let kids: Vec<usize> = children(levels, parts.0, parts.1).collect();
+        let pair = |c: usize| {
+            let child = (parts.0 - 1, c);
+            if split_m { cross_pairs(levels, child, other) } else { cross_pairs(levels, other, child) }
+        };
+        match kids[..] {
+            [c] => out = pair(c),
+            [c, d] => {
+                let (x, y) = rayon::join(|| pair(c), || pair(d));
+                out = x;
+                out.extend(y);
+            }
+            _ => unreachable!("a node has one or two children"),
+        }
+    } else {
+        cross_into(levels, m, n, &mut out);
+    }
+    out
+}
+
+/// [`cross_pairs`] on one thread, appending to `out`.
+fn cross_into(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize), out: &mut Vec<(u32, u32)>) {
+    if !levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+        return;
+    }
+    match (m.0, n.0) {
+        (0, 0) => out.push((m.1 as u32, n.1 as u32)),
+        (lm, ln) if lm >= ln => {
+            for c in children(levels, lm, m.1) {
+                cross_into(levels, (lm - 1, c), n, out);
+            }
+        }
+        (_, ln) => {
+            for c in children(levels, ln, n.1) {
+                cross_into(levels, m, (ln - 1, c), out);
+            }
+        }
     }
 }
 
@@ -205,15 +273,17 @@ mod tests {
     use crate::particles::Particles;
     use std::collections::BTreeSet;
 
-    /// Every pair within `h_i + h_j` from the block lists, as (id_i, id_j).
+    /// Every pair within `h_i + h_j` from the block lists, as (id_i, id_j) both ways.
     fn pairs_from_blocks(p: &Particles, bp: &BlockPairs) -> BTreeSet<(u32, u32)> {
         let mut s = BTreeSet::new();
         for b in 0..bp.n_blocks() {
             for i in bp.range(b) {
                 for &jb in bp.neighbours(b) {
+                    assert!(jb as usize >= b, "block {b} lists the earlier block {jb}");
                     for j in bp.range(jb as usize) {
                         if p.within_reach(i, j) {
                             s.insert((p.id[i], p.id[j]));
+                            s.insert((p.id[j], p.id[i]));
                         }
                     }
                 }

@@ -323,7 +323,7 @@ impl Solver {
                 let range = b.range(blk);
                 let mut hits = 0u64;
                 let mut slots = 0u64;
-                for &jb in b.neighbours(blk).iter().filter(|&&jb| jb as usize >= blk) {
+                for &jb in b.neighbours(blk) {
                     let later = |i: usize, j: usize| jb as usize > blk || j > i;
                     for s in range.clone().step_by(LANES) {
                         let vb = VectorBox::of(&src, s, range.end.min(s + LANES));
@@ -690,7 +690,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             masks[v] = tail_mask(range.end - s);
             boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
         }
-        for &jb in blocks.neighbours(a).iter().filter(|&&jb| jb as usize >= a) {
+        for &jb in blocks.neighbours(a) {
             let jr = blocks.range(jb as usize);
             let same = jb as usize == a;
             jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
