@@ -69,11 +69,37 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
     }
 }
 
-/// Runs the benchmark on the current rayon pool.
-pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> BenchReport {
+/// Runs the benchmark on the current rayon pool, from the initial state of `cfg` or
+/// from `start` (particles, time in s and step of a snapshot of a run of `cfg`).
+pub fn bench(
+    cfg: &Config,
+    lib: &MaterialLibrary,
+    warmup: u64,
+    steps: u64,
+    start: Option<(Particles, f64, u64)>,
+) -> Result<BenchReport, String> {
     let setup = Setup::from_config(cfg, lib);
     let clock = Instant::now();
-    let mut s = Solver::new(&setup, &cfg.sph);
+    let mut s = match start {
+        None => Solver::new(&setup, &cfg.sph),
+        Some((p, t, step)) => {
+            let want: usize = setup.count().iter().sum();
+            if p.len() != want {
+                return Err(format!(
+                    "the snapshot has {} particles and the config's setup {want}: not a run of this config",
+                    p.len()
+                ));
+            }
+            if let Some(bad) = p.mat.iter().find(|&&m| m as usize >= setup.materials.len()) {
+                return Err(format!(
+                    "the snapshot has material index {bad} and the config {} materials",
+                    setup.materials.len()
+                ));
+            }
+            let eos = setup.materials.iter().map(|m| m.eos).collect();
+            Solver::resume(p, eos, crate::solver::Params::from_config(&cfg.sph), t, step)
+        }
+    };
     let setup_s = clock.elapsed().as_secs_f64();
     for _ in 0..warmup {
         s.advance(f64::INFINITY).expect("benchmark steps stay finite");
@@ -95,7 +121,7 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);
     let lists = (s.blocks.list.len() + s.blocks.offsets.len()) * 4;
-    BenchReport {
+    Ok(BenchReport {
         particles: n,
         steps,
         threads: rayon::current_num_threads(),
@@ -110,7 +136,7 @@ pub fn bench(cfg: &Config, lib: &MaterialLibrary, warmup: u64, steps: u64) -> Be
         timings,
         snapshot_write_s,
         snapshot_bytes_per_particle: snapshot_bytes as f64 / n as f64,
-    }
+    })
 }
 
 impl BenchReport {

@@ -174,6 +174,10 @@ enum Command {
         /// particle count over every recorded case.
         #[arg(long, value_name = "FILE")]
         record: Option<PathBuf>,
+        /// Start from this snapshot of a run of CONFIG instead of the initial state
+        /// (a run spends most of its steps after the impact).
+        #[arg(long, value_name = "SNAPSHOT")]
+        from: Option<PathBuf>,
     },
 }
 
@@ -661,13 +665,24 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Bench { config, steps, warmup, threads, json, record } => {
+        Command::Bench { config, steps, warmup, threads, json, record, from } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if steps == 0 {
                 bail!("--steps must be at least 1");
             }
-            let report = crate::bench::bench(&cfg, &lib, warmup, steps);
+            let start = match &from {
+                Some(path) => {
+                    let snap = crate::snapshot::Snapshot::open(path)?;
+                    let p = snap.to_particles().with_context(|| format!("{}", path.display()))?;
+                    Some((p, snap.header.time_s, snap.header.step))
+                }
+                None => None,
+            };
+            let report = crate::bench::bench(&cfg, &lib, warmup, steps, start).map_err(|e| match &from {
+                Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),
+                None => anyhow::anyhow!(e),
+            })?;
             let lines = report.lines();
             if json {
                 let body: Vec<String> = lines.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();

@@ -242,3 +242,17 @@ fn vtk_export_parses_back_to_the_snapshot_values() {
     let bad = ejecta(&["export", run.to_str().unwrap(), "--t-us", "0.33"]);
     assert_one_line_error(&bad, &["no snapshot at t = 0.33 us", "0.200"]);
 }
+
+/// `bench --from` times steps from a run's snapshot, and refuses a snapshot of another
+/// setup with one line naming both particle counts.
+#[test]
+fn bench_starts_from_a_snapshot_of_the_same_setup_only() {
+    let dir = scratch("bench-from");
+    let snap = fixture(&dir);
+    let n = Snapshot::open(&snap).unwrap().header.n_particles;
+    let s = snap.to_str().unwrap();
+    let out = ejecta_ok(&["bench", "configs/smoke.toml", "--steps", "1", "--warmup", "0", "--from", s]);
+    assert!(out.lines().any(|l| l == format!("particles={n}")), "{out}");
+    let bad = ejecta(&["bench", "configs/planar-pc-v2.toml", "--steps", "1", "--from", s]);
+    assert_one_line_error(&bad, &["--from", "snap_", &format!("{n} particles"), "not a run of this config"]);
+}
