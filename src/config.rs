@@ -170,7 +170,7 @@ impl Default for SphSection {
             c_acc: 0.25,
             pressure_floor_gpa: 0.0,
             ejecta_speed_km_s: 0.5,
-            block_size: 128,
+            block_size: 256,
             sort_interval: 10,
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,

@@ -75,7 +75,8 @@ pub struct HistoryWriter {
     path: PathBuf,
     file: File,
     ids: Vec<u32>,
-    slot: Vec<u32>,
+    /// Store index of each of `ids` at the last frame.
+    at: Vec<u32>,
     buf: Vec<u8>,
 }
 
@@ -108,7 +109,7 @@ impl HistoryWriter {
         bytes.resize(frames_at as usize, 0);
         let mut file = File::create(path).map_err(io(path))?;
         file.write_all(&bytes).map_err(io(path))?;
-        Ok(Self { path: path.to_owned(), file, ids, slot: Vec::new(), buf: Vec::new() })
+        Ok(Self { path: path.to_owned(), file, ids, at: Vec::new(), buf: Vec::new() })
     }
 
     /// Reopens an existing history to append after its first `keep_frames` frames
@@ -124,22 +125,30 @@ impl HistoryWriter {
         let mut file = file;
         use std::io::Seek;
         file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;
-        Ok(Self { path: path.to_owned(), file, ids, slot: Vec::new(), buf: Vec::new() })
+        Ok(Self { path: path.to_owned(), file, ids, at: Vec::new(), buf: Vec::new() })
     }
 
     /// Appends the frame of `p` (any storage order) at `step`, `time_s`.
     pub fn append(&mut self, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
-        self.slot.resize(p.len(), 0);
-        for (k, &id) in p.id.iter().enumerate() {
-            self.slot[id as usize] = k as u32;
+        // Where each selected particle sits in the store: found again only when the
+        // store was re-sorted since the last frame (a full inverse map per frame cost
+        // 1 ms a step at n_imp = 1e4).
+        let current = self.at.len() == self.ids.len()
+            && self.ids.iter().zip(&self.at).all(|(&id, &k)| p.id.get(k as usize) == Some(&id));
+        if !current {
+            let mut slot = vec![0u32; p.len()];
+            for (k, &id) in p.id.iter().enumerate() {
+                slot[id as usize] = k as u32;
+            }
+            self.at = self.ids.iter().map(|&id| slot[id as usize]).collect();
         }
         self.buf.clear();
         self.buf.extend_from_slice(&step.to_le_bytes());
         self.buf.extend_from_slice(&time_s.to_le_bytes());
         for f in FIELDS {
             let col: &[f32] = bytemuck::cast_slice(p.field_bytes(f).expect("history fields exist"));
-            for &id in &self.ids {
-                self.buf.extend_from_slice(&col[self.slot[id as usize] as usize].to_le_bytes());
+            for &k in &self.at {
+                self.buf.extend_from_slice(&col[k as usize].to_le_bytes());
             }
         }
         self.file.write_all(&self.buf).map_err(io(&self.path))

@@ -1088,6 +1088,9 @@ mod tests {
     #[test]
     fn rates_do_not_depend_on_the_thread_count() {
         let mut s = smoke_after(5);
+        // Blocks small enough for the smoke case to span every tile.
+        s.params.block_size = 64;
+        s.sort();
         assert!(s.blocks.n_blocks() > TILES, "the case must span every tile");
         let rates = |threads: usize, s: &mut Solver| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
