@@ -332,6 +332,11 @@ pub fn accumulate_pair_simd(
     let h = half * h_sum;
     // r < SUPPORT h with SUPPORT = 2: r^2 < (h_i + h_j)^2.
     let inside = mask & r2.simd_lt(h_sum * h_sum);
+    // No lane in the support: every term below would be zero. A quarter of the calls
+    // of the pair loop at n_imp = 1e4 (the box tests are conservative) end here.
+    if inside.to_bitmask() == 0 {
+        return;
+    }
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
