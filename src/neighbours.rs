@@ -176,35 +176,38 @@ fn children(levels: &[Vec<Node>], lvl: usize, idx: usize) -> impl Iterator<Item 
     [2 * idx, 2 * idx + 1].into_iter().filter(move |&c| c < below)
 }
 
-/// The block pairs `(a, b)`, `a <= b`, within reach under node `idx` of level `lvl`.
+/// The block pairs `(a, b)`, `a <= b`, within reach under node `idx` of level `lvl`;
+/// nodes at and above [`PARALLEL_LEVEL`] split their work between rayon tasks.
 fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
-    if lvl == 0 {
-        return vec![(idx as u32, idx as u32)];
-    }
-    let kids: Vec<usize> = children(levels, lvl, idx).collect();
     let mut out = Vec::new();
-    let mut parts = |a: Vec<(u32, u32)>| out.extend(a);
-    match kids[..] {
-        [c] => parts(self_pairs(levels, lvl - 1, c)),
+    match children(levels, lvl, idx).collect::<Vec<_>>()[..] {
         [c, d] if lvl >= PARALLEL_LEVEL => {
             let ((x, y), z) = rayon::join(
                 || rayon::join(|| self_pairs(levels, lvl - 1, c), || self_pairs(levels, lvl - 1, d)),
                 || cross_pairs(levels, (lvl - 1, c), (lvl - 1, d)),
             );
-            parts(x);
-            parts(y);
-            parts(z);
+            out = x;
+            out.extend(y);
+            out.extend(z);
         }
-        [c, d] => {
-            parts(self_pairs(levels, lvl - 1, c));
-            parts(self_pairs(levels, lvl - 1, d));
-            let mut z = Vec::new();
-            cross_into(levels, (lvl - 1, c), (lvl - 1, d), &mut z);
-            parts(z);
-        }
-        _ => unreachable!("a node has one or two children"),
+        [c] if lvl >= PARALLEL_LEVEL => out = self_pairs(levels, lvl - 1, c),
+        _ => self_into(levels, lvl, idx, &mut out),
     }
     out
+}
+
+/// [`self_pairs`] on one thread, appending to `out`.
+fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u32)>) {
+    if lvl == 0 {
+        out.push((idx as u32, idx as u32));
+        return;
+    }
+    let (c, d) = (2 * idx, 2 * idx + 1);
+    self_into(levels, lvl - 1, c, out);
+    if d < levels[lvl - 1].len() {
+        self_into(levels, lvl - 1, d, out);
+        cross_into(levels, (lvl - 1, c), (lvl - 1, d), out);
+    }
 }
 
 /// The block pairs within reach between node `m` and the later node `n` ((level,
