@@ -143,7 +143,7 @@ impl BlockPairs {
             self.levels.push(next);
         }
         let top = self.levels.len() - 1;
-        let pairs = self_pairs(&self.levels, top, 0);
+        let pairs = if nb == 0 { Vec::new() } else { self_pairs(&self.levels, top, 0) };
         // CSR by first block, each row in ascending order.
         let mut count = vec![0u32; nb + 1];
         for &(a, _) in &pairs {
@@ -180,8 +180,12 @@ fn children(levels: &[Vec<Node>], lvl: usize, idx: usize) -> impl Iterator<Item 
 /// nodes at and above [`PARALLEL_LEVEL`] split their work between rayon tasks.
 fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
+    if lvl < PARALLEL_LEVEL {
+        self_into(levels, lvl, idx, &mut out);
+        return out;
+    }
     match children(levels, lvl, idx).collect::<Vec<_>>()[..] {
-        [c, d] if lvl >= PARALLEL_LEVEL => {
+        [c, d] => {
             let ((x, y), z) = rayon::join(
                 || rayon::join(|| self_pairs(levels, lvl - 1, c), || self_pairs(levels, lvl - 1, d)),
                 || cross_pairs(levels, (lvl - 1, c), (lvl - 1, d)),
@@ -190,8 +194,8 @@ fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
             out.extend(y);
             out.extend(z);
         }
-        [c] if lvl >= PARALLEL_LEVEL => out = self_pairs(levels, lvl - 1, c),
-        _ => self_into(levels, lvl, idx, &mut out),
+        [c] => out = self_pairs(levels, lvl - 1, c),
+        _ => unreachable!("a node has one or two children"),
     }
     out
 }
@@ -346,6 +350,22 @@ mod tests {
         }
         check(p.clone(), 16);
         check(p, 64);
+    }
+
+    /// A single block (the tree is one leaf) and no particles at all.
+    #[test]
+    fn one_block_and_none() {
+        let mut p = Particles::zeroed(5);
+        for k in 0..5 {
+            p.x[k] = 0.1 * k as f32;
+            p.h[k] = 0.1;
+            p.id[k] = k as u32;
+        }
+        check(p, 64);
+        let mut bp = BlockPairs::default();
+        bp.partition(&[], 64);
+        bp.build_parallel(&[], &[], &[], &[]);
+        assert_eq!((bp.n_blocks(), bp.list.len()), (0, 0));
     }
 
     #[test]

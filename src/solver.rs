@@ -659,17 +659,17 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
     });
 }
 
-/// The pairs of the blocks `tiles` (one tile of [`for_each_pair`]) into `out`, whose
+/// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
 /// slices start at particle `base`; returns what the tile owes to later tiles.
 #[inline(never)]
 fn tile_pairs<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
     pass: &P,
     out: &mut [&mut [f32]; N],
-    tiles: std::ops::Range<usize>,
+    tile: std::ops::Range<usize>,
     base: usize,
 ) -> Exports {
-    let (b0, b1) = (tiles.start, tiles.end);
+    let (b0, b1) = (tile.start, tile.end);
     let pos = pass.source();
     out.iter_mut().for_each(|f| f.fill(0.0));
     let mut exports = Exports::of_tile(blocks, b0..b1, N);

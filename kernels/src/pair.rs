@@ -125,7 +125,6 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     }
     let f = grad_factor(r2.sqrt(), h);
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
-    // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
     let mu = if vr < 0.0 { h * vr / (r2 + visc.eps * h * h) } else { 0.0 };
     let cbar = 0.5 * (i.c + j.c);
@@ -345,7 +344,9 @@ pub fn accumulate_pair_simd(
     // h r / max(r^2, h^2) where q >= 1) and 1/((r^2 + eps h^2) rhobar) for mu and Pi.
     // It needs only r^2 and h, so it runs beside the square root instead of after it,
     // which shortens the kernel's chain of dependent operations. Every factor is
-    // positive, so lanes outside the support stay finite too.
+    // positive, so lanes outside the support stay finite too. The product is at least
+    // eps rhobar h^5, inside f32's normal range in SI units for h above about 0.3 um
+    // even at rhobar = 1e-3 kg/m^3 (the paper's runs have h of 30 to 220 um).
     let hh = h * h;
     let r2m = r2.fast_max(hh);
     let den = Vf::splat(visc.eps).mul_add(hh, r2) * rhobar;
