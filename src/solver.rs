@@ -894,7 +894,7 @@ impl VectorBox {
     /// one of the vector's particles.
     #[inline]
     fn reaches(&self, x: Vf, y: Vf, z: Vf, h: Vf) -> Vf {
-        let gap = |v: Vf, a: usize| (Vf::splat(self.lo[a]) - v).max(v - Vf::splat(self.hi[a])).max(Vf::ZERO);
+        let gap = |v: Vf, a: usize| (Vf::splat(self.lo[a]) - v).fast_max(v - Vf::splat(self.hi[a])).fast_max(Vf::ZERO);
         let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
         let reach = Vf::splat(self.hmax) + h;
         (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)

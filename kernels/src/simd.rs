@@ -100,12 +100,14 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
     }
 }
 
-/// The largest lane of `v` (a halving tree).
+/// The largest lane of `v` (a halving tree of plain maxima, which need not pass a NaN
+/// on: the lanes are finite, and a NaN in a pair's terms reaches the solver's check of
+/// the state after the step through the other rates of the pair).
 #[inline]
 pub fn max_lane(v: Vf) -> f32 {
     let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
-    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.max(hi));
-    lo.max(hi).to_array().into_iter().fold(f32::MIN, f32::max)
+    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.fast_max(hi));
+    lo.fast_max(hi).to_array().into_iter().fold(f32::MIN, f32::max)
 }
 
 #[cfg(test)]
