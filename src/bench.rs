@@ -96,8 +96,7 @@ pub fn bench(
                     setup.materials.len()
                 ));
             }
-            let eos = setup.materials.iter().map(|m| m.eos).collect();
-            Solver::resume(p, eos, crate::solver::Params::from_config(&cfg.sph), t, step)
+            Solver::resume(&setup, &cfg.sph, p, t, step)
         }
     };
     let setup_s = clock.elapsed().as_secs_f64();

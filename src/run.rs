@@ -219,9 +219,7 @@ pub fn run(
         let (k, snap) = resume_point(cfg, lib, opts)?;
         reporter.start(&setup, &setup.count());
         let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
-        let eos = setup.materials.iter().map(|m| m.eos).collect();
-        let params = crate::solver::Params::from_config(&cfg.sph);
-        let solver = Solver::resume(p, eos, params, snap.header.time_s, snap.header.step);
+        let solver = Solver::resume(&setup, &cfg.sph, p, snap.header.time_s, snap.header.step);
         truncate_log(&log_path, solver.step)?;
         let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
         // The next output time after the snapshot (a stop between output times

@@ -183,11 +183,12 @@ impl Solver {
         )
     }
 
-    /// Wraps a particle state read back from a snapshot at time `t` and step `step`,
-    /// keeping its stored rates (they are the ones the uninterrupted run would use for
-    /// its next kick), so that a resumed run continues the same trajectory.
-    pub fn resume(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
-        let mut s = Self::wrap(p, eos, params, t, step);
+    /// Wraps a particle state of `setup` read back from a snapshot at time `t` and step
+    /// `step`, keeping its stored rates (they are the ones the uninterrupted run would
+    /// use for its next kick), so that a resumed run continues the same trajectory.
+    pub fn resume(setup: &Setup, sph: &SphSection, p: Particles, t: f64, step: u64) -> Self {
+        let eos = setup.materials.iter().map(|m| m.eos).collect();
+        let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
         s.sort();
         s.update_eos();
         s
