@@ -15,6 +15,7 @@ pub mod export;
 pub mod history;
 pub mod hugoniot;
 pub mod inspect;
+pub mod integrate;
 pub mod materials;
 pub mod neighbours;
 pub mod order;

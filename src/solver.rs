@@ -17,11 +17,11 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
+use crate::integrate::{self, CH, Kick, all_finite, eos_lanes, p_rho2};
 use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
-use ejecta_kernels::continuity::log_density_step_simd;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
@@ -225,8 +225,7 @@ impl Solver {
     fn update_eos(&mut self) {
         let clock = Instant::now();
         let p = &mut self.p;
-        let eos = &self.eos;
-        let floor = Vf::splat(self.params.pressure_floor);
+        let (eos, floor) = (&self.eos, self.params.pressure_floor);
         const CHUNK: usize = 64 * LANES;
         (p.p.par_chunks_mut(CHUNK), p.c.par_chunks_mut(CHUNK), p.p_rho2.par_chunks_mut(CHUNK))
             .into_par_iter()
@@ -236,26 +235,11 @@ impl Solver {
                 for s in (0..pp.len()).step_by(LANES) {
                     let g = base + s;
                     let rho = load(&p.rho, g, 1.0);
-                    let u = load(&p.u, g, 0.0);
-                    let end = (g + LANES).min(p.mat.len());
-                    let mats = &p.mat[g..end];
-                    let (mut pv, mut cv) = eos[mats[0] as usize].pressure_and_sound_speed_simd(rho, u);
-                    if mats.iter().any(|&m| m != mats[0]) {
-                        let mut mf = [f32::NAN; LANES];
-                        mats.iter().enumerate().for_each(|(k, &m)| mf[k] = m as f32);
-                        let mf = Vf::new(mf);
-                        for (m, e) in eos.iter().enumerate().skip(1) {
-                            let sel = mf.simd_eq(Vf::splat(m as f32));
-                            if sel.any() {
-                                let (pm, cm) = e.pressure_and_sound_speed_simd(rho, u);
-                                pv = sel.select(pm, pv);
-                                cv = sel.select(cm, cv);
-                            }
-                        }
-                    }
+                    let mats = &p.mat[g..(g + LANES).min(p.mat.len())];
+                    let (pv, cv) = eos_lanes(eos, rho, load(&p.u, g, 0.0), mats);
                     store(pv, pp, s);
                     store(cv, cc, s);
-                    store(pv.max(floor) / (rho * rho), pr, s);
+                    store(p_rho2(pv, rho, floor), pr, s);
                 }
             });
         self.timings.eos += clock.elapsed().as_secs_f64();
@@ -372,74 +356,25 @@ impl Solver {
 
     /// Advances one step of at most `dt_max` (s) and returns the step taken.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
-        let clock = Instant::now();
-        let dt = self.timestep().min(dt_max);
         if self.step.is_multiple_of(self.params.sort_interval) && self.step > 0 {
             self.sort();
         }
-        let (hdt, fdt) = (0.5 * dt as f32, dt as f32);
-        let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
-        let continuity = self.params.density == DensityMethod::Continuity;
-        {
-            let p = &mut self.p;
-            // Kick to the half step and drift; then predict the full step from the old rates.
-            for (x, v, vh, a) in [
-                (&mut p.x, &p.vx, &mut p.vx_half, &p.ax),
-                (&mut p.y, &p.vy, &mut p.vy_half, &p.ay),
-                (&mut p.z, &p.vz, &mut p.vz_half, &p.az),
-            ] {
-                (x.par_chunks_mut(CH), v.par_chunks(CH), vh.par_chunks_mut(CH), a.par_chunks(CH))
-                    .into_par_iter()
-                    .for_each(|(x, v, vh, a)| {
-                        for k in 0..x.len() {
-                            vh[k] = v[k] + a[k] * hdt;
-                            x[k] += vh[k] * fdt;
-                        }
-                    });
-            }
-            (p.u.par_chunks(CH), p.u_half.par_chunks_mut(CH), p.du.par_chunks(CH)).into_par_iter().for_each(
-                |(u, uh, du)| {
-                    for k in 0..u.len() {
-                        uh[k] = u[k] + du[k] * hdt;
-                    }
-                },
-            );
-            (
-                p.rho.par_chunks(CH),
-                p.rho_half.par_chunks_mut(CH),
-                p.h.par_chunks(CH),
-                p.h_half.par_chunks_mut(CH),
-                p.drho.par_chunks(CH),
-                p.h0.par_chunks(CH),
-            )
-                .into_par_iter()
-                .for_each(|(rho, rh, h, hh, drho, h0)| {
-                    for s in (0..rho.len()).step_by(LANES) {
-                        let (r, hk) = log_density_step_simd(
-                            load(rho, s, 1.0),
-                            load(h, s, 1.0),
-                            load(drho, s, 0.0),
-                            Vf::splat(hdt),
-                        );
-                        store(r, rh, s);
-                        store(clamp_h(hk, load(h0, s, 1.0), hmin, hmax), hh, s);
-                    }
-                });
-            kick_from_half(p, hdt, hmin, hmax, continuity);
-        }
+        let clock = Instant::now();
+        let dt = self.timestep().min(dt_max);
+        let k = kick(&self.params, &self.eos, dt);
+        let continuity = k.continuity;
+        integrate::predict(&mut self.p, &k);
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
             self.compute_density();
+            self.update_eos();
         }
-        self.update_eos();
         self.compute_rates();
         let clock = Instant::now();
-        kick_from_half(&mut self.p, hdt, hmin, hmax, continuity);
-        self.update_eos();
-        self.update_peak_pressure();
+        let finite = integrate::close(&mut self.p, &kick(&self.params, &self.eos, dt));
         self.t += dt;
         self.step += 1;
-        let finite = self.check_finite();
+        let finite = if finite { Ok(()) } else { self.check_finite() };
         self.timings.integrate += clock.elapsed().as_secs_f64();
         finite?;
         Ok(dt)
@@ -517,58 +452,22 @@ impl Solver {
 /// vectorizes; `position_first` per element cost 40 ms a step at 635k particles), then a
 /// search inside the first bad chunk.
 fn first_non_finite(f: &[f32]) -> Option<usize> {
-    let chunk = f.par_chunks(CH).position_first(|c| !c.iter().fold(true, |ok, v| ok & v.is_finite()))?;
+    let chunk = f.par_chunks(CH).position_first(|c| !all_finite(c))?;
     let start = chunk * CH;
     f[start..].iter().position(|v| !v.is_finite()).map(|k| start + k)
 }
 
-/// Chunk length of the element-wise passes: plain slice loops the compiler vectorizes.
-const CH: usize = 4096;
-
-/// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt` at
-/// the current `h, rho`: the prediction (old rates) and the closing kick (new rates).
-/// Without `continuity` (summation density) `rho` and `h` are left as they are.
-fn kick_from_half(p: &mut Particles, hdt: f32, hmin: f32, hmax: f32, continuity: bool) {
-    for (v, vh, a) in [(&mut p.vx, &p.vx_half, &p.ax), (&mut p.vy, &p.vy_half, &p.ay), (&mut p.vz, &p.vz_half, &p.az)] {
-        (v.par_chunks_mut(CH), vh.par_chunks(CH), a.par_chunks(CH)).into_par_iter().for_each(|(v, vh, a)| {
-            for k in 0..v.len() {
-                v[k] = vh[k] + a[k] * hdt;
-            }
-        });
+/// The integrator's parameters for a step of `dt` (s).
+fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
+    Kick {
+        hdt: 0.5 * dt as f32,
+        dt: dt as f32,
+        hmin: params.h_min_factor,
+        hmax: params.h_max_factor,
+        continuity: params.density == DensityMethod::Continuity,
+        eos,
+        floor: params.pressure_floor,
     }
-    (p.u.par_chunks_mut(CH), p.u_half.par_chunks(CH), p.du.par_chunks(CH)).into_par_iter().for_each(|(u, uh, du)| {
-        for k in 0..u.len() {
-            u[k] = uh[k] + du[k] * hdt;
-        }
-    });
-    if !continuity {
-        return;
-    }
-    (
-        p.rho.par_chunks_mut(CH),
-        p.rho_half.par_chunks(CH),
-        p.h.par_chunks_mut(CH),
-        p.h_half.par_chunks(CH),
-        p.drho.par_chunks(CH),
-        p.h0.par_chunks(CH),
-    )
-        .into_par_iter()
-        .for_each(|(rho, rh, h, hh, drho, h0)| {
-            for s in (0..rho.len()).step_by(LANES) {
-                // The log rate belongs to the state the rates were computed at (rho, h).
-                let (r_half, r_now) = (load(rh, s, 1.0), load(rho, s, 1.0));
-                let rate = load(drho, s, 0.0) * r_half / r_now;
-                let (r, hk) = log_density_step_simd(r_half, load(hh, s, 1.0), rate, Vf::splat(hdt));
-                store(r, rho, s);
-                store(clamp_h(hk, load(h0, s, 1.0), hmin, hmax), h, s);
-            }
-        });
-}
-
-/// `h` within `[hmin h0, hmax h0]`.
-#[inline]
-fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
-    h.max(Vf::splat(hmin) * h0).min(Vf::splat(hmax) * h0)
 }
 
 /// Tiles of the symmetric pair loop: contiguous runs of blocks, each worked through by

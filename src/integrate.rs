@@ -1,0 +1,312 @@
+//! The element-wise passes of a step: the kick, drift and prediction before the rates,
+//! and the closing kick after them, each with the EOS of the state it makes.
+//!
+//! Each pass is one sweep over the particles in chunks (rayon over chunks, SIMD within),
+//! so that a field is read from memory once a pass rather than once for every update
+//! that uses it: the store at n_imp = 1e4 is 90 MB and does not stay in a 32 MB cache.
+//! Separate sweeps per update (kick, drift, predict, EOS, peak pressure, finite check)
+//! read about 90 fields a step; the two passes read and write 45.
+
+use crate::particles::Particles;
+use ejecta_kernels::continuity::log_density_step_simd;
+use ejecta_kernels::eos::Eos;
+use ejecta_kernels::simd::{LANES, Vf, load, store};
+use rayon::prelude::*;
+
+/// Particles per chunk of the element-wise passes (a multiple of [`LANES`]).
+pub const CH: usize = 4096;
+
+/// What a pass needs besides the particles.
+#[derive(Clone, Copy)]
+pub struct Kick<'a> {
+    /// Half the step (s).
+    pub hdt: f32,
+    /// The whole step (s).
+    pub dt: f32,
+    /// `h` clamp relative to `h0`.
+    pub hmin: f32,
+    /// `h` clamp relative to `h0`.
+    pub hmax: f32,
+    /// Whether `rho` and `h` follow the continuity equation (else the kernel sum sets them).
+    pub continuity: bool,
+    /// EOS per material index.
+    pub eos: &'a [Eos],
+    /// Tension floor of `P/rho^2` (Pa).
+    pub floor: f32,
+}
+
+/// Pressure and sound speed of lanes of materials `mats` (one per lane, the first
+/// `mats.len()` lanes; the rest take the first lane's material).
+#[inline]
+pub fn eos_lanes(eos: &[Eos], rho: Vf, u: Vf, mats: &[u8]) -> (Vf, Vf) {
+    let first = mats[0] as usize;
+    let (mut pv, mut cv) = eos[first].pressure_and_sound_speed_simd(rho, u);
+    if mats.iter().any(|&m| m != mats[0]) {
+        let mut mf = [f32::NAN; LANES];
+        mats.iter().enumerate().for_each(|(k, &m)| mf[k] = m as f32);
+        let mf = Vf::new(mf);
+        // Every other material, material 0 included when the first lane is not of it.
+        for (m, e) in eos.iter().enumerate().filter(|&(m, _)| m != first) {
+            let sel = mf.simd_eq(Vf::splat(m as f32));
+            if sel.any() {
+                let (pm, cm) = e.pressure_and_sound_speed_simd(rho, u);
+                pv = sel.select(pm, pv);
+                cv = sel.select(cm, cv);
+            }
+        }
+    }
+    (pv, cv)
+}
+
+/// `P/rho^2` with the pressure floored at `floor`.
+#[inline]
+pub fn p_rho2(p: Vf, rho: Vf, floor: f32) -> Vf {
+    p.max(Vf::splat(floor)) / (rho * rho)
+}
+
+/// `h` within `[hmin h0, hmax h0]`.
+#[inline]
+pub fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
+    h.max(Vf::splat(hmin) * h0).min(Vf::splat(hmax) * h0)
+}
+
+/// One chunk of every field the element-wise passes touch.
+struct Chunk<'a> {
+    x: [&'a mut [f32]; 3],
+    v: [&'a mut [f32]; 3],
+    v_half: [&'a mut [f32]; 3],
+    a: [&'a [f32]; 3],
+    u: &'a mut [f32],
+    u_half: &'a mut [f32],
+    du: &'a [f32],
+    rho: &'a mut [f32],
+    rho_half: &'a mut [f32],
+    h: &'a mut [f32],
+    h_half: &'a mut [f32],
+    drho: &'a [f32],
+    h0: &'a [f32],
+    p: &'a mut [f32],
+    c: &'a mut [f32],
+    p_rho2: &'a mut [f32],
+    p_peak: &'a mut [f32],
+    mat: &'a [u8],
+}
+
+/// The particles cut into chunks of [`CH`].
+fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
+    let n_chunks = p.len().div_ceil(CH);
+    let mut x = [p.x.chunks_mut(CH), p.y.chunks_mut(CH), p.z.chunks_mut(CH)];
+    let mut v = [p.vx.chunks_mut(CH), p.vy.chunks_mut(CH), p.vz.chunks_mut(CH)];
+    let mut vh = [p.vx_half.chunks_mut(CH), p.vy_half.chunks_mut(CH), p.vz_half.chunks_mut(CH)];
+    let mut a = [p.ax.chunks(CH), p.ay.chunks(CH), p.az.chunks(CH)];
+    let (mut u, mut uh, mut du) = (p.u.chunks_mut(CH), p.u_half.chunks_mut(CH), p.du.chunks(CH));
+    let (mut rho, mut rh) = (p.rho.chunks_mut(CH), p.rho_half.chunks_mut(CH));
+    let (mut h, mut hh) = (p.h.chunks_mut(CH), p.h_half.chunks_mut(CH));
+    let (mut drho, mut h0, mut mat) = (p.drho.chunks(CH), p.h0.chunks(CH), p.mat.chunks(CH));
+    let (mut pp, mut c) = (p.p.chunks_mut(CH), p.c.chunks_mut(CH));
+    let (mut pr, mut pk) = (p.p_rho2.chunks_mut(CH), p.p_peak.chunks_mut(CH));
+    fn next<I: Iterator>(it: &mut I) -> I::Item {
+        it.next().expect("every field has the same length")
+    }
+    (0..n_chunks)
+        .map(|_| Chunk {
+            x: x.each_mut().map(next),
+            v: v.each_mut().map(next),
+            v_half: vh.each_mut().map(next),
+            a: a.each_mut().map(next),
+            u: next(&mut u),
+            u_half: next(&mut uh),
+            du: next(&mut du),
+            rho: next(&mut rho),
+            rho_half: next(&mut rh),
+            h: next(&mut h),
+            h_half: next(&mut hh),
+            drho: next(&mut drho),
+            h0: next(&mut h0),
+            p: next(&mut pp),
+            c: next(&mut c),
+            p_rho2: next(&mut pr),
+            p_peak: next(&mut pk),
+            mat: next(&mut mat),
+        })
+        .collect()
+}
+
+impl Chunk<'_> {
+    /// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt`
+    /// at the current `h, rho`: the prediction (old rates) and the closing kick (new
+    /// rates). Without continuity `rho` and `h` stay.
+    fn kick_from_half(&mut self, k: &Kick) {
+        let hdt = k.hdt;
+        for axis in 0..3 {
+            let (v, vh, a) = (&mut *self.v[axis], &*self.v_half[axis], self.a[axis]);
+            v.iter_mut().zip(vh).zip(a).for_each(|((v, &vh), &a)| *v = vh + a * hdt);
+        }
+        let (u, uh, du) = (&mut *self.u, &*self.u_half, self.du);
+        u.iter_mut().zip(uh).zip(du).for_each(|((u, &uh), &du)| *u = uh + du * hdt);
+        if k.continuity {
+            for s in (0..self.rho.len()).step_by(LANES) {
+                // The log rate belongs to the state the rates were computed at (rho, h).
+                let (r_half, r_now) = (load(self.rho_half, s, 1.0), load(self.rho, s, 1.0));
+                let rate = load(self.drho, s, 0.0) * r_half / r_now;
+                let (r, hk) = log_density_step_simd(r_half, load(self.h_half, s, 1.0), rate, Vf::splat(hdt));
+                store(r, self.rho, s);
+                store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h, s);
+            }
+        }
+    }
+
+    /// Pressure, sound speed and floored `P/rho^2` of the chunk, and with `peak` the
+    /// peak pressure.
+    fn eos(&mut self, k: &Kick, peak: bool) {
+        for s in (0..self.rho.len()).step_by(LANES) {
+            let rho = load(self.rho, s, 1.0);
+            let mats = &self.mat[s..(s + LANES).min(self.mat.len())];
+            let (pv, cv) = eos_lanes(k.eos, rho, load(self.u, s, 0.0), mats);
+            store(pv, self.p, s);
+            store(cv, self.c, s);
+            store(p_rho2(pv, rho, k.floor), self.p_rho2, s);
+            if peak {
+                store(load(self.p_peak, s, f32::MIN).max(pv), self.p_peak, s);
+            }
+        }
+    }
+
+    /// Kick to the half step, drift, and predict the full step from the old rates;
+    /// with continuity density, also the EOS of the prediction. Each update is its own
+    /// loop over the chunk (which stays in the cache): one loop over every field at
+    /// once was slower, its ~25 streams sharing the low address bits.
+    fn predict(&mut self, k: &Kick) {
+        let (hdt, dt) = (k.hdt, k.dt);
+        for axis in 0..3 {
+            let (x, vh, v, a) = (&mut *self.x[axis], &mut *self.v_half[axis], &*self.v[axis], self.a[axis]);
+            for (((x, vh), &v), &a) in x.iter_mut().zip(vh.iter_mut()).zip(v).zip(a) {
+                *vh = v + a * hdt;
+                *x += *vh * dt;
+            }
+        }
+        let (uh, u, du) = (&mut *self.u_half, &*self.u, self.du);
+        uh.iter_mut().zip(u).zip(du).for_each(|((uh, &u), &du)| *uh = u + du * hdt);
+        for s in (0..self.rho.len()).step_by(LANES) {
+            let (rho, h, drho) = (load(self.rho, s, 1.0), load(self.h, s, 1.0), load(self.drho, s, 0.0));
+            let (r, hk) = log_density_step_simd(rho, h, drho, Vf::splat(hdt));
+            store(r, self.rho_half, s);
+            store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h_half, s);
+        }
+        self.kick_from_half(k);
+        if k.continuity {
+            self.eos(k, false);
+        }
+    }
+
+    /// The closing kick with the new rates, the EOS of the new state and its peak
+    /// pressure; returns whether every evolved field of the chunk is finite.
+    fn close(&mut self, k: &Kick) -> bool {
+        self.kick_from_half(k);
+        self.eos(k, true);
+        let fields = [&*self.x[0], &*self.x[1], &*self.x[2], &*self.v[0], &*self.v[1], &*self.v[2]];
+        fields.into_iter().chain([&*self.rho, &*self.u, &*self.h, &*self.p, &*self.c]).all(all_finite)
+    }
+}
+
+/// Whether every value is finite (branch-free, so that the compiler vectorizes it).
+pub fn all_finite(f: &[f32]) -> bool {
+    f.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// The first pass of a step: kick to the half step, drift, predict the full step
+/// from the old rates, and (continuity density) the EOS of the prediction.
+pub fn predict(p: &mut Particles, k: &Kick) {
+    chunks(p).into_par_iter().for_each(|mut c| c.predict(k));
+}
+
+/// The last pass of a step: the closing kick, the EOS and the peak pressure; returns
+/// whether every evolved field is finite.
+pub fn close(p: &mut Particles, k: &Kick) -> bool {
+    chunks(p).into_par_iter().map(|mut c| c.close(k)).reduce(|| true, |a, b| a & b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ejecta_kernels::eos::IdealGas;
+
+    /// The two passes against the leapfrog written out particle by particle (f32, the
+    /// same operations): kick, drift, predict, close, EOS of two materials
+    /// mixed within one SIMD vector, peak pressure. Bit-identical, since every lane does
+    /// the scalar operations in the same order; over 2.5 chunks, so that chunk edges
+    /// and a tail are crossed.
+    #[test]
+    fn passes_match_the_scalar_leapfrog() {
+        let n = 2 * CH + CH / 2 + 3;
+        let mut p = Particles::zeroed(n);
+        let f = |k: usize, a: f32, b: f32| a + b * ((k as f32) * 0.37).sin().abs();
+        for k in 0..n {
+            (p.x[k], p.y[k], p.z[k]) = (f(k, -1e-3, 2e-3), f(k + 1, 0.0, 1e-3), f(k + 2, -2e-3, 1e-3));
+            (p.vx[k], p.vy[k], p.vz[k]) = (f(k, -3e3, 6e3), f(k + 3, -1e3, 2e3), f(k + 4, -2e3, 1e3));
+            (p.ax[k], p.ay[k], p.az[k]) = (f(k, -1e12, 2e12), f(k + 5, -1e11, 2e11), f(k + 6, -1e12, 1e12));
+            (p.u[k], p.du[k]) = (f(k, 0.0, 1e6), f(k + 7, -1e13, 3e13));
+            (p.rho[k], p.drho[k]) = (f(k, 1000.0, 800.0), f(k + 8, -1e11, 2e11));
+            (p.h0[k], p.h[k]) = (1e-4, f(k, 0.8e-4, 0.4e-4));
+            p.mat[k] = (k % 3 == 0) as u8;
+            p.p_peak[k] = f(k, 0.0, 1e9);
+        }
+        let pc = crate::materials::MaterialLibrary::builtin().get("polycarbonate").unwrap().eos;
+        let eos = [pc, Eos::IdealGas(IdealGas { gamma: 5.0 / 3.0 })];
+        let k = Kick { hdt: 0.5e-9, dt: 1e-9, hmin: 0.5, hmax: 1.5, continuity: true, eos: &eos, floor: -1e8 };
+        let mut q = p.clone();
+        predict(&mut q, &k);
+        assert!(close(&mut q, &k));
+        let clamp = |h: f32, h0: f32| h.max(k.hmin * h0).min(k.hmax * h0);
+        // The log step's exp is the SIMD one in both (the scalar exp rounds differently).
+        let log_density_step = |rho: f32, h: f32, drho: f32, dt: f32| {
+            let (r, h) = log_density_step_simd(Vf::splat(rho), Vf::splat(h), Vf::splat(drho), Vf::splat(dt));
+            (r.to_array()[0], h.to_array()[0])
+        };
+        for i in 0..n {
+            let r = &p;
+            let (mut x, mut v) = ([0.0f32; 3], [0.0f32; 3]);
+            for (d, (xs, vs, a)) in
+                [(&r.x, &r.vx, &r.ax), (&r.y, &r.vy, &r.ay), (&r.z, &r.vz, &r.az)].into_iter().enumerate()
+            {
+                let vh = vs[i] + a[i] * k.hdt;
+                x[d] = xs[i] + vh * k.dt;
+                // Predicted, then closed with the same rates (the passes do not touch them).
+                v[d] = vh + a[i] * k.hdt;
+            }
+            let uh = r.u[i] + r.du[i] * k.hdt;
+            let (rh, hh) = log_density_step(r.rho[i], r.h[i], r.drho[i], k.hdt);
+            let hh = clamp(hh, r.h0[i]);
+            let (mut rho, mut h) = (r.rho[i], r.h[i]);
+            for _ in 0..2 {
+                let (rn, hn) = log_density_step(rh, hh, r.drho[i] * rh / rho, k.hdt);
+                (rho, h) = (rn, clamp(hn, r.h0[i]));
+            }
+            let u = uh + r.du[i] * k.hdt;
+            let (pv, cv) = eos[r.mat[i] as usize].pressure_and_sound_speed_simd(Vf::splat(rho), Vf::splat(u));
+            let (pv, cv) = (pv.to_array()[0], cv.to_array()[0]);
+            let got = [q.x[i], q.y[i], q.z[i], q.vx[i], q.vy[i], q.vz[i], q.u[i], q.rho[i], q.h[i], q.p[i], q.c[i]];
+            let want = [x[0], x[1], x[2], v[0], v[1], v[2], u, rho, h, pv, cv];
+            assert_eq!(got, want, "particle {i}");
+            assert_eq!(q.p_rho2[i], pv.max(k.floor) / (rho * rho), "particle {i}");
+            assert_eq!(q.p_peak[i], p.p_peak[i].max(pv), "particle {i}");
+            assert_eq!((q.rho_half[i], q.h_half[i], q.u_half[i]), (rh, hh, uh), "particle {i}");
+        }
+    }
+
+    /// A non-finite value anywhere in an evolved field is reported by the closing pass.
+    #[test]
+    fn close_reports_a_non_finite_field() {
+        let mut p = Particles::zeroed(CH + 5);
+        p.rho.fill(1000.0);
+        p.rho_half.fill(1000.0);
+        p.h.fill(1e-4);
+        p.h_half.fill(1e-4);
+        p.h0.fill(1e-4);
+        let eos = [Eos::IdealGas(IdealGas { gamma: 1.4 })];
+        let k = Kick { hdt: 0.5e-9, dt: 1e-9, hmin: 0.5, hmax: 1.5, continuity: true, eos: &eos, floor: 0.0 };
+        assert!(close(&mut p.clone(), &k));
+        p.vy_half[CH + 2] = f32::INFINITY;
+        assert!(!close(&mut p, &k));
+    }
+}
