@@ -25,6 +25,7 @@
 
 use crate::particles::{Dtype, FIELDS, FieldInfo, Particles};
 use memmap2::Mmap;
+use rayon::prelude::*;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -381,18 +382,23 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
     let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
     w.write_all(&header).map_err(io)?;
     let mut at = header.len() as u64;
-    let mut buf: Vec<u8> = Vec::new();
+    let (mut wide, mut narrow) = (vec![0u32; n], vec![0u8; n]);
     for c in &columns {
         w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
-        let size = c.dtype.size();
-        buf.clear();
-        buf.resize(n * size, 0);
-        for (id, &k) in slot.iter().enumerate() {
-            let k = k as usize;
-            buf[id * size..(id + 1) * size].copy_from_slice(&src[k * size..(k + 1) * size]);
-        }
-        w.write_all(&buf).map_err(io)?;
+        // In id order: a parallel gather through `slot`.
+        let bytes: &[u8] = match c.dtype {
+            Dtype::F32 | Dtype::U32 => {
+                let src: &[u32] = bytemuck::cast_slice(src);
+                wide.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
+                bytemuck::cast_slice(&wide)
+            }
+            Dtype::U8 => {
+                narrow.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
+                &narrow
+            }
+        };
+        w.write_all(bytes).map_err(io)?;
         at = c.offset + c.len_bytes;
     }
     let file = w.into_inner().map_err(|e| io(e.into_error()))?;
