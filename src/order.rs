@@ -31,7 +31,11 @@ pub fn bounding_box(x: &[f32], y: &[f32], z: &[f32]) -> ([f32; 3], [f32; 3]) {
     ([bx.0, by.0, bz.0], [bx.1, by.1, bz.1])
 }
 
-/// LSD radix sort of `keys` (using the low `bits` bits) carrying `vals`; 11-bit digits.
+/// LSD radix sort of `keys` (using the low `bits` bits) carrying `vals`; 11-bit digits,
+/// in parallel: each pass counts digits per part of the input (rayon), and each part
+/// scatters into its own runs of the output, laid out digit by digit and within a digit
+/// part by part, so the sort is stable and its result does not depend on the number of
+/// parts. A digit that is the same for every key is skipped.
 pub fn radix_sort(
     keys: &mut Vec<u64>,
     vals: &mut Vec<u32>,
@@ -40,33 +44,49 @@ pub fn radix_sort(
     bits: u32,
 ) {
     const DIGIT: u32 = 11;
+    const RADIX: usize = 1 << DIGIT;
     let n = keys.len();
     keys_tmp.resize(n, 0);
     vals_tmp.resize(n, 0);
+    // Parts of at least 64k keys, so that counting a part outweighs splitting the output.
+    let part = n.div_ceil(4 * rayon::current_num_threads()).max(1 << 16);
+    let mask = (RADIX - 1) as u64;
     let mut shift = 0;
     while shift < bits {
-        let mut count = vec![0usize; 1 << DIGIT];
-        let mask = (1u64 << DIGIT) - 1;
-        for &k in keys.iter() {
-            count[((k >> shift) & mask) as usize] += 1;
-        }
-        // A digit that is the same for every key changes nothing: skip the pass.
-        if count.contains(&n) {
+        let digit = |k: u64| ((k >> shift) & mask) as usize;
+        let counts: Vec<Vec<usize>> = keys
+            .par_chunks(part)
+            .map(|c| {
+                let mut count = vec![0usize; RADIX];
+                c.iter().for_each(|&k| count[digit(k)] += 1);
+                count
+            })
+            .collect();
+        if (0..RADIX).any(|d| counts.iter().map(|c| c[d]).sum::<usize>() == n) {
             shift += DIGIT;
             continue;
         }
-        let mut sum = 0;
-        for c in count.iter_mut() {
-            let t = *c;
-            *c = sum;
-            sum += t;
+        // Output runs: digit-major, part-minor; `runs[p][d]` is part p's run of digit d.
+        let mut runs: Vec<Vec<(&mut [u64], &mut [u32])>> = (0..counts.len()).map(|_| Vec::new()).collect();
+        let (mut kt, mut vt) = (&mut keys_tmp[..], &mut vals_tmp[..]);
+        for d in 0..RADIX {
+            for (p, count) in counts.iter().enumerate() {
+                let (k, krest) = std::mem::take(&mut kt).split_at_mut(count[d]);
+                let (v, vrest) = std::mem::take(&mut vt).split_at_mut(count[d]);
+                runs[p].push((k, v));
+                (kt, vt) = (krest, vrest);
+            }
         }
-        for (&k, &v) in keys.iter().zip(vals.iter()) {
-            let d = ((k >> shift) & mask) as usize;
-            keys_tmp[count[d]] = k;
-            vals_tmp[count[d]] = v;
-            count[d] += 1;
-        }
+        keys.par_chunks(part).zip(vals.par_chunks(part)).zip(runs).for_each(|((ks, vs), mut runs)| {
+            let mut at = vec![0usize; RADIX];
+            for (&k, &v) in ks.iter().zip(vs) {
+                let d = digit(k);
+                let (rk, rv) = &mut runs[d];
+                rk[at[d]] = k;
+                rv[at[d]] = v;
+                at[d] += 1;
+            }
+        });
         std::mem::swap(keys, keys_tmp);
         std::mem::swap(vals, vals_tmp);
         shift += DIGIT;
@@ -143,21 +163,25 @@ mod tests {
     use super::*;
     use ejecta_kernels::morton::{encode, quantize};
 
+    /// Random keys against the standard stable sort: full 63-bit keys, and keys of 20
+    /// bits (many equal, so stability shows), over enough keys for several parts.
     #[test]
     fn radix_matches_std_sort() {
-        let mut state = 12345u64;
-        let mut keys: Vec<u64> = (0..10_000)
-            .map(|_| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                state >> 1
-            })
-            .collect();
-        let mut vals: Vec<u32> = (0..keys.len() as u32).collect();
-        let mut want: Vec<(u64, u32)> = keys.iter().copied().zip(vals.iter().copied()).collect();
-        want.sort(); // stable on equal keys by index, as LSD radix is
-        radix_sort(&mut keys, &mut vals, &mut Vec::new(), &mut Vec::new(), 63);
-        let got: Vec<(u64, u32)> = keys.into_iter().zip(vals).collect();
-        assert_eq!(got, want);
+        for (n, shift) in [(10_000, 1), (300_000, 1), (300_000, 44)] {
+            let mut state = 12345u64;
+            let mut keys: Vec<u64> = (0..n)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    state >> shift
+                })
+                .collect();
+            let mut vals: Vec<u32> = (0..keys.len() as u32).collect();
+            let mut want: Vec<(u64, u32)> = keys.iter().copied().zip(vals.iter().copied()).collect();
+            want.sort(); // stable on equal keys by index, as LSD radix is
+            radix_sort(&mut keys, &mut vals, &mut Vec::new(), &mut Vec::new(), 63);
+            let got: Vec<(u64, u32)> = keys.into_iter().zip(vals).collect();
+            assert!(got == want, "{n} keys of {} bits", 64 - shift);
+        }
     }
 
     #[test]
