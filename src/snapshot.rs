@@ -382,7 +382,8 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
     let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
     w.write_all(&header).map_err(io)?;
     let mut at = header.len() as u64;
-    let (mut wide, mut narrow) = (vec![0u32; n], vec![0u8; n]);
+    // One buffer of n words; a column of bytes uses its first n bytes.
+    let mut buf = vec![0u32; n];
     for c in &columns {
         w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
@@ -390,12 +391,13 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
         let bytes: &[u8] = match c.dtype {
             Dtype::F32 | Dtype::U32 => {
                 let src: &[u32] = bytemuck::cast_slice(src);
-                wide.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
-                bytemuck::cast_slice(&wide)
+                buf.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
+                bytemuck::cast_slice(&buf)
             }
             Dtype::U8 => {
-                narrow.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
-                &narrow
+                let out = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut buf)[..n];
+                out.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
+                out
             }
         };
         w.write_all(bytes).map_err(io)?;
