@@ -148,15 +148,28 @@ particle_fields! {
     mat: u8, "", true, "Material index into the run's material list.";
 }
 
-fn permute_field<T: FieldType>(field: &mut [T], perm: &[u32], scratch: &mut Vec<u32>) {
+fn permute_field<T: FieldType>(field: &mut Vec<T>, perm: &[u32], scratch: &mut Vec<u32>) {
     let n = field.len();
     debug_assert_eq!(perm.len(), n);
-    // Every field type is at most 4 bytes with alignment <= 4, so a u32 buffer of n
-    // elements holds n of them.
-    scratch.resize(n, 0);
-    let tmp: &mut [T] = &mut bytemuck::cast_slice_mut::<u32, T>(scratch.as_mut_slice())[..n];
-    tmp.par_iter_mut().zip(perm.par_iter()).for_each(|(t, &p)| *t = field[p as usize]);
-    field.copy_from_slice(tmp);
+    match bytemuck::try_cast_vec::<u32, T>(std::mem::take(scratch)) {
+        // A 4-byte field: gather into the scratch buffer and swap the two, so that the
+        // field's old buffer becomes the next scratch. Copying back instead took 28-35
+        // against 22-23 ms for the 29 fields at n_imp = 1e4.
+        Ok(mut tmp) => {
+            tmp.resize(n, T::default());
+            tmp.par_iter_mut().zip(perm.par_iter()).for_each(|(t, &p)| *t = field[p as usize]);
+            std::mem::swap(field, &mut tmp);
+            *scratch = bytemuck::cast_vec(tmp);
+        }
+        // A narrower field (u8): gather into the front of the scratch buffer, copy back.
+        Err((_, mut buf)) => {
+            buf.resize(n, 0);
+            let tmp: &mut [T] = &mut bytemuck::cast_slice_mut::<u32, T>(buf.as_mut_slice())[..n];
+            tmp.par_iter_mut().zip(perm.par_iter()).for_each(|(t, &p)| *t = field[p as usize]);
+            field.copy_from_slice(tmp);
+            *scratch = buf;
+        }
+    }
 }
 
 impl Particles {
