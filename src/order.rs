@@ -48,8 +48,10 @@ pub fn radix_sort(
     let n = keys.len();
     keys_tmp.resize(n, 0);
     vals_tmp.resize(n, 0);
-    // Parts of at least 64k keys, so that counting a part outweighs splitting the output.
-    let part = n.div_ceil(4 * rayon::current_num_threads()).max(1 << 16);
+    // One part per thread (each scattering into 2048 runs; more parts only add write
+    // streams), of at least 64k keys, so that counting a part outweighs splitting the
+    // output. On one thread this is the serial sort.
+    let part = n.div_ceil(rayon::current_num_threads()).max(1 << 16);
     let mask = (RADIX - 1) as u64;
     let mut shift = 0;
     while shift < bits {
