@@ -5,7 +5,7 @@
 //! so that a field is read from memory once a pass rather than once for every update
 //! that uses it: the store at n_imp = 1e4 is 90 MB and does not stay in a 32 MB cache.
 //! Separate sweeps per update (kick, drift, predict, EOS, peak pressure, finite check)
-//! read about 90 fields a step; the two passes read and write 45.
+//! read or write a whole field about 90 times a step; the two passes about 55 times.
 
 use crate::particles::Particles;
 use ejecta_kernels::continuity::log_density_step_simd;

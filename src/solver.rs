@@ -12,6 +12,7 @@
 //! v, u, rho, h   = half + new rates dt/2 (kick)
 //! ```
 //!
+//! (the element-wise parts in two passes over the particles, [`crate::integrate`]),
 //! with `dh/dt = -(h / (3 rho)) drho/dt` and `h` clamped to `[h_min, h_max]` times each
 //! particle's `h0`. The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
