@@ -148,7 +148,8 @@ pub struct SphSection {
     pub ejecta_speed_km_s: f64,
     /// Particles per neighbour block (a multiple of the SIMD lane count).
     pub block_size: usize,
-    /// Steps between Morton re-sorts.
+    /// Most steps between Morton re-sorts; sooner once the order has decayed by the
+    /// cost of a sort (see `solver::Resort`).
     pub sort_interval: usize,
     /// `"continuity"` (default) or `"summation"` (gas tests).
     pub density: DensityMethod,
@@ -171,7 +172,7 @@ impl Default for SphSection {
             pressure_floor_gpa: 0.0,
             ejecta_speed_km_s: 0.5,
             block_size: 256,
-            sort_interval: 10,
+            sort_interval: 100,
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,
             continuity: ContinuityForm::Volume,

@@ -74,7 +74,7 @@ pub struct Params {
     pub ejecta_speed: f64,
     /// Particles per block.
     pub block_size: usize,
-    /// Steps between re-sorts.
+    /// Most steps between re-sorts ([`Resort`] decides sooner ones).
     pub sort_interval: u64,
 }
 
@@ -169,6 +169,7 @@ pub struct Solver {
     /// Where the time went.
     pub timings: StepTimings,
     orderer: Orderer,
+    resort: Resort,
 }
 
 impl Solver {
@@ -205,6 +206,7 @@ impl Solver {
             blocks: BlockPairs::default(),
             timings: StepTimings::default(),
             orderer: Orderer::default(),
+            resort: Resort::default(),
         }
     }
 
@@ -253,6 +255,7 @@ impl Solver {
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
     fn sort(&mut self) {
         let clock = Instant::now();
+        self.resort = Resort::default();
         self.orderer.sort_in_blocks(&mut self.p, &mut self.blocks, self.params.block_size);
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
@@ -265,7 +268,8 @@ impl Solver {
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        for_each_pair(&self.blocks, &pass, outputs);
+        let calls = for_each_pair(&self.blocks, &pass, outputs);
+        self.resort.after_pass(calls);
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -357,7 +361,7 @@ impl Solver {
 
     /// Advances one step of at most `dt_max` (s) and returns the step taken.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
-        if self.step.is_multiple_of(self.params.sort_interval) && self.step > 0 {
+        if self.resort.due(self.params.sort_interval) {
             self.sort();
         }
         let clock = Instant::now();
@@ -471,6 +475,41 @@ fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
     }
 }
 
+/// When to re-sort: once the pair loop's extra work since the last sort, summed over
+/// the steps, would have paid for a sort (a rent-or-buy rule), or after `sort_interval`
+/// steps. The extra work of a pass is its growth in kernel calls over the first pass
+/// after the sort, a count that does not depend on timing or threads, so the schedule
+/// is reproducible. The order decays slowly: from the 1e4 run's state at 2.2 us, 40
+/// steps without a sort added 0.5% of kernel calls, while a sort costs about 0.4 of a
+/// pair loop (48 against 115 ms), so sorts come every few tens of steps, not every 10.
+#[derive(Clone, Copy, Debug, Default)]
+struct Resort {
+    /// Kernel calls of the first pass after the sort (0 before it).
+    calls0: u64,
+    /// Extra pair-loop work since the sort, in whole passes.
+    debt: f64,
+    /// Passes since the sort.
+    passes: u64,
+}
+
+/// A sort's cost in pair-loop passes (measured at n_imp = 1e4; both scale with N).
+const SORT_COST_PASSES: f64 = 0.4;
+
+impl Resort {
+    fn after_pass(&mut self, calls: u64) {
+        if self.calls0 == 0 {
+            self.calls0 = calls.max(1);
+        } else {
+            self.debt += (calls as f64 / self.calls0 as f64 - 1.0).max(0.0);
+        }
+        self.passes += 1;
+    }
+
+    fn due(&self, max_passes: u64) -> bool {
+        self.debt >= SORT_COST_PASSES || self.passes >= max_passes
+    }
+}
+
 /// Tiles of the symmetric pair loop: contiguous runs of blocks, each worked through by
 /// one thread in a fixed order. A fixed count (not one per thread) makes every sum come
 /// out the same whatever the number of threads.
@@ -530,7 +569,7 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule.
-fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) {
+fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) -> u64 {
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
@@ -558,6 +597,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
             }
         }
     });
+    exports.iter().map(|e| e.calls).sum()
 }
 
 /// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
@@ -620,6 +660,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                             true => continue,
                         };
                         pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
+                        exports.calls += 1;
                     }
                     for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
                         row[j - jr.start] = x;
@@ -653,6 +694,8 @@ struct Exports {
     /// Offsets of their runs in `sums`, plus the end.
     offsets: Vec<u32>,
     sums: Vec<f32>,
+    /// Kernel calls made by the tile.
+    calls: u64,
 }
 
 impl Exports {
@@ -669,7 +712,7 @@ impl Exports {
             total += (n * bp.range(b as usize).len()) as u32;
             offsets.push(total);
         }
-        Exports { blocks, offsets, sums: vec![0.0; total as usize] }
+        Exports { blocks, offsets, sums: vec![0.0; total as usize], calls: 0 }
     }
 
     /// The rows of block `b`.
@@ -905,6 +948,29 @@ mod tests {
             s.advance(1.0).unwrap();
         }
         s
+    }
+
+    /// The re-sort rule: steady work waits for the step cap; growing work re-sorts once
+    /// the growth summed over the passes reaches a sort's cost.
+    #[test]
+    fn resort_when_the_extra_work_would_have_paid_for_a_sort() {
+        let mut r = Resort::default();
+        r.after_pass(1000);
+        for _ in 0..98 {
+            r.after_pass(1000);
+            assert!(!r.due(100));
+        }
+        r.after_pass(990); // less work than after the sort owes nothing
+        assert_eq!(r.debt, 0.0);
+        assert!(r.due(100), "the cap of 100 passes");
+        // 2% more calls each pass: 0.02 + 0.04 + ... reaches 0.4 at the 6th pass after
+        // the first (0.42), not at the 5th (0.30).
+        let mut r = Resort::default();
+        r.after_pass(1000);
+        for k in 1..=6 {
+            r.after_pass(1000 + 20 * k);
+            assert_eq!(r.due(100), k == 6, "pass {k}, debt {}", r.debt);
+        }
     }
 
     #[test]
