@@ -31,7 +31,7 @@ pub struct Kick<'a> {
     pub continuity: bool,
     /// EOS per material index.
     pub eos: &'a [Eos],
-    /// Tension floor of `P/rho^2` (Pa).
+    /// Pressure floor (Pa) of the `P/rho^2` that enters the forces (no tension).
     pub floor: f32,
 }
 
