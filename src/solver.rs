@@ -481,7 +481,8 @@ fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
 /// after the sort, a count that does not depend on timing or threads, so the schedule
 /// is reproducible. The order decays slowly: from the 1e4 run's state at 2.2 us, 40
 /// steps without a sort added 0.5% of kernel calls, while a sort costs about 0.4 of a
-/// pair loop (48 against 115 ms), so sorts come every few tens of steps, not every 10.
+/// pair loop (48 against 115 ms): at that rate the rule alone would wait about 80 steps,
+/// and on the 1e4 run the cap of 100 steps decides.
 #[derive(Clone, Copy, Debug, Default)]
 struct Resort {
     /// Kernel calls of the first pass after the sort (0 before it).
@@ -568,7 +569,7 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// broadcast once to all the vectors it can reach, its own sums gathered in lanes and
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
-/// so the result does not depend on the schedule.
+/// so the result does not depend on the schedule. Returns the kernel calls made.
 fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) -> u64 {
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
