@@ -514,6 +514,37 @@ impl Config {
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("config serializes")
     }
+
+    /// The keys whose values differ from `other`'s, as `section.key: this -> other`
+    /// (from the two TOML forms, so nested tables and arrays count by their lines).
+    pub fn differences(&self, other: &Config) -> Vec<String> {
+        fn keyed(text: &str) -> Vec<(String, String)> {
+            let mut section = String::new();
+            let mut out = Vec::new();
+            for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+                if line.starts_with('[') {
+                    section = line.trim_matches(|c| c == '[' || c == ']').to_string();
+                } else if let Some((k, v)) = line.split_once('=') {
+                    out.push((format!("{section}.{}", k.trim()), v.trim().to_string()));
+                }
+            }
+            out
+        }
+        let (a, b) = (keyed(&self.to_toml()), keyed(&other.to_toml()));
+        let value = |kv: &[(String, String)], k: &str| kv.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+        let mut keys: Vec<&String> = a.iter().chain(&b).map(|(k, _)| k).collect();
+        keys.sort();
+        keys.dedup();
+        keys.into_iter()
+            .filter_map(|k| {
+                let (x, y) = (value(&a, k), value(&b, k));
+                (x != y).then(|| {
+                    let show = |v: Option<String>| v.unwrap_or_else(|| "(unset)".into());
+                    format!("{k}: {} -> {}", show(x), show(y))
+                })
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -525,6 +556,17 @@ mod tests {
     }
 
     const IMPACT: &str = "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = 45\nn_imp = 1e4\n";
+
+    /// A resume refused for a changed config names each changed key with both values.
+    #[test]
+    fn differences_name_each_changed_key() {
+        let a = parse(IMPACT).unwrap();
+        assert!(a.differences(&a).is_empty());
+        let b = parse(&format!("{IMPACT}[sph]\nsort_interval = 10\n")).unwrap();
+        let c = parse(&IMPACT.replace("3.56", "5.04")).unwrap();
+        assert_eq!(b.differences(&a), vec!["sph.sort_interval: 10 -> 100".to_string()]);
+        assert_eq!(a.differences(&c), vec!["impact.speed_km_s: 3.56 -> 5.04".to_string()]);
+    }
 
     #[test]
     fn impact_defaults_resolve() {

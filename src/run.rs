@@ -164,8 +164,9 @@ fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Resul
     let (old, _) = Config::load(&saved, lib).map_err(|e| RunError::Resume(e.to_string()))?;
     if old != *cfg {
         return Err(RunError::Resume(format!(
-            "the config differs from the run's {} (resume with the same config)",
-            saved.display()
+            "the config differs from the run's {} in {} (run's -> this one's; resume with the same values)",
+            saved.display(),
+            old.differences(cfg).join(", ")
         )));
     }
     let snaps = snapshot::list_snapshots(&opts.out).map_err(|e| RunError::Resume(e.to_string()))?;
