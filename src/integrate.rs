@@ -38,7 +38,7 @@ pub struct Kick<'a> {
 /// Pressure and sound speed of lanes of materials `mats` (one per lane, the first
 /// `mats.len()` lanes; the rest take the first lane's material).
 #[inline]
-pub fn eos_lanes(eos: &[Eos], rho: Vf, u: Vf, mats: &[u8]) -> (Vf, Vf) {
+fn eos_lanes(eos: &[Eos], rho: Vf, u: Vf, mats: &[u8]) -> (Vf, Vf) {
     let first = mats[0] as usize;
     let (mut pv, mut cv) = eos[first].pressure_and_sound_speed_simd(rho, u);
     if mats.iter().any(|&m| m != mats[0]) {
@@ -60,13 +60,13 @@ pub fn eos_lanes(eos: &[Eos], rho: Vf, u: Vf, mats: &[u8]) -> (Vf, Vf) {
 
 /// `P/rho^2` with the pressure floored at `floor`.
 #[inline]
-pub fn p_rho2(p: Vf, rho: Vf, floor: f32) -> Vf {
+fn p_rho2(p: Vf, rho: Vf, floor: f32) -> Vf {
     p.max(Vf::splat(floor)) / (rho * rho)
 }
 
 /// `h` within `[hmin h0, hmax h0]`.
 #[inline]
-pub fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
+fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
     h.max(Vf::splat(hmin) * h0).min(Vf::splat(hmax) * h0)
 }
 
@@ -156,16 +156,16 @@ impl Chunk<'_> {
         }
     }
 
-    /// Pressure, sound speed and floored `P/rho^2` of the chunk, and with `peak` the
-    /// peak pressure.
-    fn eos(&mut self, k: &Kick, peak: bool) {
+    /// Pressure, sound speed and `P/rho^2` floored at `floor` of the chunk, and with
+    /// `peak` the peak pressure.
+    fn eos(&mut self, eos: &[Eos], floor: f32, peak: bool) {
         for s in (0..self.rho.len()).step_by(LANES) {
             let rho = load(self.rho, s, 1.0);
             let mats = &self.mat[s..(s + LANES).min(self.mat.len())];
-            let (pv, cv) = eos_lanes(k.eos, rho, load(self.u, s, 0.0), mats);
+            let (pv, cv) = eos_lanes(eos, rho, load(self.u, s, 0.0), mats);
             store(pv, self.p, s);
             store(cv, self.c, s);
-            store(p_rho2(pv, rho, k.floor), self.p_rho2, s);
+            store(p_rho2(pv, rho, floor), self.p_rho2, s);
             if peak {
                 store(load(self.p_peak, s, f32::MIN).max(pv), self.p_peak, s);
             }
@@ -195,7 +195,7 @@ impl Chunk<'_> {
         }
         self.kick_from_half(k);
         if k.continuity {
-            self.eos(k, false);
+            self.eos(k.eos, k.floor, false);
         }
     }
 
@@ -203,7 +203,7 @@ impl Chunk<'_> {
     /// pressure; returns whether every evolved field of the chunk is finite.
     fn close(&mut self, k: &Kick) -> bool {
         self.kick_from_half(k);
-        self.eos(k, true);
+        self.eos(k.eos, k.floor, true);
         let fields = [&*self.x[0], &*self.x[1], &*self.x[2], &*self.v[0], &*self.v[1], &*self.v[2]];
         fields.into_iter().chain([&*self.rho, &*self.u, &*self.h, &*self.p, &*self.c]).all(all_finite)
     }
@@ -212,6 +212,12 @@ impl Chunk<'_> {
 /// Whether every value is finite (branch-free, so that the compiler vectorizes it).
 pub fn all_finite(f: &[f32]) -> bool {
     f.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// Pressure, sound speed and `P/rho^2` floored at `floor` (Pa) of every particle, and
+/// with `peak` the peak pressure: the EOS on its own, where no pass includes it.
+pub fn eos(p: &mut Particles, eos: &[Eos], floor: f32, peak: bool) {
+    chunks(p).into_par_iter().for_each(|mut c| c.eos(eos, floor, peak));
 }
 
 /// The first pass of a step: kick to the half step, drift, predict the full step

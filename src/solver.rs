@@ -18,7 +18,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
-use crate::integrate::{self, CH, Kick, all_finite, eos_lanes, p_rho2};
+use crate::integrate::{self, CH, Kick, all_finite};
 use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
@@ -31,7 +31,7 @@ use ejecta_kernels::pair::{
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
-use ejecta_kernels::simd::{LANES, Vf, load, store, tail_mask};
+use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use ejecta_kernels::timestep::Timestep;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -192,7 +192,7 @@ impl Solver {
         let eos = setup.materials.iter().map(|m| m.eos).collect();
         let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
         s.sort();
-        s.update_eos();
+        s.update_eos(false);
         s
     }
 
@@ -218,38 +218,18 @@ impl Solver {
         if s.params.density == DensityMethod::Summation {
             s.compute_density();
         }
-        s.update_eos();
+        // compute_rates leaves p as it is, so its peak can be taken first.
+        s.update_eos(true);
         s.compute_rates();
-        s.update_peak_pressure();
         s
     }
 
-    /// Pressure, sound speed and the floored `P/rho^2` of every particle (SIMD, rayon).
-    fn update_eos(&mut self) {
+    /// Pressure, sound speed and the floored `P/rho^2` of every particle, and with
+    /// `peak` the peak pressure ([`integrate::eos`]).
+    fn update_eos(&mut self, peak: bool) {
         let clock = Instant::now();
-        let p = &mut self.p;
-        let (eos, floor) = (&self.eos, self.params.pressure_floor);
-        const CHUNK: usize = 64 * LANES;
-        (p.p.par_chunks_mut(CHUNK), p.c.par_chunks_mut(CHUNK), p.p_rho2.par_chunks_mut(CHUNK))
-            .into_par_iter()
-            .enumerate()
-            .for_each(|(ci, (pp, cc, pr))| {
-                let base = ci * CHUNK;
-                for s in (0..pp.len()).step_by(LANES) {
-                    let g = base + s;
-                    let rho = load(&p.rho, g, 1.0);
-                    let mats = &p.mat[g..(g + LANES).min(p.mat.len())];
-                    let (pv, cv) = eos_lanes(eos, rho, load(&p.u, g, 0.0), mats);
-                    store(pv, pp, s);
-                    store(cv, cc, s);
-                    store(p_rho2(pv, rho, floor), pr, s);
-                }
-            });
+        integrate::eos(&mut self.p, &self.eos, self.params.pressure_floor, peak);
         self.timings.eos += clock.elapsed().as_secs_f64();
-    }
-
-    fn update_peak_pressure(&mut self) {
-        self.p.p_peak.par_iter_mut().zip(self.p.p.par_iter()).for_each(|(pk, &p)| *pk = pk.max(p));
     }
 
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
@@ -372,7 +352,7 @@ impl Solver {
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
             self.compute_density();
-            self.update_eos();
+            self.update_eos(false);
         }
         self.compute_rates();
         let clock = Instant::now();
