@@ -163,13 +163,22 @@ fn permute_field<T: FieldType>(field: &mut Vec<T>, perm: &[u32], scratch: &mut V
         }
         // A narrower field (u8): gather into the front of the scratch buffer, copy back.
         Err((_, mut buf)) => {
-            buf.resize(n, 0);
-            let tmp: &mut [T] = &mut bytemuck::cast_slice_mut::<u32, T>(buf.as_mut_slice())[..n];
-            tmp.par_iter_mut().zip(perm.par_iter()).for_each(|(t, &p)| *t = field[p as usize]);
+            let tmp = gather_into(field, perm, &mut buf);
             field.copy_from_slice(tmp);
             *scratch = buf;
         }
     }
+}
+
+/// `src[idx[k]]` for every `k`, gathered in parallel into the front of `buf` (resized to
+/// `idx.len()` words), which holds any field type: each is at most 4 bytes with
+/// alignment at most 4.
+pub fn gather_into<'b, T: FieldType>(src: &[T], idx: &[u32], buf: &'b mut Vec<u32>) -> &'b mut [T] {
+    let n = idx.len();
+    buf.resize(n, 0);
+    let out = &mut bytemuck::cast_slice_mut::<u32, T>(buf.as_mut_slice())[..n];
+    out.par_iter_mut().zip(idx.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
+    out
 }
 
 impl Particles {

@@ -23,9 +23,8 @@
 //! Writers write to a temporary name, flush and rename, so a final name never holds a
 //! partial file.
 
-use crate::particles::{Dtype, FIELDS, FieldInfo, Particles};
+use crate::particles::{Dtype, FIELDS, FieldInfo, Particles, gather_into};
 use memmap2::Mmap;
-use rayon::prelude::*;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -390,15 +389,9 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
         // In id order: a parallel gather through `slot`.
         let bytes: &[u8] = match c.dtype {
             Dtype::F32 | Dtype::U32 => {
-                let src: &[u32] = bytemuck::cast_slice(src);
-                buf.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
-                bytemuck::cast_slice(&buf)
+                bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), &slot, &mut buf))
             }
-            Dtype::U8 => {
-                let out = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut buf)[..n];
-                out.par_iter_mut().zip(slot.par_iter()).for_each(|(o, &k)| *o = src[k as usize]);
-                out
-            }
+            Dtype::U8 => gather_into(src, &slot, &mut buf),
         };
         w.write_all(bytes).map_err(io)?;
         at = c.offset + c.len_bytes;
