@@ -26,8 +26,13 @@ pub struct BenchReport {
     pub setup_s: f64,
     /// Wall time of the timed steps, s.
     pub wall_s: f64,
-    /// Particle-steps per second.
+    /// Particle-steps per second: particles times fine steps over the wall time (in a
+    /// two-level cycle a slow particle's step spans two fine steps).
     pub particle_steps_per_s: f64,
+    /// Force evaluations (a particle's rates) per second.
+    pub updates_per_s: f64,
+    /// Simulated time of the timed steps, ns.
+    pub simulated_ns: f64,
     /// Pair-loop wall time per interacting pair (each pair is evaluated once, for both
     /// particles), ns.
     pub ns_per_pair: f64,
@@ -100,15 +105,19 @@ pub fn bench(
         }
     };
     let setup_s = clock.elapsed().as_secs_f64();
-    for _ in 0..warmup {
-        s.advance(f64::INFINITY).expect("benchmark steps stay finite");
-    }
-    let before = s.timings;
+    // Steps are fine steps: a two-level cycle takes two.
+    let run = |s: &mut Solver, n: u64| {
+        let end = s.step + n;
+        while s.step < end {
+            s.advance(f64::INFINITY).expect("benchmark steps stay finite");
+        }
+    };
+    run(&mut s, warmup);
+    let (before, step0, t0, updates0) = (s.timings, s.step, s.t, s.particle_updates);
     let clock = Instant::now();
-    for _ in 0..steps {
-        s.advance(f64::INFINITY).expect("benchmark steps stay finite");
-    }
+    run(&mut s, steps);
     let wall_s = clock.elapsed().as_secs_f64();
+    let steps = s.step - step0;
     let timings = minus(s.timings, before);
     let (pairs, slots) = s.count_pairs();
     let n = s.p.len();
@@ -127,6 +136,8 @@ pub fn bench(
         setup_s,
         wall_s,
         particle_steps_per_s: (n as f64 * steps as f64) / wall_s,
+        updates_per_s: (s.particle_updates - updates0) as f64 / wall_s,
+        simulated_ns: (s.t - t0) * 1e9,
         ns_per_pair: timings.rates / steps as f64 / pairs as f64 * 1e9,
         pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,
@@ -150,6 +161,8 @@ impl BenchReport {
             ("setup_s".into(), format!("{:.3}", self.setup_s)),
             ("wall_s".into(), format!("{:.3}", self.wall_s)),
             ("particle_steps_per_s".into(), format!("{:.4e}", self.particle_steps_per_s)),
+            ("updates_per_s".into(), format!("{:.4e}", self.updates_per_s)),
+            ("simulated_ns".into(), format!("{:.3}", self.simulated_ns)),
             ("ns_per_pair".into(), format!("{:.3}", self.ns_per_pair)),
             ("pairs_per_particle".into(), format!("{:.2}", self.pairs_per_particle)),
             ("lane_efficiency".into(), format!("{:.4}", self.lane_efficiency)),
@@ -251,6 +264,8 @@ mod tests {
             setup_s: 0.0,
             wall_s: step_s,
             particle_steps_per_s: particles as f64 / step_s,
+            updates_per_s: particles as f64 / step_s,
+            simulated_ns: 1.0,
             ns_per_pair: 1.0,
             pairs_per_particle: 50.0,
             lane_efficiency: 0.2,

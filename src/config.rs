@@ -151,6 +151,10 @@ pub struct SphSection {
     /// Most steps between Morton re-sorts; sooner once the order has decayed by the
     /// cost of a sort (see `solver::Resort`).
     pub sort_interval: usize,
+    /// Whether blocks of particles that allow twice the smallest step take one step
+    /// while the others take two (`solver::Solver::advance`); continuity density only,
+    /// `summation` always takes global steps.
+    pub two_level_steps: bool,
     /// `"continuity"` (default) or `"summation"` (gas tests).
     pub density: DensityMethod,
     /// `"symmetric"` (default) or `"asymmetric"`.
@@ -173,6 +177,7 @@ impl Default for SphSection {
             ejecta_speed_km_s: 0.5,
             block_size: 256,
             sort_interval: 100,
+            two_level_steps: true,
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,
             continuity: ContinuityForm::Volume,

@@ -7,6 +7,7 @@
 //! Separate sweeps per update (kick, drift, predict, EOS, peak pressure, finite check)
 //! read or write a whole field about 90 times a step; the two passes about 55 times.
 
+use crate::neighbours::split_at_starts;
 use crate::particles::Particles;
 use ejecta_kernels::continuity::log_density_step_simd;
 use ejecta_kernels::eos::Eos;
@@ -16,13 +17,30 @@ use rayon::prelude::*;
 /// Particles per chunk of the element-wise passes (a multiple of [`LANES`]).
 pub const CH: usize = 4096;
 
-/// What a pass needs besides the particles.
+/// What a pass needs besides the particles: the coefficients of one particle's step
+/// and the physics shared by all.
+///
+/// A step of length `tau` is `hdt = pred = tau/2`, `dt = tau` ([`Kick::step`]). A
+/// particle on a two-step cycle of the solver's two-level scheme takes the other forms
+/// (see `solver::Solver::advance`).
 #[derive(Clone, Copy)]
 pub struct Kick<'a> {
-    /// Half the step (s).
+    /// First kick (s): from the closed state to the half step, or with `from_half` a
+    /// correction of the half-step values already taken.
     pub hdt: f32,
-    /// The whole step (s).
+    /// Drift (s) with the half-step velocity.
     pub dt: f32,
+    /// Kick (s) from the half-step values to the end of the step: the prediction
+    /// (old rates) and the closing kick (new rates).
+    pub pred: f32,
+    /// Whether the first kick starts from the half-step values instead of the closed state.
+    pub from_half: bool,
+    /// Extra drift `a x_acc` (s^2): with `from_half`, the part of the drift already taken
+    /// with the half-step velocity that the first kick corrects.
+    pub x_acc: f32,
+    /// Whether the rates are kept for a later kick: `drho` is re-expressed at the
+    /// predicted `rho`, so that its log rate `drho/rho` stays the one it was computed with.
+    pub keep_rates: bool,
     /// `h` clamp relative to `h0`.
     pub hmin: f32,
     /// `h` clamp relative to `h0`.
@@ -33,6 +51,27 @@ pub struct Kick<'a> {
     pub eos: &'a [Eos],
     /// Pressure floor (Pa) of the `P/rho^2` that enters the forces (no tension).
     pub floor: f32,
+}
+
+impl Kick<'_> {
+    /// The same physics with an ordinary kick-drift-kick step of `tau` (s).
+    pub fn step(self, tau: f64) -> Self {
+        let (hdt, dt) = ((0.5 * tau) as f32, tau as f32);
+        Kick { hdt, dt, pred: hdt, from_half: false, x_acc: 0.0, keep_rates: false, ..self }
+    }
+}
+
+/// What a pass does to the particles before `end` (and after the previous stage's end):
+/// first, with `close`, the closing kick of the step they are in (with its EOS, peak
+/// pressure and finite check); then, with `predict`, the start of their next step.
+#[derive(Clone, Copy)]
+pub struct Stage<'a> {
+    /// End of the run of particles (exclusive).
+    pub end: usize,
+    /// The step to close.
+    pub close: Option<Kick<'a>>,
+    /// The step to start.
+    pub predict: Option<Kick<'a>>,
 }
 
 /// Pressure and sound speed of lanes of materials `mats` (one per lane, the first
@@ -83,7 +122,7 @@ struct Chunk<'a> {
     rho_half: &'a mut [f32],
     h: &'a mut [f32],
     h_half: &'a mut [f32],
-    drho: &'a [f32],
+    drho: &'a mut [f32],
     h0: &'a [f32],
     p: &'a mut [f32],
     c: &'a mut [f32],
@@ -92,19 +131,21 @@ struct Chunk<'a> {
     mat: &'a [u8],
 }
 
-/// The particles cut into chunks of [`CH`].
-fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
-    let n_chunks = p.len().div_ceil(CH);
-    let mut x = [p.x.chunks_mut(CH), p.y.chunks_mut(CH), p.z.chunks_mut(CH)];
-    let mut v = [p.vx.chunks_mut(CH), p.vy.chunks_mut(CH), p.vz.chunks_mut(CH)];
-    let mut vh = [p.vx_half.chunks_mut(CH), p.vy_half.chunks_mut(CH), p.vz_half.chunks_mut(CH)];
-    let mut a = [p.ax.chunks(CH), p.ay.chunks(CH), p.az.chunks(CH)];
-    let (mut u, mut uh, mut du) = (p.u.chunks_mut(CH), p.u_half.chunks_mut(CH), p.du.chunks(CH));
-    let (mut rho, mut rh) = (p.rho.chunks_mut(CH), p.rho_half.chunks_mut(CH));
-    let (mut h, mut hh) = (p.h.chunks_mut(CH), p.h_half.chunks_mut(CH));
-    let (mut drho, mut h0, mut mat) = (p.drho.chunks(CH), p.h0.chunks(CH), p.mat.chunks(CH));
-    let (mut pp, mut c) = (p.p.chunks_mut(CH), p.c.chunks_mut(CH));
-    let (mut pr, mut pk) = (p.p_rho2.chunks_mut(CH), p.p_peak.chunks_mut(CH));
+/// The particles cut into chunks starting at `starts` (ending with the particle count).
+fn chunks_at<'a>(p: &'a mut Particles, starts: &[u32]) -> Vec<Chunk<'a>> {
+    let n_chunks = starts.len() - 1;
+    let cut = |f: &'a mut [f32]| split_at_starts(f, starts).into_iter();
+    let mut x = [cut(&mut p.x), cut(&mut p.y), cut(&mut p.z)];
+    let mut v = [cut(&mut p.vx), cut(&mut p.vy), cut(&mut p.vz)];
+    let mut vh = [cut(&mut p.vx_half), cut(&mut p.vy_half), cut(&mut p.vz_half)];
+    let mut a = [cut(&mut p.ax), cut(&mut p.ay), cut(&mut p.az)];
+    let (mut u, mut uh, mut du) = (cut(&mut p.u), cut(&mut p.u_half), cut(&mut p.du));
+    let (mut rho, mut rh) = (cut(&mut p.rho), cut(&mut p.rho_half));
+    let (mut h, mut hh) = (cut(&mut p.h), cut(&mut p.h_half));
+    let (mut drho, mut h0) = (cut(&mut p.drho), cut(&mut p.h0));
+    let mut mat = split_at_starts(&mut p.mat, starts).into_iter();
+    let (mut pp, mut c) = (cut(&mut p.p), cut(&mut p.c));
+    let (mut pr, mut pk) = (cut(&mut p.p_rho2), cut(&mut p.p_peak));
     fn next<I: Iterator>(it: &mut I) -> I::Item {
         it.next().expect("every field has the same length")
     }
@@ -113,43 +154,53 @@ fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
             x: x.each_mut().map(next),
             v: v.each_mut().map(next),
             v_half: vh.each_mut().map(next),
-            a: a.each_mut().map(next),
+            a: a.each_mut().map(|f| &*next(f)),
             u: next(&mut u),
             u_half: next(&mut uh),
-            du: next(&mut du),
+            du: &*next(&mut du),
             rho: next(&mut rho),
             rho_half: next(&mut rh),
             h: next(&mut h),
             h_half: next(&mut hh),
             drho: next(&mut drho),
-            h0: next(&mut h0),
+            h0: &*next(&mut h0),
             p: next(&mut pp),
             c: next(&mut c),
             p_rho2: next(&mut pr),
             p_peak: next(&mut pk),
-            mat: next(&mut mat),
+            mat: &*next(&mut mat),
         })
         .collect()
 }
 
+/// The particles cut into chunks of [`CH`].
+fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
+    let n = p.len();
+    let starts: Vec<u32> = (0..n).step_by(CH).chain([n]).map(|k| k as u32).collect();
+    chunks_at(p, &starts)
+}
+
 impl Chunk<'_> {
-    /// `v, u, rho, h = half-step value + rate dt/2`, with `dh/dt = -(h/(3 rho)) drho/dt`
+    /// `v, u, rho, h = half-step value + rate kdt`, with `dh/dt = -(h/(3 rho)) drho/dt`
     /// at the current `h, rho`: the prediction (old rates) and the closing kick (new
-    /// rates). Without continuity `rho` and `h` stay.
-    fn kick_from_half(&mut self, k: &Kick) {
-        let hdt = k.hdt;
+    /// rates). Without continuity `rho` and `h` stay. With `keep_rates`, `drho` is
+    /// re-expressed at the new `rho` (same log rate).
+    fn kick_from_half(&mut self, k: &Kick, kdt: f32) {
         for axis in 0..3 {
             let (v, vh, a) = (&mut *self.v[axis], &*self.v_half[axis], self.a[axis]);
-            v.iter_mut().zip(vh).zip(a).for_each(|((v, &vh), &a)| *v = vh + a * hdt);
+            v.iter_mut().zip(vh).zip(a).for_each(|((v, &vh), &a)| *v = vh + a * kdt);
         }
         let (u, uh, du) = (&mut *self.u, &*self.u_half, self.du);
-        u.iter_mut().zip(uh).zip(du).for_each(|((u, &uh), &du)| *u = uh + du * hdt);
+        u.iter_mut().zip(uh).zip(du).for_each(|((u, &uh), &du)| *u = uh + du * kdt);
         if k.continuity {
             for s in (0..self.rho.len()).step_by(LANES) {
                 // The log rate belongs to the state the rates were computed at (rho, h).
                 let (r_half, r_now) = (load(self.rho_half, s, 1.0), load(self.rho, s, 1.0));
                 let rate = load(self.drho, s, 0.0) * r_half / r_now;
-                let (r, hk) = log_density_step_simd(r_half, load(self.h_half, s, 1.0), rate, Vf::splat(hdt));
+                let (r, hk) = log_density_step_simd(r_half, load(self.h_half, s, 1.0), rate, Vf::splat(kdt));
+                if k.keep_rates {
+                    store(load(self.drho, s, 0.0) * r / r_now, self.drho, s);
+                }
                 store(r, self.rho, s);
                 store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h, s);
             }
@@ -177,23 +228,40 @@ impl Chunk<'_> {
     /// loop over the chunk (which stays in the cache): one loop over every field at
     /// once was slower, its ~25 streams sharing the low address bits.
     fn predict(&mut self, k: &Kick) {
-        let (hdt, dt) = (k.hdt, k.dt);
+        let (hdt, dt, x_acc) = (k.hdt, k.dt, k.x_acc);
         for axis in 0..3 {
             let (x, vh, v, a) = (&mut *self.x[axis], &mut *self.v_half[axis], &*self.v[axis], self.a[axis]);
-            for (((x, vh), &v), &a) in x.iter_mut().zip(vh.iter_mut()).zip(v).zip(a) {
-                *vh = v + a * hdt;
-                *x += *vh * dt;
+            if k.from_half {
+                for ((x, vh), &a) in x.iter_mut().zip(vh.iter_mut()).zip(a) {
+                    *vh += a * hdt;
+                    *x += a * x_acc + *vh * dt;
+                }
+            } else {
+                for (((x, vh), &v), &a) in x.iter_mut().zip(vh.iter_mut()).zip(v).zip(a) {
+                    *vh = v + a * hdt;
+                    *x += *vh * dt;
+                }
             }
         }
         let (uh, u, du) = (&mut *self.u_half, &*self.u, self.du);
-        uh.iter_mut().zip(u).zip(du).for_each(|((uh, &u), &du)| *uh = u + du * hdt);
+        match k.from_half {
+            true => uh.iter_mut().zip(du).for_each(|(uh, &du)| *uh += du * hdt),
+            false => uh.iter_mut().zip(u).zip(du).for_each(|((uh, &u), &du)| *uh = u + du * hdt),
+        }
         for s in (0..self.rho.len()).step_by(LANES) {
-            let (rho, h, drho) = (load(self.rho, s, 1.0), load(self.h, s, 1.0), load(self.drho, s, 0.0));
-            let (r, hk) = log_density_step_simd(rho, h, drho, Vf::splat(hdt));
+            let (rho, drho) = (load(self.rho, s, 1.0), load(self.drho, s, 0.0));
+            let (r, hk) = match k.from_half {
+                // The log rate drho/rho at the half-step density.
+                true => {
+                    let r_half = load(self.rho_half, s, 1.0);
+                    log_density_step_simd(r_half, load(self.h_half, s, 1.0), drho * r_half / rho, Vf::splat(hdt))
+                }
+                false => log_density_step_simd(rho, load(self.h, s, 1.0), drho, Vf::splat(hdt)),
+            };
             store(r, self.rho_half, s);
             store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h_half, s);
         }
-        self.kick_from_half(k);
+        self.kick_from_half(k, k.pred);
         if k.continuity {
             self.eos(k.eos, k.floor, false);
         }
@@ -202,7 +270,7 @@ impl Chunk<'_> {
     /// The closing kick with the new rates, the EOS of the new state and its peak
     /// pressure; returns whether every evolved field of the chunk is finite.
     fn close(&mut self, k: &Kick) -> bool {
-        self.kick_from_half(k);
+        self.kick_from_half(k, k.pred);
         self.eos(k.eos, k.floor, true);
         let fields = [&*self.x[0], &*self.x[1], &*self.x[2], &*self.v[0], &*self.v[1], &*self.v[2]];
         fields.into_iter().chain([&*self.rho, &*self.u, &*self.h, &*self.p, &*self.c]).all(all_finite)
@@ -232,19 +300,41 @@ pub fn close(p: &mut Particles, k: &Kick) -> bool {
     chunks(p).into_par_iter().map(|mut c| c.close(k)).reduce(|| true, |a, b| a & b)
 }
 
+/// One pass over runs of particles, each with its own [`Stage`] (the stages' ends
+/// increase to the particle count); returns whether every closed run is finite.
+pub fn pass(p: &mut Particles, stages: &[Stage]) -> bool {
+    let mut starts = vec![0u32];
+    let mut which = Vec::new();
+    for (k, st) in stages.iter().enumerate() {
+        let begin = *starts.last().expect("starts at 0") as usize;
+        for s in (begin..st.end).step_by(CH) {
+            starts.push((s + CH).min(st.end) as u32);
+            which.push(k);
+        }
+    }
+    assert_eq!(*starts.last().expect("starts at 0") as usize, p.len(), "the stages cover every particle");
+    chunks_at(p, &starts)
+        .into_par_iter()
+        .zip(which)
+        .map(|(mut c, k)| {
+            let st = &stages[k];
+            let finite = st.close.is_none_or(|kc| c.close(&kc));
+            if let Some(kp) = st.predict {
+                c.predict(&kp);
+            }
+            finite
+        })
+        .reduce(|| true, |a, b| a & b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use ejecta_kernels::eos::IdealGas;
 
-    /// The two passes against the leapfrog written out particle by particle (f32, the
-    /// same operations): kick, drift, predict, close, EOS of two materials
-    /// mixed within one SIMD vector, peak pressure. Bit-identical, since every lane does
-    /// the scalar operations in the same order; over 2.5 chunks, so that chunk edges
-    /// and a tail are crossed.
-    #[test]
-    fn passes_match_the_scalar_leapfrog() {
-        let n = 2 * CH + CH / 2 + 3;
+    /// `n` particles with shock-like positions, velocities, rates and densities, of the
+    /// two materials of [`two_materials`] mixed within SIMD vectors.
+    fn sample(n: usize) -> Particles {
         let mut p = Particles::zeroed(n);
         let f = |k: usize, a: f32, b: f32| a + b * ((k as f32) * 0.37).sin().abs();
         for k in 0..n {
@@ -257,9 +347,136 @@ mod tests {
             p.mat[k] = (k % 3 == 0) as u8;
             p.p_peak[k] = f(k, 0.0, 1e9);
         }
+        p
+    }
+
+    /// Polycarbonate (Tillotson) and an ideal gas.
+    fn two_materials() -> [Eos; 2] {
         let pc = crate::materials::MaterialLibrary::builtin().get("polycarbonate").unwrap().eos;
-        let eos = [pc, Eos::IdealGas(IdealGas { gamma: 5.0 / 3.0 })];
-        let k = Kick { hdt: 0.5e-9, dt: 1e-9, hmin: 0.5, hmax: 1.5, continuity: true, eos: &eos, floor: -1e8 };
+        [pc, Eos::IdealGas(IdealGas { gamma: 5.0 / 3.0 })]
+    }
+
+    /// Sets the rates of particles `r` to those of `p` scaled by `s`, as a force pass
+    /// would replace them.
+    fn new_rates(q: &mut Particles, p: &Particles, r: std::ops::Range<usize>, s: f32) {
+        for k in r {
+            (q.ax[k], q.ay[k], q.az[k]) = (s * p.ay[k], s * p.az[k], s * p.ax[k]);
+            (q.du[k], q.drho[k]) = (s * p.du[k], -s * p.drho[k]);
+        }
+    }
+
+    /// The two-level cycle of `solver::Solver::advance` through [`pass`], with runs
+    /// that cut chunks: the fast run takes its two ordinary steps bit for bit; the slow
+    /// run takes one step of both, whether the second step is as long as the first or
+    /// shorter (its first kick and drift then corrected). The slow run regroups the
+    /// same operations (`x + v dt_f + v dt_2` for `x + v (dt_f + dt_2)`, two `exp` for
+    /// one), so it matches within a few f32 roundings: 1e-6 of each field's largest value.
+    #[test]
+    fn a_cycle_is_two_steps_for_the_fast_run_and_one_for_the_slow() {
+        let (n, split) = (2 * CH + CH / 2 + 3, CH + 100);
+        let p = sample(n);
+        let eos = two_materials();
+        let base = Kick { floor: -1e8, ..test_kick(&eos) };
+        for (dt_f, dt2) in [(1e-9, 1e-9), (1e-9, 0.7e-9)] {
+            let (first, second, whole) = (base.step(dt_f), base.step(dt2), base.step(dt_f + dt2));
+            let c1 = 0.5 * (dt2 - dt_f);
+            let slow_start = Kick { hdt: first.dt, pred: 0.0, keep_rates: true, ..first };
+            let slow_mid = Kick {
+                hdt: c1 as f32,
+                dt: dt2 as f32,
+                pred: (0.5 * (dt_f + dt2)) as f32,
+                from_half: true,
+                x_acc: (c1 * dt_f) as f32,
+                ..first
+            };
+            let stage = |close, predict, slow_close, slow_predict| {
+                [Stage { end: split, close, predict }, Stage { end: n, close: slow_close, predict: slow_predict }]
+            };
+            let mut q = p.clone();
+            pass(&mut q, &stage(None, Some(first), None, Some(slow_start)));
+            new_rates(&mut q, &p, 0..split, 0.9);
+            assert!(pass(&mut q, &stage(Some(first), Some(second), None, Some(slow_mid))));
+            new_rates(&mut q, &p, 0..n, 1.1);
+            assert!(pass(&mut q, &stage(Some(second), None, Some(whole), None)));
+            // Fast: two ordinary steps with the same rates.
+            let mut r = p.clone();
+            predict(&mut r, &first);
+            new_rates(&mut r, &p, 0..n, 0.9);
+            assert!(close(&mut r, &first));
+            predict(&mut r, &second);
+            new_rates(&mut r, &p, 0..n, 1.1);
+            assert!(close(&mut r, &second));
+            // Slow: one ordinary step of both.
+            let mut g = p.clone();
+            predict(&mut g, &whole);
+            new_rates(&mut g, &p, 0..n, 1.1);
+            assert!(close(&mut g, &whole));
+            let fields = |p: &Particles, i: usize| {
+                [
+                    p.x[i],
+                    p.y[i],
+                    p.z[i],
+                    p.vx[i],
+                    p.vy[i],
+                    p.vz[i],
+                    p.u[i],
+                    p.rho[i],
+                    p.h[i],
+                    p.vx_half[i],
+                    p.u_half[i],
+                    p.rho_half[i],
+                    p.h_half[i],
+                ]
+            };
+            for i in 0..split {
+                assert_eq!(fields(&q, i), fields(&r, i), "fast particle {i}, dt_2 = {dt2:e}");
+                assert_eq!((q.p[i], q.c[i], q.p_peak[i]), (r.p[i], r.c[i], r.p_peak[i]), "fast particle {i}");
+            }
+            // Relative to each field's largest value (positions and velocities cross 0).
+            let mut scale = [0.0f32; 13];
+            for i in split..n {
+                scale.iter_mut().zip(fields(&g, i)).for_each(|(s, b)| *s = s.max(b.abs()));
+            }
+            for i in split..n {
+                for (k, (a, b)) in fields(&q, i).into_iter().zip(fields(&g, i)).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 1e-6 * scale[k],
+                        "slow particle {i}, field {k}: {a} vs {b}, dt_2 = {dt2:e}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A kick with the given physics and no step yet.
+    fn test_kick(eos: &[Eos]) -> Kick<'_> {
+        let (hmin, hmax, continuity, floor) = (0.5, 1.5, true, 0.0);
+        Kick {
+            hdt: 0.0,
+            dt: 0.0,
+            pred: 0.0,
+            from_half: false,
+            x_acc: 0.0,
+            keep_rates: false,
+            hmin,
+            hmax,
+            continuity,
+            eos,
+            floor,
+        }
+    }
+
+    /// The two passes against the leapfrog written out particle by particle (f32, the
+    /// same operations): kick, drift, predict, close, EOS of two materials
+    /// mixed within one SIMD vector, peak pressure. Bit-identical, since every lane does
+    /// the scalar operations in the same order; over 2.5 chunks, so that chunk edges
+    /// and a tail are crossed.
+    #[test]
+    fn passes_match_the_scalar_leapfrog() {
+        let n = 2 * CH + CH / 2 + 3;
+        let p = sample(n);
+        let eos = two_materials();
+        let k = Kick { floor: -1e8, ..test_kick(&eos) }.step(1e-9);
         let mut q = p.clone();
         predict(&mut q, &k);
         assert!(close(&mut q, &k));
@@ -310,7 +527,7 @@ mod tests {
         p.h_half.fill(1e-4);
         p.h0.fill(1e-4);
         let eos = [Eos::IdealGas(IdealGas { gamma: 1.4 })];
-        let k = Kick { hdt: 0.5e-9, dt: 1e-9, hmin: 0.5, hmax: 1.5, continuity: true, eos: &eos, floor: 0.0 };
+        let k = test_kick(&eos).step(1e-9);
         assert!(close(&mut p.clone(), &k));
         p.vy_half[CH + 2] = f32::INFINITY;
         assert!(!close(&mut p, &k));

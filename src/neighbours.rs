@@ -100,10 +100,28 @@ impl BlockPairs {
         self.block_size = block_size;
         self.n = keys.len();
         self.starts.clear();
+        // The list belongs to the old partition.
+        self.offsets.clear();
+        self.list.clear();
         if self.n > 0 {
             split(keys, 0, self.n, ejecta_kernels::morton::BITS_PER_AXIS, block_size, &mut self.starts);
         }
         self.starts.push(self.n as u32);
+    }
+
+    /// Whether the pair list belongs to the current partition (it is dropped by
+    /// [`BlockPairs::partition`] until the next build).
+    pub fn has_list(&self) -> bool {
+        self.n_blocks() > 0 && self.offsets.len() == self.n_blocks() + 1
+    }
+
+    /// Each listed block pair `(a, b)` once, with the product of the block sizes: a
+    /// rough measure of the work of its pair loop.
+    pub fn pair_weights(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+        (0..self.n_blocks()).flat_map(move |a| {
+            let na = self.range(a).len() as f64;
+            self.neighbours(a).iter().map(move |&b| (a, b as usize, na * self.range(b as usize).len() as f64))
+        })
     }
 
     /// The neighbour blocks of block `b` from `b` on (`b` itself first): each block

@@ -18,7 +18,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
-use crate::integrate::{self, CH, Kick, all_finite};
+use crate::integrate::{self, CH, Kick, Stage, all_finite};
 use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
@@ -76,6 +76,8 @@ pub struct Params {
     pub block_size: usize,
     /// Most steps between re-sorts ([`Resort`] decides sooner ones).
     pub sort_interval: u64,
+    /// Whether particles whose blocks allow it take two-step cycles ([`Solver::advance`]).
+    pub two_level: bool,
 }
 
 impl Params {
@@ -107,6 +109,7 @@ impl Params {
             ejecta_speed: s.ejecta_speed_km_s * 1e3,
             block_size: s.block_size,
             sort_interval: s.sort_interval as u64,
+            two_level: s.two_level_steps,
         }
     }
 }
@@ -168,6 +171,8 @@ pub struct Solver {
     pub blocks: BlockPairs,
     /// Where the time went.
     pub timings: StepTimings,
+    /// Force evaluations so far: particles whose rates a pass computed.
+    pub particle_updates: u64,
     orderer: Orderer,
     resort: Resort,
 }
@@ -192,6 +197,8 @@ impl Solver {
         let eos = setup.materials.iter().map(|m| m.eos).collect();
         let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
         s.sort();
+        // The pair list weighs a first two-level cycle, as in the uninterrupted run.
+        s.build_blocks();
         s.update_eos(false);
         s
     }
@@ -205,6 +212,7 @@ impl Solver {
             step,
             blocks: BlockPairs::default(),
             timings: StepTimings::default(),
+            particle_updates: 0,
             orderer: Orderer::default(),
             resort: Resort::default(),
         }
@@ -243,14 +251,25 @@ impl Solver {
     /// Rebuilds the block boxes and pair lists and evaluates drho/dt, dv/dt, du/dt and
     /// max |mu| (symmetric pair loop, SIMD lanes, rayon over tiles).
     fn compute_rates(&mut self) {
+        let calls = self.compute_rates_of(None);
+        self.resort.after_pass(calls);
+    }
+
+    /// [`Solver::compute_rates`] for the blocks flagged in `active` only (all without),
+    /// from all their pairs; the other blocks keep their rates. Returns the kernel calls.
+    fn compute_rates_of(&mut self, active: Option<&[bool]>) -> u64 {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        let calls = for_each_pair(&self.blocks, &pass, outputs);
-        self.resort.after_pass(calls);
+        let calls = for_each_pair(&self.blocks, &pass, outputs, active);
+        self.particle_updates += match active {
+            None => p.len() as u64,
+            Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
+        };
         self.timings.rates += clock.elapsed().as_secs_f64();
+        calls
     }
 
     fn build_blocks(&mut self) {
@@ -267,7 +286,7 @@ impl Solver {
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
         let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]]);
+        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -314,40 +333,78 @@ impl Solver {
 
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
     pub fn timestep(&self) -> f64 {
+        self.block_timesteps(None).into_iter().fold(f32::INFINITY, f32::min) as f64
+    }
+
+    /// The smallest step allowed within each block (s); `+inf` for blocks not flagged
+    /// in `only`.
+    fn block_timesteps(&self, only: Option<&[bool]>) -> Vec<f32> {
         let p = &self.p;
         let ts = self.params.timestep;
-        const CHUNK: usize = 256 * LANES;
-        (0..p.len().div_ceil(CHUNK))
+        (0..self.blocks.n_blocks())
             .into_par_iter()
-            .map(|ci| {
+            .map(|b| {
                 let mut best = Vf::splat(f32::INFINITY);
-                let end = ((ci + 1) * CHUNK).min(p.len());
-                for s in (ci * CHUNK..end).step_by(LANES) {
-                    let (ax, ay, az) = (load(&p.ax, s, 0.0), load(&p.ay, s, 0.0), load(&p.az, s, 0.0));
-                    let a = (ax * ax + ay * ay + az * az).sqrt();
-                    let dt = ts.particle_dt_simd(
-                        load(&p.h, s, 1.0),
-                        load(&p.c, s, 1.0),
-                        load(&p.mu_max, s, 0.0),
-                        a,
-                        tail_mask(end - s),
-                    );
-                    best = best.min(dt);
+                let r = self.blocks.range(b);
+                if only.is_none_or(|f| f[b]) {
+                    for s in r.clone().step_by(LANES) {
+                        let (ax, ay, az) = (load(&p.ax, s, 0.0), load(&p.ay, s, 0.0), load(&p.az, s, 0.0));
+                        let a = (ax * ax + ay * ay + az * az).sqrt();
+                        let dt = ts.particle_dt_simd(
+                            load(&p.h, s, 1.0),
+                            load(&p.c, s, 1.0),
+                            load(&p.mu_max, s, 0.0),
+                            a,
+                            tail_mask(r.end - s),
+                        );
+                        best = best.min(dt);
+                    }
                 }
                 best.to_array().iter().fold(f32::INFINITY, |a, &b| a.min(b))
             })
-            .reduce(|| f32::INFINITY, f32::min) as f64
+            .collect()
     }
 
-    /// Advances one step of at most `dt_max` (s) and returns the step taken.
+    /// Advances one step of at most `dt_max` (s), or a two-step cycle, and returns the
+    /// time advanced.
+    ///
+    /// The two-level scheme (`sph.two_level_steps`, continuity density): where some
+    /// blocks of particles need a much smaller step than the rest (the hot contact zone
+    /// early in an impact), the step allowed by each block is compared with a threshold
+    /// `T` ([`choose_cycle`]). Blocks below it are fast and take two kick-drift-kick
+    /// steps, `dt_f = T/2` and `dt_2 <= dt_f`; the others are slow and take one step of
+    /// `dt_f + dt_2`, which every one of their particles allows (`dt_i >= T = 2 dt_f`).
+    /// Every particle drifts at every fine step, so the forces at the midpoint see the
+    /// whole state; they are evaluated for the fast blocks only, from all their pairs,
+    /// while the slow blocks keep the rates of the cycle's start. A slow particle's
+    /// first kick assumes `dt_2 = dt_f`; where the fast particles then allow less, its
+    /// half-step values and its first drift are corrected before the second drift. The
+    /// cycle's end is a full step for everybody. Otherwise (no threshold that saves
+    /// work), one global step as in PHYSICS.md.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
         if self.resort.due(self.params.sort_interval) {
             self.sort();
+            if self.params.two_level {
+                // The new partition's list, to weigh a two-level cycle.
+                self.build_blocks();
+            }
         }
         let clock = Instant::now();
-        let dt = self.timestep().min(dt_max);
-        let k = kick(&self.params, &self.eos, dt);
+        let bdt = self.block_timesteps(None);
+        let dt_min = bdt.iter().copied().fold(f32::INFINITY, f32::min) as f64;
+        // The kicks borrow the EOS table while the passes change the solver.
+        let eos = self.eos.clone();
+        let dt = dt_min.min(dt_max);
+        let k = kick(&self.params, &eos, dt);
         let continuity = k.continuity;
+        if continuity
+            && self.params.two_level
+            && self.blocks.has_list()
+            && let Some(t) = choose_cycle(&bdt, self.blocks.pair_weights(), dt_min, dt_max)
+        {
+            let fast: Vec<bool> = bdt.iter().map(|&d| (d as f64) < t).collect();
+            return self.cycle(&fast, 0.5 * t, clock);
+        }
         integrate::predict(&mut self.p, &k);
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
@@ -356,13 +413,57 @@ impl Solver {
         }
         self.compute_rates();
         let clock = Instant::now();
-        let finite = integrate::close(&mut self.p, &kick(&self.params, &self.eos, dt));
+        let finite = integrate::close(&mut self.p, &k);
         self.t += dt;
         self.step += 1;
         let finite = if finite { Ok(()) } else { self.check_finite() };
         self.timings.integrate += clock.elapsed().as_secs_f64();
         finite?;
         Ok(dt)
+    }
+
+    /// A two-step cycle ([`Solver::advance`]): the blocks flagged in `fast` take steps
+    /// of `dt_f` and then at most `dt_f`, the others one step of both.
+    fn cycle(&mut self, fast: &[bool], dt_f: f64, clock: Instant) -> Result<f64, NonFinite> {
+        let eos = self.eos.clone();
+        let first = kick(&self.params, &eos, dt_f);
+        // Slow: kick to the middle of a step of 2 dt_f, drift dt_f; the prediction at
+        // the midpoint is the half-step state, and the rates are kept for later.
+        let slow_start = Kick { hdt: first.dt, pred: 0.0, keep_rates: true, ..first };
+        let stages = runs(&self.blocks, fast, (None, Some(first)), (None, Some(slow_start)));
+        integrate::pass(&mut self.p, &stages);
+        self.timings.integrate += clock.elapsed().as_secs_f64();
+        self.compute_rates_of(Some(fast));
+        let clock = Instant::now();
+        let dt_mid = self.block_timesteps(Some(fast)).into_iter().fold(f32::INFINITY, f32::min) as f64;
+        let dt2 = dt_f.min(dt_mid);
+        let (tau, c1) = (dt_f + dt2, 0.5 * (dt2 - dt_f));
+        let second = first.step(dt2);
+        let slow_mid = Kick {
+            hdt: c1 as f32,
+            dt: dt2 as f32,
+            pred: (0.5 * tau) as f32,
+            from_half: true,
+            x_acc: (c1 * dt_f) as f32,
+            ..first
+        };
+        let stages = runs(&self.blocks, fast, (Some(first), Some(second)), (None, Some(slow_mid)));
+        let finite = integrate::pass(&mut self.p, &stages);
+        self.t += dt_f;
+        self.step += 1;
+        let checked = if finite { Ok(()) } else { self.check_finite() };
+        self.timings.integrate += clock.elapsed().as_secs_f64();
+        checked?;
+        self.compute_rates();
+        let clock = Instant::now();
+        let stages = runs(&self.blocks, fast, (Some(second), None), (Some(first.step(tau)), None));
+        let finite = integrate::pass(&mut self.p, &stages);
+        self.t += dt2;
+        self.step += 1;
+        let checked = if finite { Ok(()) } else { self.check_finite() };
+        self.timings.integrate += clock.elapsed().as_secs_f64();
+        checked?;
+        Ok(tau)
     }
 
     /// Global sums (f64) over the particles.
@@ -442,17 +543,95 @@ fn first_non_finite(f: &[f32]) -> Option<usize> {
     f[start..].iter().position(|v| !v.is_finite()).map(|k| start + k)
 }
 
+/// The runs of consecutive `blocks` of one kind, fast (flagged in `fast`) or slow, each
+/// with its kind's (close, predict).
+fn runs<'a>(blocks: &BlockPairs, fast: &[bool], f: KickPair<'a>, s: KickPair<'a>) -> Vec<Stage<'a>> {
+    let mut stages: Vec<Stage> = Vec::new();
+    for (b, &is_fast) in fast.iter().enumerate() {
+        let end = blocks.range(b).end;
+        let (close, predict) = if is_fast { f } else { s };
+        match stages.last_mut() {
+            Some(last) if b > 0 && fast[b - 1] == is_fast => last.end = end,
+            _ => stages.push(Stage { end, close, predict }),
+        }
+    }
+    stages
+}
+
+/// The (close, predict) of one kind of run in a pass ([`Stage`]).
+type KickPair<'a> = (Option<Kick<'a>>, Option<Kick<'a>>);
+
+/// Share of a step's wall time in the pair loop (n_imp = 1e4: 0.105-0.115 of
+/// 0.12-0.135 s); the rest (lists, integration) a cycle's midpoint pays in full.
+const PAIR_SHARE: f64 = 0.85;
+
+/// Thresholds tried by [`choose_cycle`]: `T/dt_min = 1 + k/CYCLE_BINS`, `k = 1..=CYCLE_BINS`.
+const CYCLE_BINS: usize = 64;
+
+/// A cycle is taken only if its estimated cost per unit of simulated time is below
+/// this share of the global step's (the estimate is rough).
+const CYCLE_GAIN: f64 = 0.95;
+
+/// The threshold `T` (s) of a two-step cycle ([`Solver::advance`]), if one saves work:
+/// blocks whose smallest allowed step `bdt` is below `T` are fast (two steps of at most
+/// `T/2`), the rest slow (one step). With `T <= 2 dt_min` every fast step is allowed;
+/// a larger `T` would only add fast blocks. The cost of a cycle, in global steps, is a
+/// full step plus the pairs `pairs` (block, block, weight) that touch a fast block and
+/// the rest of a step, against the `T/dt_min` global steps it replaces. `T` stays
+/// within `dt_max`, the time to the next output.
+fn choose_cycle(
+    bdt: &[f32],
+    pairs: impl Iterator<Item = (usize, usize, f64)>,
+    dt_min: f64,
+    dt_max: f64,
+) -> Option<f64> {
+    if !(dt_min.is_finite() && dt_min > 0.0) {
+        return None;
+    }
+    let mut weight_below = [0.0f64; CYCLE_BINS];
+    let mut total = 0.0;
+    for (a, b, w) in pairs {
+        total += w;
+        let k = ((bdt[a].min(bdt[b]) as f64 / dt_min - 1.0) * CYCLE_BINS as f64) as usize;
+        if k < CYCLE_BINS {
+            weight_below[k] += w;
+        }
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let mut best: Option<(f64, f64)> = None;
+    let mut fast = 0.0;
+    for (k, w) in weight_below.iter().enumerate() {
+        fast += w;
+        let t = dt_min * (1.0 + (k + 1) as f64 / CYCLE_BINS as f64);
+        if t > dt_max {
+            break;
+        }
+        let cost = (1.0 + (1.0 - PAIR_SHARE) + PAIR_SHARE * fast / total) * dt_min / t;
+        if cost < CYCLE_GAIN && best.is_none_or(|(c, _)| cost < c) {
+            best = Some((cost, t));
+        }
+    }
+    best.map(|(_, t)| t)
+}
+
 /// The integrator's parameters for a step of `dt` (s).
 fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
     Kick {
-        hdt: 0.5 * dt as f32,
-        dt: dt as f32,
+        hdt: 0.0,
+        dt: 0.0,
+        pred: 0.0,
+        from_half: false,
+        x_acc: 0.0,
+        keep_rates: false,
         hmin: params.h_min_factor,
         hmax: params.h_max_factor,
         continuity: params.density == DensityMethod::Continuity,
         eos,
         floor: params.pressure_floor,
     }
+    .step(dt)
 }
 
 /// When to re-sort: once the pair loop's extra work since the last sort, summed over
@@ -550,7 +729,12 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule. Returns the kernel calls made.
-fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, mut outputs: [&mut [f32]; N]) -> u64 {
+fn for_each_pair<P: PairPass<N>, const N: usize>(
+    blocks: &BlockPairs,
+    pass: &P,
+    mut outputs: [&mut [f32]; N],
+    active: Option<&[bool]>,
+) -> u64 {
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
@@ -562,7 +746,9 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
     let exports: Vec<Exports> = per_tile(&mut outputs, &tile_starts)
         .into_par_iter()
         .enumerate()
-        .map(|(t, mut out)| tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize))
+        .map(|(t, mut out)| {
+            tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize, active)
+        })
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
         let base = tile_starts[t] as usize;
@@ -571,6 +757,9 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
             let lo = e.blocks.partition_point(|&b| (b as usize) < bounds[t]);
             let hi = e.blocks.partition_point(|&b| (b as usize) < bounds[t + 1]);
             for (k, &jb) in e.blocks[lo..hi].iter().enumerate() {
+                if !is_active(active, jb as usize) {
+                    continue;
+                }
                 let jr = blocks.range(jb as usize);
                 let vals = &e.sums[e.offsets[lo + k] as usize..e.offsets[lo + k + 1] as usize];
                 let rows: [&[f32]; N] = std::array::from_fn(|f| &vals[f * jr.len()..(f + 1) * jr.len()]);
@@ -581,8 +770,15 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(blocks: &BlockPairs, pass: &P, 
     exports.iter().map(|e| e.calls).sum()
 }
 
+/// Whether block `b` takes its outputs in a pass over the `active` blocks (all without).
+fn is_active(active: Option<&[bool]>, b: usize) -> bool {
+    active.is_none_or(|f| f[b])
+}
+
 /// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
-/// slices start at particle `base`; returns what the tile owes to later tiles.
+/// slices start at particle `base`; returns what the tile owes to later tiles. With
+/// `active`, only the pairs that touch an active block, and only active blocks'
+/// outputs (the others are left as they are).
 #[inline(never)]
 fn tile_pairs<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
@@ -590,10 +786,14 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     out: &mut [&mut [f32]; N],
     tile: std::ops::Range<usize>,
     base: usize,
+    active: Option<&[bool]>,
 ) -> Exports {
     let (b0, b1) = (tile.start, tile.end);
     let pos = pass.source();
-    out.iter_mut().for_each(|f| f.fill(0.0));
+    for b in tile.clone().filter(|&b| is_active(active, b)) {
+        let r = blocks.range(b);
+        out.iter_mut().for_each(|f| f[r.start - base..r.end - base].fill(0.0));
+    }
     let mut exports = Exports::of_tile(blocks, b0..b1, N);
     let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
     // Per-block state, set for the block's `nv` vectors only (clearing all
@@ -603,6 +803,10 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
     let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
     for a in b0..b1 {
+        let a_active = is_active(active, a);
+        if !a_active && !blocks.neighbours(a).iter().any(|&jb| is_active(active, jb as usize)) {
+            continue;
+        }
         let range = blocks.range(a);
         let nv = range.len().div_ceil(LANES);
         for v in 0..nv {
@@ -613,6 +817,10 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
         }
         for &jb in blocks.neighbours(a) {
+            let jb_active = is_active(active, jb as usize);
+            if !a_active && !jb_active {
+                continue;
+            }
             let jr = blocks.range(jb as usize);
             let same = jb as usize == a;
             jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
@@ -649,6 +857,9 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                 }
             }
             let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
+            if !jb_active {
+                continue;
+            }
             if (b0..b1).contains(&(jb as usize)) {
                 combine(out, jr.start - base, vals, P::MAX);
             } else {
@@ -657,7 +868,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                 combine(&mut rows, 0, vals, P::MAX);
             }
         }
-        for (v, sums) in acc.iter().take(nv).enumerate() {
+        for (v, sums) in acc.iter().take(nv).enumerate().filter(|_| a_active) {
             let s = range.start + v * LANES;
             let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
             let n = (range.end - s).min(LANES);
@@ -959,12 +1170,14 @@ mod tests {
         let mut s = smoke_after(1);
         let k = s.p.id.iter().position(|&id| id == 77).unwrap();
         s.p.u[k] = f32::NAN;
+        // The first fine step after: the end of a step, or a two-level cycle's midpoint.
+        let step = s.step + 1;
         let e = s.advance(1.0).unwrap_err();
-        assert_eq!(e.step, 2);
+        assert_eq!(e.step, step);
         assert!(e.field == "u" || e.field == "p", "field {}", e.field);
         // The NaN spreads to neighbours within the step; the first reported is in
         // storage order, so check the message form rather than the exact id.
-        assert!(e.to_string().contains("at step 2"), "{e}");
+        assert!(e.to_string().contains(&format!("at step {step}")), "{e}");
     }
 
     /// The SIMD pair loop (blocks, box pre-filter, lanes) against the scalar kernel over
@@ -1048,5 +1261,64 @@ mod tests {
         };
         let one = rates(1, &mut s);
         assert_eq!(rates(3, &mut s), one);
+    }
+
+    /// A pass over some blocks only (a cycle's midpoint) gives those blocks the rates of
+    /// the full pass, bit for bit: their pairs are the same and are summed in the same
+    /// order; the other blocks keep what they had.
+    #[test]
+    fn a_pass_over_some_blocks_gives_them_the_full_pass_rates() {
+        let mut s = smoke_after(5);
+        s.params.block_size = 64;
+        s.sort();
+        s.compute_rates();
+        let bits = |s: &Solver| {
+            [&s.p.drho, &s.p.ax, &s.p.ay, &s.p.az, &s.p.du, &s.p.mu_max]
+                .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        let full = bits(&s);
+        let active: Vec<bool> = (0..s.blocks.n_blocks()).map(|b| b % 3 == 1).collect();
+        for f in [&mut s.p.drho, &mut s.p.ax, &mut s.p.ay, &mut s.p.az, &mut s.p.du, &mut s.p.mu_max] {
+            f.fill(7.0);
+        }
+        let updates = s.particle_updates;
+        s.compute_rates_of(Some(&active));
+        let part = bits(&s);
+        let mut in_active = 0;
+        for (b, &on) in active.iter().enumerate() {
+            for i in s.blocks.range(b) {
+                for (f, (got, want)) in part.iter().zip(&full).enumerate() {
+                    let want = if on { want[i] } else { 7.0f32.to_bits() };
+                    assert_eq!(got[i], want, "field {f} of particle {i} in block {b} (active {on})");
+                }
+                in_active += on as u64;
+            }
+        }
+        assert_eq!(s.particle_updates - updates, in_active);
+    }
+
+    /// The cycle threshold: none where every block allows the same step, or where the
+    /// next output comes too soon for a cycle to gain; where a few blocks need a third of
+    /// the others' step, `T = 2 dt_min` (the fast blocks' steps at their limit). Where
+    /// 40% of the blocks allow 1.6 dt_min, making them fast costs more than the shorter
+    /// cycle that leaves them slow: `T` just below 1.6 dt_min.
+    #[test]
+    fn a_cycle_is_chosen_only_where_it_saves_work() {
+        let n = 100;
+        // A chain of blocks, each paired with itself and the next, equal weights.
+        let pairs = || (0..n).flat_map(|a| [(a, a, 1.0), (a, (a + 1).min(n - 1), 1.0)]);
+        let uniform = vec![1e-9f32; n];
+        assert_eq!(choose_cycle(&uniform, pairs(), 1e-9, 1.0), None);
+        let mut hot = vec![3e-9f32; n];
+        hot[10] = 1e-9;
+        hot[11] = 1.5e-9;
+        let t = choose_cycle(&hot, pairs(), 1e-9, 1.0).expect("a cycle");
+        assert!((t - 2e-9).abs() < 1e-18, "T = {t:e}");
+        assert_eq!(choose_cycle(&hot, pairs(), 1e-9, 1.1e-9), None, "the output is due first");
+        let mut warm = vec![3e-9f32; n];
+        warm[..2 * n / 5].iter_mut().for_each(|d| *d = 1.6e-9);
+        warm[0] = 1e-9;
+        let t = choose_cycle(&warm, pairs(), 1e-9, 1.0).expect("a cycle");
+        assert!(t > 1.55e-9 && t <= 1.6e-9, "T = {t:e}");
     }
 }

@@ -44,14 +44,25 @@ fn resumed_run_matches_uninterrupted() {
         let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
     }
-    // The history continues too: one frame per step, none repeated.
+    // The log continues without gaps or repeats: each row starts where the last ended
+    // (a row is a step, or a two-level cycle of two fine steps).
+    let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
+    let rows: Vec<Vec<f64>> =
+        log.lines().skip(1).map(|l| l.split(',').take(3).map(|x| x.parse().unwrap()).collect()).collect();
+    assert!(rows.windows(2).all(|w| w[1][0] > w[0][0]), "log steps increase");
+    for w in rows.windows(2) {
+        let (t0, t1, dt) = (w[0][1], w[1][1], w[1][2] * 1e-3);
+        assert!(
+            (t1 - dt - t0).abs() < 2e-6,
+            "row at step {} starts at {} us, the last ended at {t0} us",
+            w[1][0],
+            t1 - dt
+        );
+    }
+    // The history continues too: one frame per log row, none repeated.
     let h = ejecta::history::History::open(&b.join("history.ejh")).unwrap();
     let frames: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0).collect();
-    assert_eq!(frames, (0..frames.len() as u64).collect::<Vec<_>>());
-    // The log continues without gaps or repeats.
-    let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
-    let steps: Vec<u64> = log.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
-    assert!(steps.windows(2).all(|w| w[1] == w[0] + 1), "log steps are consecutive");
+    assert_eq!(frames, rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>());
 }
 
 fn fixture(dir: &Path) -> PathBuf {

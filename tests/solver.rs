@@ -7,7 +7,7 @@ use ejecta::config::Config;
 use ejecta::hugoniot;
 use ejecta::materials::MaterialLibrary;
 use ejecta::setup::Setup;
-use ejecta::solver::Solver;
+use ejecta::solver::{Diagnostics, Solver};
 use ejecta::validate::measure_planar_shock;
 use std::path::Path;
 
@@ -15,6 +15,20 @@ fn solver_for(config: &str) -> (Solver, Setup) {
     let (cfg, lib) = Config::load(Path::new(config), &MaterialLibrary::builtin()).unwrap();
     let setup = Setup::from_config(&cfg, &lib);
     (Solver::new(&setup, &cfg.sph), setup)
+}
+
+/// The solver of `config` with global steps only (no two-level cycles).
+fn global_solver_for(config: &str) -> (Solver, Setup) {
+    let (mut s, setup) = solver_for(config);
+    s.params.two_level = false;
+    (s, setup)
+}
+
+/// Momentum change relative to the initial momentum, and relative energy drift.
+fn conservation(d0: &Diagnostics, d1: &Diagnostics) -> (f64, f64) {
+    let p0 = d0.momentum.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let dp = (0..3).map(|k| (d1.momentum[k] - d0.momentum[k]).powi(2)).sum::<f64>().sqrt();
+    (dp / p0, (d1.e_tot() - d0.e_tot()).abs() / d0.e_tot())
 }
 
 fn run_to_end(s: &mut Solver, t_end: f64) {
@@ -28,18 +42,52 @@ fn run_to_end(s: &mut Solver, t_end: f64) {
 /// the scheme conserves it to the integrator's truncation error (bound 1%).
 #[test]
 fn smoke_run_conserves_momentum_and_energy() {
-    let (mut s, setup) = solver_for("configs/smoke.toml");
+    let (mut s, setup) = global_solver_for("configs/smoke.toml");
     let d0 = s.diagnostics();
     run_to_end(&mut s, setup.t_end);
     let d1 = s.diagnostics();
-    let p0 = d0.momentum.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let dp = (0..3).map(|k| (d1.momentum[k] - d0.momentum[k]).powi(2)).sum::<f64>().sqrt();
-    assert!(dp < 1e-4 * p0, "momentum change {dp:e} of {p0:e}");
-    let de = (d1.e_tot() - d0.e_tot()).abs() / d0.e_tot();
+    let (dp, de) = conservation(&d0, &d1);
+    assert!(dp < 1e-4, "momentum change {dp:e} of |p0|");
     assert!(de < 0.01, "energy drift {de:e}");
     assert_eq!(d1.mass, d0.mass, "mass is carried by particles and never changes");
     // The impact really happened: a third of the kinetic energy became heat.
     assert!(d1.e_int > 0.2 * d0.e_kin, "e_int {} of e_kin0 {}", d1.e_int, d0.e_kin);
+}
+
+/// The smoke impact to its end with two-level cycles (the default) against global steps.
+/// The cycles must be taken and save force evaluations (5% at least, the least gain a
+/// cycle is taken for; 13% measured at this coarse resolution, where blocks are large
+/// against the contact zone). Their midpoint forces between fast and slow blocks act on
+/// the fast side only, an error of the cycle's truncation order: energy within the same
+/// 1% bound, momentum within the global test's 1e-4 of |p0| (3e-5 measured, 5e-5 on
+/// the n_imp = 1e4 run). The outcome is the global run's: the heat deposited within
+/// 1e-3 (two second-order schemes; 1e-5 measured) and the ejecta count within 2%.
+#[test]
+fn two_level_cycles_save_work_and_follow_global_steps() {
+    let (mut g, setup) = global_solver_for("configs/smoke.toml");
+    let (mut s, _) = solver_for("configs/smoke.toml");
+    assert!(s.params.two_level, "the default");
+    let d0 = s.diagnostics();
+    run_to_end(&mut g, setup.t_end);
+    let mut calls = 0;
+    while s.t < setup.t_end * (1.0 - 1e-12) {
+        s.advance(setup.t_end - s.t).unwrap();
+        calls += 1;
+    }
+    assert!(s.step > calls + 20, "{} fine steps in {calls} calls: few cycles", s.step);
+    assert!(
+        (s.particle_updates as f64) < 0.95 * g.particle_updates as f64,
+        "{} force evaluations against {} with global steps",
+        s.particle_updates,
+        g.particle_updates
+    );
+    let (d1, dg) = (s.diagnostics(), g.diagnostics());
+    let (dp, de) = conservation(&d0, &d1);
+    assert!(dp < 1e-4, "momentum change {dp:e} of |p0|");
+    assert!(de < 0.01, "energy drift {de:e}");
+    assert!((d1.e_int / dg.e_int - 1.0).abs() < 1e-3, "heat {} against {} J", d1.e_int, dg.e_int);
+    let ejecta = (d1.n_ejecta as f64, dg.n_ejecta as f64);
+    assert!((ejecta.0 / ejecta.1 - 1.0).abs() < 0.02, "ejecta {ejecta:?}");
 }
 
 /// Flyer on target at 2 km/s. By symmetry the shocked target moves at u_p = v/2; its
@@ -83,7 +131,8 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert!(rows.len() > 5);
     assert!(rows.iter().all(|r| r.len() == 12));
     assert!((rows.last().unwrap()[1] - 0.3).abs() < 1e-6, "stopped at --until-us");
-    assert!(rows.windows(2).all(|w| w[1][0] == w[0][0] + 1.0 && w[1][1] > w[0][1]));
+    // A row per step, or per two-level cycle of two fine steps.
+    assert!(rows.windows(2).all(|w| [1.0, 2.0].contains(&(w[1][0] - w[0][0])) && w[1][1] > w[0][1]));
     // The resolved config is a valid config equal to the original after resolution.
     let lib = MaterialLibrary::builtin();
     let (resolved, _) = Config::load(&out.join("config.toml"), &lib).unwrap();
