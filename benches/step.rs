@@ -16,7 +16,7 @@ fn n1e4(c: &mut Criterion) {
     let mut g = c.benchmark_group("n1e4");
     g.sample_size(10);
     g.bench_function("pair_list_build", |b| {
-        b.iter(|| s.blocks.build_parallel(&s.p.x, &s.p.y, &s.p.z, &s.p.h));
+        b.iter(|| s.blocks.build_parallel(&s.p.x, &s.p.y, &s.p.z, &s.p.h, None));
     });
     g.bench_function("step", |b| {
         b.iter(|| s.advance(f64::INFINITY).expect("the benchmark steps stay finite"));

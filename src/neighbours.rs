@@ -20,6 +20,8 @@ struct Node {
     lo: [f32; 3],
     hi: [f32; 3],
     hmax: f32,
+    /// Whether a block under the node is active (the list keeps only pairs with one).
+    active: bool,
 }
 
 impl Node {
@@ -28,7 +30,14 @@ impl Node {
             lo: [a.lo[0].min(b.lo[0]), a.lo[1].min(b.lo[1]), a.lo[2].min(b.lo[2])],
             hi: [a.hi[0].max(b.hi[0]), a.hi[1].max(b.hi[1]), a.hi[2].max(b.hi[2])],
             hmax: a.hmax.max(b.hmax),
+            active: a.active || b.active,
         }
+    }
+
+    /// Whether the blocks under the two nodes can have listed pairs: one side active,
+    /// the boxes within reach.
+    fn pairs_with(&self, o: &Node) -> bool {
+        (self.active || o.active) && self.reaches(o)
     }
 
     /// Squared distance between two boxes (0 if they overlap).
@@ -131,16 +140,18 @@ impl BlockPairs {
     }
 
     /// Recomputes the blocks' boxes, the tree and the pair list from the current
-    /// positions, on the partition of the last [`BlockPairs::partition`].
+    /// positions, on the partition of the last [`BlockPairs::partition`]; with `active`,
+    /// only the pairs with an active block (a two-level cycle's midpoint).
     /// Runs in parallel (rayon) over blocks.
-    pub fn build_parallel(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) {
+    pub fn build_parallel(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], active: Option<&[bool]>) {
         assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
         let nb = self.n_blocks();
         let leaves: Vec<Node> = (0..nb)
             .into_par_iter()
             .map(|b| {
                 let r = self.range(b);
-                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
+                let active = active.is_none_or(|f| f[b]);
+                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0, active };
                 for k in r {
                     let p = [x[k], y[k], z[k]];
                     for (a, &v) in p.iter().enumerate() {
@@ -198,6 +209,9 @@ fn children(levels: &[Vec<Node>], lvl: usize, idx: usize) -> impl Iterator<Item 
 /// nodes at and above [`PARALLEL_LEVEL`] split their work between rayon tasks.
 fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
+    if !levels[lvl][idx].active {
+        return out;
+    }
     if lvl < PARALLEL_LEVEL {
         self_into(levels, lvl, idx, &mut out);
         return out;
@@ -220,6 +234,9 @@ fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
 
 /// [`self_pairs`] on one thread, appending to `out`.
 fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u32)>) {
+    if !levels[lvl][idx].active {
+        return;
+    }
     if lvl == 0 {
         out.push((idx as u32, idx as u32));
         return;
@@ -236,7 +253,7 @@ fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u
 /// index) each; every block under `m` precedes every block under `n`).
 fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
-    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].pairs_with(&levels[n.0][n.1]) {
         // Split the higher node between two tasks.
         let (parts, other, split_m) = if m.0 >= n.0 { (m, n, true) } else { (n, m, false) };
         let kids: Vec<usize> = children(levels, parts.0, parts.1).collect();
@@ -261,7 +278,7 @@ fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Ve
 
 /// [`cross_pairs`] on one thread, appending to `out`.
 fn cross_into(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize), out: &mut Vec<(u32, u32)>) {
-    if !levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+    if !levels[m.0][m.1].pairs_with(&levels[n.0][n.1]) {
         return;
     }
     match (m.0, n.0) {
@@ -334,7 +351,7 @@ mod tests {
         let mut bp = BlockPairs::default();
         ord.sort_in_blocks(&mut p, &mut bp, block_size);
         assert!((0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty()));
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, None);
         let want = brute_force(&p);
         assert!(!want.is_empty());
         assert_eq!(pairs_from_blocks(&p, &bp), want);
@@ -344,8 +361,17 @@ mod tests {
             p.x[k] += 0.3 * (k as f32 * 0.7).sin() * p.h[k];
             p.z[k] -= 0.3 * (k as f32 * 1.3).cos() * p.h[k];
         }
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h);
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, None);
         assert_eq!(pairs_from_blocks(&p, &bp), brute_force(&p));
+        // With some blocks active: exactly the full list's pairs that have one.
+        let full: Vec<(usize, u32)> =
+            (0..bp.n_blocks()).flat_map(|a| bp.neighbours(a).iter().map(move |&b| (a, b))).collect();
+        let active: Vec<bool> = (0..bp.n_blocks()).map(|b| b % 4 == 1).collect();
+        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, Some(&active));
+        let part: Vec<(usize, u32)> =
+            (0..bp.n_blocks()).flat_map(|a| bp.neighbours(a).iter().map(move |&b| (a, b))).collect();
+        let want: Vec<(usize, u32)> = full.into_iter().filter(|&(a, b)| active[a] || active[b as usize]).collect();
+        assert_eq!(part, want);
     }
 
     #[test]
@@ -382,7 +408,7 @@ mod tests {
         check(p, 64);
         let mut bp = BlockPairs::default();
         bp.partition(&[], 64);
-        bp.build_parallel(&[], &[], &[], &[]);
+        bp.build_parallel(&[], &[], &[], &[], None);
         assert_eq!((bp.n_blocks(), bp.list.len()), (0, 0));
     }
 

@@ -198,7 +198,7 @@ impl Solver {
         let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
         s.sort();
         // The pair list weighs a first two-level cycle, as in the uninterrupted run.
-        s.build_blocks();
+        s.build_blocks(None);
         s.update_eos(false);
         s
     }
@@ -258,7 +258,7 @@ impl Solver {
     /// [`Solver::compute_rates`] for the blocks flagged in `active` only (all without),
     /// from all their pairs; the other blocks keep their rates. Returns the kernel calls.
     fn compute_rates_of(&mut self, active: Option<&[bool]>) -> u64 {
-        self.build_blocks();
+        self.build_blocks(active);
         let clock = Instant::now();
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
@@ -272,16 +272,18 @@ impl Solver {
         calls
     }
 
-    fn build_blocks(&mut self) {
+    /// The blocks' boxes and pair list (only the pairs with a block flagged in
+    /// `active`, with it).
+    fn build_blocks(&mut self, active: Option<&[bool]>) {
         let clock = Instant::now();
-        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h);
+        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h, active);
         self.timings.neighbours += clock.elapsed().as_secs_f64();
     }
 
     /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
     /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
     fn compute_density(&mut self) {
-        self.build_blocks();
+        self.build_blocks(None);
         let clock = Instant::now();
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
@@ -386,7 +388,7 @@ impl Solver {
             self.sort();
             if self.params.two_level {
                 // The new partition's list, to weigh a two-level cycle.
-                self.build_blocks();
+                self.build_blocks(None);
             }
         }
         let clock = Instant::now();
