@@ -263,16 +263,16 @@ pub fn run(
         write_snapshot(&opts.out, 0, &solver)?;
         (solver, 1, log, history)
     };
-    let history_frame = |solver: &Solver, history: &mut Option<HistoryWriter>| -> Result<(), RunError> {
-        match history {
-            Some(h) if solver.step.is_multiple_of(every) => {
-                h.append(&solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))
-            }
-            _ => Ok(()),
+    // A frame each time the step count reaches or passes a multiple of `every` since
+    // `prev` (a two-level cycle advances it by 2); the first frame always.
+    let history_frame = |solver: &Solver, prev: Option<u64>, history: &mut Option<HistoryWriter>| match history {
+        Some(h) if prev.is_none_or(|p| solver.step / every > p / every) => {
+            h.append(&solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))
         }
+        _ => Ok(()),
     };
     if !opts.resume {
-        history_frame(&solver, &mut history)?;
+        history_frame(&solver, None, &mut history)?;
     }
     let first = solver.diagnostics();
     let interval = cfg.output.snapshot_interval_us * 1e-6;
@@ -287,6 +287,7 @@ pub fn run(
     let mut wrote_last = true;
     while solver.t < t_end - eps {
         let t_out = setup.t_start + next_out as f64 * interval;
+        let prev = solver.step;
         let result = solver.advance(t_end.min(t_out) - solver.t);
         steps_done += 1;
         let dt = match result {
@@ -298,7 +299,7 @@ pub fn run(
         };
         last = solver.diagnostics();
         log.row(solver.step, solver.t, dt, &last, start.elapsed().as_secs_f64())?;
-        history_frame(&solver, &mut history)?;
+        history_frame(&solver, Some(prev), &mut history)?;
         wrote_last = false;
         if solver.t >= t_out - eps {
             log.flush()?;

@@ -209,6 +209,24 @@ fn history_frames_agree_with_snapshots() {
     assert_one_line_error(&missing, &["history.ejh", "999999", "not in the history selection"]);
 }
 
+/// With `every_steps = 4` the history takes one frame in each run of four steps, also
+/// where two-level cycles advance the step count by 2.
+#[test]
+fn history_takes_a_frame_in_every_run_of_every_steps() {
+    let dir = scratch("history_every");
+    let cfg = dir.join("smoke-every4.toml");
+    let text = std::fs::read_to_string("configs/smoke.toml").unwrap() + "\n[output.history]\nevery_steps = 4\n";
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    ejecta_ok(&["run", cfg.to_str().unwrap(), "--out", run.to_str().unwrap(), "--until-us", "1.0"]);
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let steps: Vec<u64> = log.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(steps.windows(2).any(|w| w[1] - w[0] == 2), "no two-level cycle was taken");
+    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    let runs: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0 / 4).collect();
+    assert_eq!(runs, (0..=steps.last().unwrap() / 4).collect::<Vec<_>>());
+}
+
 /// A minimal reader of the `.vtu` files `export` writes: the named arrays of the raw
 /// appended block, by their offsets in the XML header.
 fn read_vtu_arrays(path: &Path) -> std::collections::HashMap<String, Vec<u8>> {
