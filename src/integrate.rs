@@ -291,13 +291,13 @@ pub fn eos(p: &mut Particles, eos: &[Eos], floor: f32, peak: bool) {
 /// The first pass of a step: kick to the half step, drift, predict the full step
 /// from the old rates, and (continuity density) the EOS of the prediction.
 pub fn predict(p: &mut Particles, k: &Kick) {
-    chunks(p).into_par_iter().for_each(|mut c| c.predict(k));
+    pass(p, &[Stage { end: p.len(), close: None, predict: Some(*k) }]);
 }
 
 /// The last pass of a step: the closing kick, the EOS and the peak pressure; returns
 /// whether every evolved field is finite.
 pub fn close(p: &mut Particles, k: &Kick) -> bool {
-    chunks(p).into_par_iter().map(|mut c| c.close(k)).reduce(|| true, |a, b| a & b)
+    pass(p, &[Stage { end: p.len(), close: Some(*k), predict: None }])
 }
 
 /// One pass over runs of particles, each with its own [`Stage`] (the stages' ends

@@ -14,7 +14,9 @@
 //!
 //! (the element-wise parts in two passes over the particles, [`crate::integrate`]),
 //! with `dh/dt = -(h / (3 rho)) drho/dt` and `h` clamped to `[h_min, h_max]` times each
-//! particle's `h0`. The pressure entering the forces is floored at `pressure_floor`
+//! particle's `h0`. Where blocks of particles allow twice the smallest step, a
+//! two-level cycle replaces two such steps: those blocks take one step, the others
+//! two ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
@@ -564,7 +566,8 @@ fn runs<'a>(blocks: &BlockPairs, fast: &[bool], f: KickPair<'a>, s: KickPair<'a>
 type KickPair<'a> = (Option<Kick<'a>>, Option<Kick<'a>>);
 
 /// Share of a step's wall time in the pair loop (n_imp = 1e4: 0.105-0.115 of
-/// 0.12-0.135 s); the rest (lists, integration) a cycle's midpoint pays in full.
+/// 0.12-0.135 s); a cycle's midpoint pays the rest (lists, integration) about in full
+/// (its list is cut to the fast blocks' pairs, but its integration pass is whole).
 const PAIR_SHARE: f64 = 0.85;
 
 /// Thresholds tried by [`choose_cycle`]: `T/dt_min = 1 + k/CYCLE_BINS`, `k = 1..=CYCLE_BINS`.
