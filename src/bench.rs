@@ -34,7 +34,8 @@ pub struct BenchReport {
     /// Simulated time of the timed steps, ns.
     pub simulated_ns: f64,
     /// Pair-loop wall time per interacting pair (each pair is evaluated once, for both
-    /// particles), ns.
+    /// particles) and full pass, ns; a cycle's midpoint counts as the share of the
+    /// particles it evaluates.
     pub ns_per_pair: f64,
     /// Interacting neighbours per particle (twice the pairs per particle).
     pub pairs_per_particle: f64,
@@ -138,7 +139,9 @@ pub fn bench(
         particle_steps_per_s: (n as f64 * steps as f64) / wall_s,
         updates_per_s: (s.particle_updates - updates0) as f64 / wall_s,
         simulated_ns: (s.t - t0) * 1e9,
-        ns_per_pair: timings.rates / steps as f64 / pairs as f64 * 1e9,
+        // Passes counted as force evaluations over particles: a cycle's midpoint
+        // evaluates only its fast blocks (without cycles, one per step).
+        ns_per_pair: timings.rates / ((s.particle_updates - updates0) as f64 / n as f64) / pairs as f64 * 1e9,
         pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,
         bytes_per_particle: store as f64 + lists as f64 / n as f64,
