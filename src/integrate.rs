@@ -53,7 +53,13 @@ pub struct Kick<'a> {
     pub floor: f32,
 }
 
-impl Kick<'_> {
+impl<'a> Kick<'a> {
+    /// The physics of a pass, with no step yet ([`Kick::step`] gives one).
+    pub fn new(hmin: f32, hmax: f32, continuity: bool, eos: &'a [Eos], floor: f32) -> Self {
+        let (hdt, dt, pred, x_acc) = (0.0, 0.0, 0.0, 0.0);
+        Kick { hdt, dt, pred, from_half: false, x_acc, keep_rates: false, hmin, hmax, continuity, eos, floor }
+    }
+
     /// The same physics with an ordinary kick-drift-kick step of `tau` (s).
     pub fn step(self, tau: f64) -> Self {
         let (hdt, dt) = ((0.5 * tau) as f32, tau as f32);
@@ -448,22 +454,9 @@ mod tests {
         }
     }
 
-    /// A kick with the given physics and no step yet.
+    /// A kick with the tests' physics and no step yet.
     fn test_kick(eos: &[Eos]) -> Kick<'_> {
-        let (hmin, hmax, continuity, floor) = (0.5, 1.5, true, 0.0);
-        Kick {
-            hdt: 0.0,
-            dt: 0.0,
-            pred: 0.0,
-            from_half: false,
-            x_acc: 0.0,
-            keep_rates: false,
-            hmin,
-            hmax,
-            continuity,
-            eos,
-            floor,
-        }
+        Kick::new(0.5, 1.5, true, eos, 0.0)
     }
 
     /// The two passes against the leapfrog written out particle by particle (f32, the

@@ -337,7 +337,7 @@ impl Solver {
 
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
     pub fn timestep(&self) -> f64 {
-        self.block_timesteps(None).into_iter().fold(f32::INFINITY, f32::min) as f64
+        smallest(&self.block_timesteps(None))
     }
 
     /// The smallest step allowed within each block (s); `+inf` for blocks not flagged
@@ -395,7 +395,7 @@ impl Solver {
         }
         let clock = Instant::now();
         let bdt = self.block_timesteps(None);
-        let dt_min = bdt.iter().copied().fold(f32::INFINITY, f32::min) as f64;
+        let dt_min = smallest(&bdt);
         // The kicks borrow the EOS table while the passes change the solver.
         let eos = self.eos.clone();
         let dt = dt_min.min(dt_max);
@@ -407,7 +407,7 @@ impl Solver {
             && let Some(t) = choose_cycle(&bdt, self.blocks.pair_weights(), dt_min, dt_max)
         {
             let fast: Vec<bool> = bdt.iter().map(|&d| (d as f64) < t).collect();
-            return self.cycle(&fast, 0.5 * t, clock);
+            return self.cycle(&fast, 0.5 * t, k.step(0.5 * t), clock);
         }
         integrate::predict(&mut self.p, &k);
         self.timings.integrate += clock.elapsed().as_secs_f64();
@@ -418,19 +418,13 @@ impl Solver {
         self.compute_rates();
         let clock = Instant::now();
         let finite = integrate::close(&mut self.p, &k);
-        self.t += dt;
-        self.step += 1;
-        let finite = if finite { Ok(()) } else { self.check_finite() };
-        self.timings.integrate += clock.elapsed().as_secs_f64();
-        finite?;
+        self.end_fine_step(dt, finite, clock)?;
         Ok(dt)
     }
 
     /// A two-step cycle ([`Solver::advance`]): the blocks flagged in `fast` take steps
-    /// of `dt_f` and then at most `dt_f`, the others one step of both.
-    fn cycle(&mut self, fast: &[bool], dt_f: f64, clock: Instant) -> Result<f64, NonFinite> {
-        let eos = self.eos.clone();
-        let first = kick(&self.params, &eos, dt_f);
+    /// of `dt_f` (the step of `first`) and then at most `dt_f`, the others one step of both.
+    fn cycle(&mut self, fast: &[bool], dt_f: f64, first: Kick, clock: Instant) -> Result<f64, NonFinite> {
         // Slow: kick to the middle of a step of 2 dt_f, drift dt_f; the prediction at
         // the midpoint is the half-step state, and the rates are kept for later.
         let slow_start = Kick { hdt: first.dt, pred: 0.0, keep_rates: true, ..first };
@@ -439,7 +433,7 @@ impl Solver {
         self.timings.integrate += clock.elapsed().as_secs_f64();
         self.compute_rates_of(Some(fast));
         let clock = Instant::now();
-        let dt_mid = self.block_timesteps(Some(fast)).into_iter().fold(f32::INFINITY, f32::min) as f64;
+        let dt_mid = smallest(&self.block_timesteps(Some(fast)));
         let dt2 = dt_f.min(dt_mid);
         let (tau, c1) = (dt_f + dt2, 0.5 * (dt2 - dt_f));
         let second = first.step(dt2);
@@ -453,21 +447,23 @@ impl Solver {
         };
         let stages = runs(&self.blocks, fast, (Some(first), Some(second)), (None, Some(slow_mid)));
         let finite = integrate::pass(&mut self.p, &stages);
-        self.t += dt_f;
-        self.step += 1;
-        let checked = if finite { Ok(()) } else { self.check_finite() };
-        self.timings.integrate += clock.elapsed().as_secs_f64();
-        checked?;
+        self.end_fine_step(dt_f, finite, clock)?;
         self.compute_rates();
         let clock = Instant::now();
         let stages = runs(&self.blocks, fast, (Some(second), None), (Some(first.step(tau)), None));
         let finite = integrate::pass(&mut self.p, &stages);
-        self.t += dt2;
+        self.end_fine_step(dt2, finite, clock)?;
+        Ok(tau)
+    }
+
+    /// Counts a fine step of `dt` (s) whose pass reported `finite` and began at
+    /// `clock`; a non-finite pass is traced to its particle and field.
+    fn end_fine_step(&mut self, dt: f64, finite: bool, clock: Instant) -> Result<(), NonFinite> {
+        self.t += dt;
         self.step += 1;
         let checked = if finite { Ok(()) } else { self.check_finite() };
         self.timings.integrate += clock.elapsed().as_secs_f64();
-        checked?;
-        Ok(tau)
+        checked
     }
 
     /// Global sums (f64) over the particles.
@@ -547,6 +543,11 @@ fn first_non_finite(f: &[f32]) -> Option<usize> {
     f[start..].iter().position(|v| !v.is_finite()).map(|k| start + k)
 }
 
+/// The smallest of the blocks' allowed steps (s).
+fn smallest(bdt: &[f32]) -> f64 {
+    bdt.iter().copied().fold(f32::INFINITY, f32::min) as f64
+}
+
 /// The runs of consecutive `blocks` of one kind, fast (flagged in `fast`) or slow, each
 /// with its kind's (close, predict).
 fn runs<'a>(blocks: &BlockPairs, fast: &[bool], f: KickPair<'a>, s: KickPair<'a>) -> Vec<Stage<'a>> {
@@ -555,7 +556,7 @@ fn runs<'a>(blocks: &BlockPairs, fast: &[bool], f: KickPair<'a>, s: KickPair<'a>
         let end = blocks.range(b).end;
         let (close, predict) = if is_fast { f } else { s };
         match stages.last_mut() {
-            Some(last) if b > 0 && fast[b - 1] == is_fast => last.end = end,
+            Some(last) if fast[b - 1] == is_fast => last.end = end,
             _ => stages.push(Stage { end, close, predict }),
         }
     }
@@ -623,20 +624,8 @@ fn choose_cycle(
 
 /// The integrator's parameters for a step of `dt` (s).
 fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
-    Kick {
-        hdt: 0.0,
-        dt: 0.0,
-        pred: 0.0,
-        from_half: false,
-        x_acc: 0.0,
-        keep_rates: false,
-        hmin: params.h_min_factor,
-        hmax: params.h_max_factor,
-        continuity: params.density == DensityMethod::Continuity,
-        eos,
-        floor: params.pressure_floor,
-    }
-    .step(dt)
+    let continuity = params.density == DensityMethod::Continuity;
+    Kick::new(params.h_min_factor, params.h_max_factor, continuity, eos, params.pressure_floor).step(dt)
 }
 
 /// When to re-sort: once the pair loop's extra work since the last sort, summed over
