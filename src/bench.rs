@@ -27,15 +27,15 @@ pub struct BenchReport {
     /// Wall time of the timed steps, s.
     pub wall_s: f64,
     /// Particle-steps per second: particles times fine steps over the wall time (in a
-    /// two-level cycle a slow particle's step spans two fine steps).
+    /// two-level cycle a slow particle's step spans two or three fine steps).
     pub particle_steps_per_s: f64,
     /// Force evaluations (a particle's rates) per second.
     pub updates_per_s: f64,
     /// Simulated time of the timed steps, ns.
     pub simulated_ns: f64,
     /// Pair-loop wall time per interacting pair (each pair is evaluated once, for both
-    /// particles) and full pass, ns; a cycle's midpoint counts as the share of the
-    /// particles it evaluates.
+    /// particles) and full pass, ns; a cycle's partial passes count as the share of
+    /// the particles they evaluate.
     pub ns_per_pair: f64,
     /// Interacting neighbours per particle (twice the pairs per particle).
     pub pairs_per_particle: f64,
@@ -106,7 +106,7 @@ pub fn bench(
         }
     };
     let setup_s = clock.elapsed().as_secs_f64();
-    // Steps are fine steps: a two-level cycle takes two.
+    // Steps are fine steps: a two-level cycle takes two or three.
     let run = |s: &mut Solver, n: u64| {
         let end = s.step + n;
         while s.step < end {

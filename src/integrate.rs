@@ -20,9 +20,9 @@ pub const CH: usize = 4096;
 /// What a pass needs besides the particles: the coefficients of one particle's step
 /// and the physics shared by all.
 ///
-/// A step of length `tau` is `hdt = pred = tau/2`, `dt = tau` ([`Kick::step`]). A
-/// particle on a two-step cycle of the solver's two-level scheme takes the other forms
-/// (see `solver::Solver::advance`).
+/// A step of length `tau` is `hdt = pred = tau/2`, `dt = tau` ([`Kick::step`]). A slow
+/// particle on a cycle of the solver's two-level scheme takes the other forms
+/// ([`SlowStep`]).
 #[derive(Clone, Copy)]
 pub struct Kick<'a> {
     /// First kick (s): from the closed state to the half step, or with `from_half` a
@@ -64,6 +64,57 @@ impl<'a> Kick<'a> {
     pub fn step(self, tau: f64) -> Self {
         let (hdt, dt) = ((0.5 * tau) as f32, tau as f32);
         Kick { hdt, dt, pred: hdt, from_half: false, x_acc: 0.0, keep_rates: false, ..self }
+    }
+}
+
+/// The passes of a slow particle through a cycle of the two-level scheme: one step of
+/// `tau` while the fast blocks take fine steps `d_1, ..., d_k` (`tau` their sum), with
+/// the rates of the cycle's start until its end.
+///
+/// The first kick assumes `tau = assumed` (`k d_1`, every fine step as long as the
+/// first). Each fine step drifts the particle with its half-step velocity and predicts
+/// its state at the step's end from the kept rates (the partner state of the fast
+/// blocks' forces there). The last fine step corrects the first kick to `tau/2` and
+/// the drift already taken by the change of velocity, so that the particle ends where
+/// one step of `tau` takes it.
+#[derive(Clone, Copy)]
+pub struct SlowStep<'a> {
+    first: Kick<'a>,
+    assumed: f64,
+}
+
+impl<'a> SlowStep<'a> {
+    /// The slow step of a cycle whose first fine step is `first` (its physics and its
+    /// step `d_1`) and which assumes `k` fine steps of `d_1`.
+    pub fn new(first: Kick<'a>, k: usize, d1: f64) -> Self {
+        SlowStep { first, assumed: k as f64 * d1 }
+    }
+
+    /// The first fine step's pass (of `d1`): a kick to the middle of a step of
+    /// `assumed`, a drift of `d1`, the prediction at `d1`; the rates are kept.
+    pub fn start(&self, d1: f64) -> Kick<'a> {
+        let half = 0.5 * self.assumed;
+        Kick { hdt: half as f32, dt: d1 as f32, pred: (d1 - half) as f32, keep_rates: true, ..self.first }
+    }
+
+    /// A later fine step's pass, of `d` and starting `before` (s) after the cycle's
+    /// start: with `last`, the step's end, and the first kick and drift corrected.
+    pub fn then(&self, before: f64, d: f64, last: bool) -> Kick<'a> {
+        let elapsed = before + d;
+        // The first kick took assumed/2 of a step that is `elapsed` long.
+        let (c, pred) = match last {
+            true => (0.5 * (d - (self.assumed - before)), 0.5 * elapsed),
+            false => (0.0, elapsed - 0.5 * self.assumed),
+        };
+        Kick {
+            hdt: c as f32,
+            dt: d as f32,
+            pred: pred as f32,
+            from_half: true,
+            x_acc: (c * before) as f32,
+            keep_rates: !last,
+            ..self.first
+        }
     }
 }
 
@@ -371,51 +422,53 @@ mod tests {
         }
     }
 
-    /// The two-level cycle of `solver::Solver::advance` through [`pass`], with runs
-    /// that cut chunks: the fast run takes its two ordinary steps bit for bit; the slow
-    /// run takes one step of both, whether the second step is as long as the first or
-    /// shorter (its first kick and drift then corrected). The slow run regroups the
-    /// same operations (`x + v dt_f + v dt_2` for `x + v (dt_f + dt_2)`, two `exp` for
-    /// one), so it matches within a few f32 roundings: 1e-6 of each field's largest value.
+    /// The cycles of `solver::Solver::advance` through [`pass`], with runs that cut
+    /// chunks: the fast run takes its ordinary steps bit for bit; the slow run takes
+    /// one step of their sum, whether every fine step is as long as the first or a
+    /// later one is shorter (its first kick and drift then corrected). The slow run
+    /// regroups the same operations (`x + v d_1 + v d_2` for `x + v (d_1 + d_2)`, several
+    /// `exp` for one), so it matches within a few f32 roundings: 1e-6 of each field's
+    /// largest value.
     #[test]
-    fn a_cycle_is_two_steps_for_the_fast_run_and_one_for_the_slow() {
+    fn a_cycle_is_fine_steps_for_the_fast_run_and_one_step_for_the_slow() {
         let (n, split) = (2 * CH + CH / 2 + 3, CH + 100);
         let p = sample(n);
         let eos = two_materials();
         let base = Kick { floor: -1e8, ..test_kick(&eos) };
-        for (dt_f, dt2) in [(1e-9, 1e-9), (1e-9, 0.7e-9)] {
-            let (first, second, whole) = (base.step(dt_f), base.step(dt2), base.step(dt_f + dt2));
-            let c1 = 0.5 * (dt2 - dt_f);
-            let slow_start = Kick { hdt: first.dt, pred: 0.0, keep_rates: true, ..first };
-            let slow_mid = Kick {
-                hdt: c1 as f32,
-                dt: dt2 as f32,
-                pred: (0.5 * (dt_f + dt2)) as f32,
-                from_half: true,
-                x_acc: (c1 * dt_f) as f32,
-                ..first
-            };
+        let cycles: [&[f64]; 5] =
+            [&[1e-9, 1e-9], &[1e-9, 0.7e-9], &[1e-9, 1e-9, 1e-9], &[1e-9, 0.8e-9, 0.6e-9], &[1e-9, 1e-9, 0.5e-9]];
+        for d in cycles {
+            let first = base.step(d[0]);
+            let slow = SlowStep::new(first, d.len(), d[0]);
             let stage = |close, predict, slow_close, slow_predict| {
                 [Stage { end: split, close, predict }, Stage { end: n, close: slow_close, predict: slow_predict }]
             };
+            // The rates of each force pass: the fast run's at every fine step, the
+            // slow run's at the end only.
+            let scale = |k: usize| 0.9 + 0.1 * k as f32;
             let mut q = p.clone();
-            pass(&mut q, &stage(None, Some(first), None, Some(slow_start)));
-            new_rates(&mut q, &p, 0..split, 0.9);
-            assert!(pass(&mut q, &stage(Some(first), Some(second), None, Some(slow_mid))));
-            new_rates(&mut q, &p, 0..n, 1.1);
-            assert!(pass(&mut q, &stage(Some(second), None, Some(whole), None)));
-            // Fast: two ordinary steps with the same rates.
+            pass(&mut q, &stage(None, Some(first), None, Some(slow.start(d[0]))));
+            let mut before = 0.0;
+            for k in 1..d.len() {
+                new_rates(&mut q, &p, 0..split, scale(k));
+                before += d[k - 1];
+                let kick = slow.then(before, d[k], k + 1 == d.len());
+                assert!(pass(&mut q, &stage(Some(base.step(d[k - 1])), Some(base.step(d[k])), None, Some(kick))));
+            }
+            new_rates(&mut q, &p, 0..n, scale(d.len()));
+            let whole = base.step(before + d[d.len() - 1]);
+            assert!(pass(&mut q, &stage(Some(base.step(d[d.len() - 1])), None, Some(whole), None)));
+            // Fast: ordinary steps with the same rates.
             let mut r = p.clone();
-            predict(&mut r, &first);
-            new_rates(&mut r, &p, 0..n, 0.9);
-            assert!(close(&mut r, &first));
-            predict(&mut r, &second);
-            new_rates(&mut r, &p, 0..n, 1.1);
-            assert!(close(&mut r, &second));
-            // Slow: one ordinary step of both.
+            for (k, &dk) in d.iter().enumerate() {
+                predict(&mut r, &base.step(dk));
+                new_rates(&mut r, &p, 0..n, scale(k + 1));
+                assert!(close(&mut r, &base.step(dk)));
+            }
+            // Slow: one ordinary step of their sum.
             let mut g = p.clone();
             predict(&mut g, &whole);
-            new_rates(&mut g, &p, 0..n, 1.1);
+            new_rates(&mut g, &p, 0..n, scale(d.len()));
             assert!(close(&mut g, &whole));
             let fields = |p: &Particles, i: usize| {
                 [
@@ -435,7 +488,7 @@ mod tests {
                 ]
             };
             for i in 0..split {
-                assert_eq!(fields(&q, i), fields(&r, i), "fast particle {i}, dt_2 = {dt2:e}");
+                assert_eq!(fields(&q, i), fields(&r, i), "fast particle {i}, steps {d:?}");
                 assert_eq!((q.p[i], q.c[i], q.p_peak[i]), (r.p[i], r.c[i], r.p_peak[i]), "fast particle {i}");
             }
             // Relative to each field's largest value (positions and velocities cross 0).
@@ -445,10 +498,7 @@ mod tests {
             }
             for i in split..n {
                 for (k, (a, b)) in fields(&q, i).into_iter().zip(fields(&g, i)).enumerate() {
-                    assert!(
-                        (a - b).abs() <= 1e-6 * scale[k],
-                        "slow particle {i}, field {k}: {a} vs {b}, dt_2 = {dt2:e}"
-                    );
+                    assert!((a - b).abs() <= 1e-6 * scale[k], "slow particle {i}, field {k}: {a} vs {b}, steps {d:?}");
                 }
             }
         }

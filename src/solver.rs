@@ -20,7 +20,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
-use crate::integrate::{self, CH, Kick, Stage, all_finite};
+use crate::integrate::{self, CH, Kick, SlowStep, Stage, all_finite};
 use crate::neighbours::{BlockPairs, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
@@ -78,7 +78,7 @@ pub struct Params {
     pub block_size: usize,
     /// Most steps between re-sorts ([`Resort`] decides sooner ones).
     pub sort_interval: u64,
-    /// Whether particles whose blocks allow it take two-step cycles ([`Solver::advance`]).
+    /// Whether particles whose blocks allow it take cycles of fine steps ([`Solver::advance`]).
     pub two_level: bool,
 }
 
@@ -369,22 +369,23 @@ impl Solver {
             .collect()
     }
 
-    /// Advances one step of at most `dt_max` (s), or a two-step cycle, and returns the
-    /// time advanced.
+    /// Advances one step of at most `dt_max` (s), or a cycle of fine steps, and returns
+    /// the time advanced.
     ///
     /// The two-level scheme (`sph.two_level_steps`, continuity density): where some
     /// blocks of particles need a much smaller step than the rest (the hot contact zone
     /// early in an impact), the step allowed by each block is compared with a threshold
-    /// `T` ([`choose_cycle`]). Blocks below it are fast and take two kick-drift-kick
-    /// steps, `dt_f = T/2` and `dt_2 <= dt_f`; the others are slow and take one step of
-    /// `dt_f + dt_2`, which every one of their particles allows (`dt_i >= T = 2 dt_f`).
-    /// Every particle drifts at every fine step, so the forces at the midpoint see the
-    /// whole state; they are evaluated for the fast blocks only, from all their pairs,
-    /// while the slow blocks keep the rates of the cycle's start. A slow particle's
-    /// first kick assumes `dt_2 = dt_f`; where the fast particles then allow less, its
-    /// half-step values and its first drift are corrected before the second drift. The
-    /// cycle's end is a full step for everybody. Otherwise (no threshold that saves
-    /// work), one global step as in PHYSICS.md.
+    /// `T` ([`choose_cycle`]). Blocks below it are fast and take `k` kick-drift-kick
+    /// steps (`k` = 2 or 3), `d_1 = T/k` and then each `d_i <= d_1`; the others are slow
+    /// and take one step of their sum, which every one of their particles allows
+    /// (`dt_i >= T = k d_1`). Every particle drifts at every fine step, so the forces
+    /// between fine steps see the whole state; they are evaluated for the fast blocks
+    /// only, from all their pairs, while the slow blocks keep the rates of the cycle's
+    /// start ([`SlowStep`]). A slow particle's first kick assumes every `d_i = d_1`;
+    /// where the fast particles then allow less, its half-step values and its drift so
+    /// far are corrected at the last fine step. The cycle's end is a full step for
+    /// everybody. Otherwise (no threshold that saves work), one global step as in
+    /// PHYSICS.md.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
         if self.resort.due(self.params.sort_interval) {
             self.sort();
@@ -404,10 +405,11 @@ impl Solver {
         if continuity
             && self.params.two_level
             && self.blocks.has_list()
-            && let Some(t) = choose_cycle(&bdt, self.blocks.pair_weights(), dt_min, dt_max)
+            && let Some((t, steps)) = choose_cycle(&bdt, self.blocks.pair_weights(), dt_min, dt_max)
         {
             let fast: Vec<bool> = bdt.iter().map(|&d| (d as f64) < t).collect();
-            return self.cycle(&fast, 0.5 * t, k.step(0.5 * t), clock);
+            let d1 = t / steps as f64;
+            return self.cycle(&fast, steps, d1, k.step(d1), clock);
         }
         integrate::predict(&mut self.p, &k);
         self.timings.integrate += clock.elapsed().as_secs_f64();
@@ -422,37 +424,34 @@ impl Solver {
         Ok(dt)
     }
 
-    /// A two-step cycle ([`Solver::advance`]): the blocks flagged in `fast` take steps
-    /// of `dt_f` (the step of `first`) and then at most `dt_f`, the others one step of both.
-    fn cycle(&mut self, fast: &[bool], dt_f: f64, first: Kick, clock: Instant) -> Result<f64, NonFinite> {
-        // Slow: kick to the middle of a step of 2 dt_f, drift dt_f; the prediction at
-        // the midpoint is the half-step state, and the rates are kept for later.
-        let slow_start = Kick { hdt: first.dt, pred: 0.0, keep_rates: true, ..first };
-        let stages = runs(&self.blocks, fast, (None, Some(first)), (None, Some(slow_start)));
+    /// A cycle of `steps` fine steps ([`Solver::advance`]): the blocks flagged in `fast`
+    /// take steps of `d1` (the step of `first`) and then of at most `d1` each, the
+    /// others one step of their sum ([`SlowStep`]). Returns the sum.
+    fn cycle(&mut self, fast: &[bool], steps: usize, d1: f64, first: Kick, clock: Instant) -> Result<f64, NonFinite> {
+        let slow = SlowStep::new(first, steps, d1);
+        let stages = runs(&self.blocks, fast, (None, Some(first)), (None, Some(slow.start(d1))));
         integrate::pass(&mut self.p, &stages);
         self.timings.integrate += clock.elapsed().as_secs_f64();
-        self.compute_rates_of(Some(fast));
-        let clock = Instant::now();
-        let dt_mid = smallest(&self.block_timesteps(Some(fast)));
-        let dt2 = dt_f.min(dt_mid);
-        let (tau, c1) = (dt_f + dt2, 0.5 * (dt2 - dt_f));
-        let second = first.step(dt2);
-        let slow_mid = Kick {
-            hdt: c1 as f32,
-            dt: dt2 as f32,
-            pred: (0.5 * tau) as f32,
-            from_half: true,
-            x_acc: (c1 * dt_f) as f32,
-            ..first
-        };
-        let stages = runs(&self.blocks, fast, (Some(first), Some(second)), (None, Some(slow_mid)));
-        let finite = integrate::pass(&mut self.p, &stages);
-        self.end_fine_step(dt_f, finite, clock)?;
+        let (mut before, mut d, mut step) = (0.0, d1, first);
+        for fine in 2..=steps {
+            // The fast blocks' forces, with the slow blocks' predicted state as partners.
+            self.compute_rates_of(Some(fast));
+            let clock = Instant::now();
+            let next_d = d1.min(smallest(&self.block_timesteps(Some(fast))));
+            before += d;
+            let next = first.step(next_d);
+            let slow_kick = slow.then(before, next_d, fine == steps);
+            let stages = runs(&self.blocks, fast, (Some(step), Some(next)), (None, Some(slow_kick)));
+            let finite = integrate::pass(&mut self.p, &stages);
+            self.end_fine_step(d, finite, clock)?;
+            (d, step) = (next_d, next);
+        }
         self.compute_rates();
         let clock = Instant::now();
-        let stages = runs(&self.blocks, fast, (Some(second), None), (Some(first.step(tau)), None));
+        let tau = before + d;
+        let stages = runs(&self.blocks, fast, (Some(step), None), (Some(first.step(tau)), None));
         let finite = integrate::pass(&mut self.p, &stages);
-        self.end_fine_step(dt2, finite, clock)?;
+        self.end_fine_step(d, finite, clock)?;
         Ok(tau)
     }
 
@@ -571,18 +570,25 @@ type KickPair<'a> = (Option<Kick<'a>>, Option<Kick<'a>>);
 /// (its list is cut to the fast blocks' pairs, but its integration pass is whole).
 const PAIR_SHARE: f64 = 0.85;
 
-/// Thresholds tried by [`choose_cycle`]: `T/dt_min = 1 + k/CYCLE_BINS`, `k = 1..=CYCLE_BINS`.
+/// The most fine steps a cycle takes. A slow block's step is then at most 3 times its
+/// fast neighbours', within the factor of 4 that Saitoh & Makino (2009) found safe at
+/// shocks. Early in the 1e5 run the bulk allows 2.5-4 times the smallest step.
+const MAX_CYCLE_STEPS: usize = 3;
+
+/// Thresholds tried by [`choose_cycle`] per unit of `dt_min`:
+/// `T/dt_min = 1 + k/CYCLE_BINS`, `k = 1..=(MAX_CYCLE_STEPS - 1) CYCLE_BINS`.
 const CYCLE_BINS: usize = 64;
 
 /// A cycle is taken only if its estimated cost per unit of simulated time is below
 /// this share of the global step's (the estimate is rough).
 const CYCLE_GAIN: f64 = 0.95;
 
-/// The threshold `T` (s) of a two-step cycle ([`Solver::advance`]), if one saves work:
-/// blocks whose smallest allowed step `bdt` is below `T` are fast (two steps of at most
-/// `T/2`), the rest slow (one step). With `T <= 2 dt_min` every fast step is allowed;
-/// a larger `T` would only add fast blocks. The cost of a cycle, in global steps, is a
-/// full step plus the pairs `pairs` (block, block, weight) that touch a fast block and
+/// The threshold `T` (s) and fine-step count `k` of a cycle ([`Solver::advance`]), if
+/// one saves work: blocks whose smallest allowed step `bdt` is below `T` are fast (`k`
+/// steps of at most `T/k`), the rest slow (one step). `k` is the fewest steps that keep
+/// `T/k <= dt_min`, so every fast step is allowed; within a `k`, a larger `T` would
+/// only add fast blocks. The cost of a cycle, in global steps, is a full step plus
+/// `k - 1` times the pairs `pairs` (block, block, weight) that touch a fast block and
 /// the rest of a step, against the `T/dt_min` global steps it replaces. `T` stays
 /// within `dt_max`, the time to the next output.
 fn choose_cycle(
@@ -590,23 +596,24 @@ fn choose_cycle(
     pairs: impl Iterator<Item = (usize, usize, f64)>,
     dt_min: f64,
     dt_max: f64,
-) -> Option<f64> {
+) -> Option<(f64, usize)> {
     if !(dt_min.is_finite() && dt_min > 0.0) {
         return None;
     }
-    let mut weight_below = [0.0f64; CYCLE_BINS];
+    let bins = (MAX_CYCLE_STEPS - 1) * CYCLE_BINS;
+    let mut weight_below = vec![0.0f64; bins];
     let mut total = 0.0;
     for (a, b, w) in pairs {
         total += w;
         let k = ((bdt[a].min(bdt[b]) as f64 / dt_min - 1.0) * CYCLE_BINS as f64) as usize;
-        if k < CYCLE_BINS {
+        if k < bins {
             weight_below[k] += w;
         }
     }
     if total <= 0.0 {
         return None;
     }
-    let mut best: Option<(f64, f64)> = None;
+    let mut best: Option<(f64, f64, usize)> = None;
     let mut fast = 0.0;
     for (k, w) in weight_below.iter().enumerate() {
         fast += w;
@@ -614,12 +621,14 @@ fn choose_cycle(
         if t > dt_max {
             break;
         }
-        let cost = (1.0 + (1.0 - PAIR_SHARE) + PAIR_SHARE * fast / total) * dt_min / t;
-        if cost < CYCLE_GAIN && best.is_none_or(|(c, _)| cost < c) {
-            best = Some((cost, t));
+        let steps = 2 + k / CYCLE_BINS;
+        let partial = (1.0 - PAIR_SHARE) + PAIR_SHARE * fast / total;
+        let cost = (1.0 + (steps - 1) as f64 * partial) * dt_min / t;
+        if cost < CYCLE_GAIN && best.is_none_or(|(c, _, _)| cost < c) {
+            best = Some((cost, t, steps));
         }
     }
-    best.map(|(_, t)| t)
+    best.map(|(_, t, steps)| (t, steps))
 }
 
 /// The integrator's parameters for a step of `dt` (s).
@@ -1303,16 +1312,32 @@ mod tests {
         let pairs = || (0..n).flat_map(|a| [(a, a, 1.0), (a, (a + 1).min(n - 1), 1.0)]);
         let uniform = vec![1e-9f32; n];
         assert_eq!(choose_cycle(&uniform, pairs(), 1e-9, 1.0), None);
-        let mut hot = vec![3e-9f32; n];
+        // A few hot blocks in a bulk that allows 2.2 times their step: two fine steps
+        // (three of T/3 pay from a bulk at about 2.4 dt_min on).
+        let mut hot = vec![2.2e-9f32; n];
         hot[10] = 1e-9;
         hot[11] = 1.5e-9;
-        let t = choose_cycle(&hot, pairs(), 1e-9, 1.0).expect("a cycle");
+        let (t, steps) = choose_cycle(&hot, pairs(), 1e-9, 1.0).expect("a cycle");
+        assert_eq!(steps, 2);
         assert!((t - 2e-9).abs() < 1e-18, "T = {t:e}");
         assert_eq!(choose_cycle(&hot, pairs(), 1e-9, 1.1e-9), None, "the output is due first");
-        let mut warm = vec![3e-9f32; n];
+        // A bulk that allows 3.5 times: three fine steps, as far as the bulk allows
+        // (T = 3 dt_min, or just below where the f32 step rounds under it).
+        let mut hotter = hot.clone();
+        hotter.iter_mut().filter(|d| **d > 2e-9).for_each(|d| *d = 3.5e-9);
+        let (t, steps) = choose_cycle(&hotter, pairs(), 1e-9, 1.0).expect("a cycle");
+        assert_eq!(steps, 3);
+        assert!((t - 3e-9).abs() < 1e-18, "T = {t:e}");
+        // The output due at 2.5 dt_min: three fine steps of T/3 still save more than two.
+        let (t, steps) = choose_cycle(&hotter, pairs(), 1e-9, 2.5e-9).expect("a cycle");
+        assert_eq!(steps, 3);
+        assert!(t > 2.48e-9 && t <= 2.5e-9, "T = {t:e}");
+        // 40% of the blocks allow 1.6 dt_min, the rest 2: T stops below the 40%.
+        let mut warm = vec![2e-9f32; n];
         warm[..2 * n / 5].iter_mut().for_each(|d| *d = 1.6e-9);
         warm[0] = 1e-9;
-        let t = choose_cycle(&warm, pairs(), 1e-9, 1.0).expect("a cycle");
+        let (t, steps) = choose_cycle(&warm, pairs(), 1e-9, 1.0).expect("a cycle");
+        assert_eq!(steps, 2);
         assert!(t > 1.55e-9 && t <= 1.6e-9, "T = {t:e}");
     }
 }

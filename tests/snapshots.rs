@@ -45,7 +45,7 @@ fn resumed_run_matches_uninterrupted() {
         assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
     }
     // The log continues without gaps or repeats: each row starts where the last ended
-    // (a row is a step, or a two-level cycle of two fine steps).
+    // (a row is a step, or a two-level cycle of two or three fine steps).
     let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
     let rows: Vec<Vec<f64>> =
         log.lines().skip(1).map(|l| l.split(',').take(3).map(|x| x.parse().unwrap()).collect()).collect();

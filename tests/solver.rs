@@ -131,8 +131,8 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert!(rows.len() > 5);
     assert!(rows.iter().all(|r| r.len() == 12));
     assert!((rows.last().unwrap()[1] - 0.3).abs() < 1e-6, "stopped at --until-us");
-    // A row per step, or per two-level cycle of two fine steps.
-    assert!(rows.windows(2).all(|w| [1.0, 2.0].contains(&(w[1][0] - w[0][0])) && w[1][1] > w[0][1]));
+    // A row per step, or per two-level cycle of two or three fine steps.
+    assert!(rows.windows(2).all(|w| [1.0, 2.0, 3.0].contains(&(w[1][0] - w[0][0])) && w[1][1] > w[0][1]));
     // The resolved config is a valid config equal to the original after resolution.
     let lib = MaterialLibrary::builtin();
     let (resolved, _) = Config::load(&out.join("config.toml"), &lib).unwrap();
