@@ -5,6 +5,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use ejecta::config::Config;
 use ejecta::materials::MaterialLibrary;
+use ejecta::neighbours::Motion;
 use ejecta::setup::Setup;
 use ejecta::solver::Solver;
 use std::path::Path;
@@ -16,7 +17,8 @@ fn n1e4(c: &mut Criterion) {
     let mut g = c.benchmark_group("n1e4");
     g.sample_size(10);
     g.bench_function("pair_list_build", |b| {
-        b.iter(|| s.blocks.build_parallel(&s.p.x, &s.p.y, &s.p.z, &s.p.h, None));
+        let v = [&s.p.vx[..], &s.p.vy, &s.p.vz];
+        b.iter(|| s.blocks.rebuild_list(&s.p.x, &s.p.y, &s.p.z, &s.p.h, Motion { v, horizon: 2e-8 }));
     });
     g.bench_function("step", |b| {
         b.iter(|| s.advance(f64::INFINITY).expect("the benchmark steps stay finite"));

@@ -41,6 +41,10 @@ pub struct BenchReport {
     pub pairs_per_particle: f64,
     /// Interacting pairs / lane slots of the pair loop.
     pub lane_efficiency: f64,
+    /// Pair lists built per step (a list is kept while its skins hold).
+    pub list_builds_per_step: f64,
+    /// Block pairs in the list at the end, per block.
+    pub block_pairs_per_block: f64,
     /// Bytes per particle held by the store and the sort buffers.
     pub bytes_per_particle: f64,
     /// Peak resident set size, MiB (VmHWM).
@@ -114,7 +118,7 @@ pub fn bench(
         }
     };
     run(&mut s, warmup);
-    let (before, step0, t0, updates0) = (s.timings, s.step, s.t, s.particle_updates);
+    let (before, step0, t0, updates0, builds0) = (s.timings, s.step, s.t, s.particle_updates, s.blocks.builds);
     let clock = Instant::now();
     run(&mut s, steps);
     let wall_s = clock.elapsed().as_secs_f64();
@@ -144,6 +148,8 @@ pub fn bench(
         ns_per_pair: timings.rates / ((s.particle_updates - updates0) as f64 / n as f64) / pairs as f64 * 1e9,
         pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,
+        list_builds_per_step: (s.blocks.builds - builds0) as f64 / steps as f64,
+        block_pairs_per_block: s.blocks.list.len() as f64 / s.blocks.n_blocks() as f64,
         bytes_per_particle: store as f64 + lists as f64 / n as f64,
         peak_rss_mib: peak_rss_mib(),
         timings,
@@ -169,6 +175,8 @@ impl BenchReport {
             ("ns_per_pair".into(), format!("{:.3}", self.ns_per_pair)),
             ("pairs_per_particle".into(), format!("{:.2}", self.pairs_per_particle)),
             ("lane_efficiency".into(), format!("{:.4}", self.lane_efficiency)),
+            ("list_builds_per_step".into(), format!("{:.3}", self.list_builds_per_step)),
+            ("block_pairs_per_block".into(), format!("{:.2}", self.block_pairs_per_block)),
             ("bytes_per_particle".into(), format!("{:.1}", self.bytes_per_particle)),
             ("peak_rss_mib".into(), format!("{:.1}", self.peak_rss_mib)),
             ("step_s".into(), per_step(self.wall_s)),
@@ -272,6 +280,8 @@ mod tests {
             ns_per_pair: 1.0,
             pairs_per_particle: 50.0,
             lane_efficiency: 0.2,
+            list_builds_per_step: 1.0,
+            block_pairs_per_block: 14.0,
             bytes_per_particle: 140.0,
             peak_rss_mib: 1.0,
             timings: StepTimings::default(),

@@ -6,8 +6,10 @@
 //! efficiency 4% against 9%+ with cells). The partition is made at each re-sort; every
 //! block's bounding box and largest `h` are recomputed each step from the positions. A
 //! block pair list (CSR) gives, for each block `I`, every block `J >= I` whose box lies
-//! within `hmax_I + hmax_J` of its own: the largest `2 h_ij = h_i + h_j` any of their
-//! pairs can have, so no pair within reach is missed. The pairs are found by a dual
+//! within `hmax_I + hmax_J + s_I + s_J` of its own: the largest `2 h_ij = h_i + h_j`
+//! any of their pairs can have, widened by skins `s` that cover a few steps of the
+//! blocks' motion, so no pair within reach is missed until a block outgrows its skin;
+//! the list is then rebuilt (a Verlet list of blocks). The pairs are found by a dual
 //! descent of a binary tree of merged boxes built over the blocks in Morton order: a
 //! node pair out of reach is dropped with everything under it, so the search is about
 //! linear in the blocks (a descent per block from the root cost 12 ms a step at
@@ -19,9 +21,8 @@ use rayon::prelude::*;
 struct Node {
     lo: [f32; 3],
     hi: [f32; 3],
+    /// The largest `h` under the node (in the tree, plus the block's skin).
     hmax: f32,
-    /// Whether a block under the node is active (the list keeps only pairs with one).
-    active: bool,
 }
 
 impl Node {
@@ -30,14 +31,7 @@ impl Node {
             lo: [a.lo[0].min(b.lo[0]), a.lo[1].min(b.lo[1]), a.lo[2].min(b.lo[2])],
             hi: [a.hi[0].max(b.hi[0]), a.hi[1].max(b.hi[1]), a.hi[2].max(b.hi[2])],
             hmax: a.hmax.max(b.hmax),
-            active: a.active || b.active,
         }
-    }
-
-    /// Whether the blocks under the two nodes can have listed pairs: one side active,
-    /// the boxes within reach.
-    fn pairs_with(&self, o: &Node) -> bool {
-        (self.active || o.active) && self.reaches(o)
     }
 
     /// Squared distance between two boxes (0 if they overlap).
@@ -54,7 +48,34 @@ impl Node {
         let reach = self.hmax + o.hmax;
         self.dist2(o) < reach * reach
     }
+
+    /// How far this block's particles may now lie from the pairs listed for it at
+    /// `built`: the distance its box has grown out of the box then, plus the growth
+    /// of its largest `h`.
+    fn outgrown(&self, built: &Node) -> f32 {
+        let mut d2 = 0.0;
+        for k in 0..3 {
+            let out = (built.lo[k] - self.lo[k]).max(self.hi[k] - built.hi[k]).max(0.0);
+            d2 += out * out;
+        }
+        d2.sqrt() + (self.hmax - built.hmax).max(0.0)
+    }
 }
+
+/// What a pair list is built to outlast: the particles' velocities, over `horizon`
+/// (s). A block's skin is `horizon` times its fastest particle's speed plus
+/// [`H_SKIN`] of its largest `h`.
+#[derive(Clone, Copy)]
+pub struct Motion<'a> {
+    /// Velocity components per particle (m/s).
+    pub v: [&'a [f32]; 3],
+    /// Time (s).
+    pub horizon: f32,
+}
+
+/// The share of a block's largest `h` added to its skin, for the growth of `h` in
+/// expanding material (and a list that outlasts a few steps of particles at rest).
+const H_SKIN: f32 = 0.02;
 
 /// Blocks and their pair list.
 #[derive(Clone, Debug, Default)]
@@ -70,6 +91,14 @@ pub struct BlockPairs {
     /// Neighbour block indices.
     pub list: Vec<u32>,
     levels: Vec<Vec<Node>>,
+    /// The blocks' boxes and largest `h` when the list was built.
+    built: Vec<Node>,
+    /// The blocks' skins (m): the list holds every pair of blocks within their
+    /// reach plus both skins, so it stays complete while no block has outgrown
+    /// its box by more than its skin ([`Node::outgrown`]).
+    skins: Vec<f32>,
+    /// Lists built (for the benchmarks).
+    pub builds: u64,
 }
 
 impl BlockPairs {
@@ -139,20 +168,19 @@ impl BlockPairs {
         &self.list[self.offsets[b] as usize..self.offsets[b + 1] as usize]
     }
 
-    /// Recomputes the blocks' boxes, the tree and the pair list from the current
-    /// positions, on the partition of the last [`BlockPairs::partition`]; with `active`,
-    /// only the pairs with an active block (a two-level cycle's midpoint).
+    /// Brings the pair list up to the current positions, on the partition of the last
+    /// [`BlockPairs::partition`]: the blocks' boxes are recomputed, and the list is
+    /// kept while it still holds every pair within reach (no block has outgrown its
+    /// skin), else rebuilt with new skins for `motion`. Returns whether it was rebuilt.
     /// Runs in parallel (rayon) over blocks.
-    pub fn build_parallel(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], active: Option<&[bool]>) {
+    pub fn update(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], motion: Motion) -> bool {
         assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
         let nb = self.n_blocks();
         let leaves: Vec<Node> = (0..nb)
             .into_par_iter()
             .map(|b| {
-                let r = self.range(b);
-                let active = active.is_none_or(|f| f[b]);
-                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0, active };
-                for k in r {
+                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
+                for k in self.range(b) {
                     let p = [x[k], y[k], z[k]];
                     for (a, &v) in p.iter().enumerate() {
                         nd.lo[a] = nd.lo[a].min(v);
@@ -163,8 +191,34 @@ impl BlockPairs {
                 nd
             })
             .collect();
+        let holds =
+            self.has_list() && (0..nb).into_par_iter().all(|b| leaves[b].outgrown(&self.built[b]) <= self.skins[b]);
+        if !holds {
+            self.rebuild(leaves, motion);
+        }
+        !holds
+    }
+
+    /// [`BlockPairs::update`] that always builds a new list.
+    pub fn rebuild_list(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], motion: Motion) {
+        self.offsets.clear();
+        self.update(x, y, z, h, motion);
+    }
+
+    /// A new list from the blocks' current boxes `leaves`, with skins for `motion`.
+    fn rebuild(&mut self, leaves: Vec<Node>, motion: Motion) {
+        let nb = leaves.len();
+        let [vx, vy, vz] = motion.v;
+        self.skins = (0..nb)
+            .into_par_iter()
+            .map(|b| {
+                let v2 = self.range(b).map(|k| vx[k] * vx[k] + vy[k] * vy[k] + vz[k] * vz[k]).fold(0.0, f32::max);
+                motion.horizon * v2.sqrt() + H_SKIN * leaves[b].hmax
+            })
+            .collect();
         self.levels.clear();
-        self.levels.push(leaves);
+        self.levels.push(leaves.iter().zip(&self.skins).map(|(l, s)| Node { hmax: l.hmax + s, ..*l }).collect());
+        self.built = leaves;
         while self.levels.last().is_some_and(|l| l.len() > 1) {
             let prev = self.levels.last().unwrap();
             let next: Vec<Node> =
@@ -192,6 +246,7 @@ impl BlockPairs {
             let (s, e) = (self.offsets[a] as usize, self.offsets[a + 1] as usize);
             self.list[s..e].sort_unstable();
         }
+        self.builds += 1;
     }
 }
 
@@ -209,9 +264,6 @@ fn children(levels: &[Vec<Node>], lvl: usize, idx: usize) -> impl Iterator<Item 
 /// nodes at and above [`PARALLEL_LEVEL`] split their work between rayon tasks.
 fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
-    if !levels[lvl][idx].active {
-        return out;
-    }
     if lvl < PARALLEL_LEVEL {
         self_into(levels, lvl, idx, &mut out);
         return out;
@@ -234,9 +286,6 @@ fn self_pairs(levels: &[Vec<Node>], lvl: usize, idx: usize) -> Vec<(u32, u32)> {
 
 /// [`self_pairs`] on one thread, appending to `out`.
 fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u32)>) {
-    if !levels[lvl][idx].active {
-        return;
-    }
     if lvl == 0 {
         out.push((idx as u32, idx as u32));
         return;
@@ -253,7 +302,7 @@ fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u
 /// index) each; every block under `m` precedes every block under `n`).
 fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
-    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].pairs_with(&levels[n.0][n.1]) {
+    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
         // Split the higher node between two tasks.
         let (parts, other, split_m) = if m.0 >= n.0 { (m, n, true) } else { (n, m, false) };
         let kids: Vec<usize> = children(levels, parts.0, parts.1).collect();
@@ -278,7 +327,7 @@ fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Ve
 
 /// [`cross_pairs`] on one thread, appending to `out`.
 fn cross_into(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize), out: &mut Vec<(u32, u32)>) {
-    if !levels[m.0][m.1].pairs_with(&levels[n.0][n.1]) {
+    if !levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
         return;
     }
     match (m.0, n.0) {
@@ -351,27 +400,45 @@ mod tests {
         let mut bp = BlockPairs::default();
         ord.sort_in_blocks(&mut p, &mut bp, block_size);
         assert!((0..bp.n_blocks()).all(|b| bp.range(b).len() <= block_size && !bp.range(b).is_empty()));
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, None);
+        let n = p.len();
+        let zero = vec![0.0f32; n];
+        let still = Motion { v: [&zero, &zero, &zero], horizon: 0.0 };
+        assert!(bp.update(&p.x, &p.y, &p.z, &p.h, still), "a first list is built");
         let want = brute_force(&p);
         assert!(!want.is_empty());
         assert_eq!(pairs_from_blocks(&p, &bp), want);
-        // Move the particles (as between re-sorts): the stale partition still finds
-        // every pair, because boxes follow the particles.
-        for k in 0..p.len() {
-            p.x[k] += 0.3 * (k as f32 * 0.7).sin() * p.h[k];
-            p.z[k] -= 0.3 * (k as f32 * 1.3).cos() * p.h[k];
+        assert!(!bp.update(&p.x, &p.y, &p.z, &p.h, still), "nothing moved: the list is kept");
+        // Move the particles by 0.3 h (as between re-sorts), beyond the skins of a
+        // list built for particles at rest: it is rebuilt on the stale partition and
+        // still finds every pair, because boxes follow the particles.
+        let hmin = p.h.iter().copied().fold(f32::MAX, f32::min);
+        let vx: Vec<f32> = (0..n).map(|k| (k as f32 * 0.7).sin()).collect();
+        let vz: Vec<f32> = (0..n).map(|k| -(k as f32 * 1.3).cos()).collect();
+        for k in 0..n {
+            p.x[k] += 0.3 * vx[k] * p.h[k];
+            p.z[k] += 0.3 * vz[k] * p.h[k];
         }
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, None);
+        let moving = Motion { v: [&vx, &zero, &vz], horizon: 0.5 * hmin };
+        assert!(bp.update(&p.x, &p.y, &p.z, &p.h, moving), "moved beyond the skins");
         assert_eq!(pairs_from_blocks(&p, &bp), brute_force(&p));
-        // With some blocks active: exactly the full list's pairs that have one.
-        let full: Vec<(usize, u32)> =
-            (0..bp.n_blocks()).flat_map(|a| bp.neighbours(a).iter().map(move |&b| (a, b))).collect();
-        let active: Vec<bool> = (0..bp.n_blocks()).map(|b| b % 4 == 1).collect();
-        bp.build_parallel(&p.x, &p.y, &p.z, &p.h, Some(&active));
-        let part: Vec<(usize, u32)> =
-            (0..bp.n_blocks()).flat_map(|a| bp.neighbours(a).iter().map(move |&b| (a, b))).collect();
-        let want: Vec<(usize, u32)> = full.into_iter().filter(|&(a, b)| active[a] || active[b as usize]).collect();
-        assert_eq!(part, want);
+        // Drifting for less than the horizon stays within every block's skin: the list
+        // is kept, and it holds every pair within reach (the pairs have changed).
+        let before = brute_force(&p);
+        let drift = |p: &mut Particles, t: f32| {
+            for k in 0..n {
+                p.x[k] += t * vx[k];
+                p.z[k] += t * vz[k];
+            }
+        };
+        drift(&mut p, 0.9 * moving.horizon);
+        let now = brute_force(&p);
+        assert!(n < 100 || now != before, "the drift changes the pairs within reach");
+        assert!(!bp.update(&p.x, &p.y, &p.z, &p.h, moving), "within the skins");
+        assert_eq!(pairs_from_blocks(&p, &bp), now);
+        // Further on, the blocks outgrow their skins and the list is rebuilt.
+        drift(&mut p, 2.0 * moving.horizon);
+        assert!(bp.update(&p.x, &p.y, &p.z, &p.h, moving), "beyond the skins");
+        assert_eq!(pairs_from_blocks(&p, &bp), brute_force(&p));
     }
 
     #[test]
@@ -408,7 +475,7 @@ mod tests {
         check(p, 64);
         let mut bp = BlockPairs::default();
         bp.partition(&[], 64);
-        bp.build_parallel(&[], &[], &[], &[], None);
+        bp.update(&[], &[], &[], &[], Motion { v: [&[], &[], &[]], horizon: 0.0 });
         assert_eq!((bp.n_blocks(), bp.list.len()), (0, 0));
     }
 

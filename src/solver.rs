@@ -21,7 +21,7 @@
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
 use crate::integrate::{self, CH, Kick, SlowStep, Stage, all_finite};
-use crate::neighbours::{BlockPairs, split_at_starts};
+use crate::neighbours::{BlockPairs, Motion, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
@@ -177,7 +177,19 @@ pub struct Solver {
     pub particle_updates: u64,
     orderer: Orderer,
     resort: Resort,
+    /// The current (fine) step (s), 0 before the first: what the pair list's skins are
+    /// sized by.
+    last_dt: f64,
+    /// The pair loop's rows of partner sums for later tiles, one buffer per tile
+    /// ([`Exports::of_tile`]).
+    export_rows: Vec<Vec<f32>>,
 }
+
+/// The steps of the current length a pair list's skins are sized to outlast (a list
+/// is rebuilt when a block outgrows its skin, whatever this says). Rebuilding the
+/// list is most of the neighbour search (at n_imp = 1e5 late in the run, 0.09-0.15 s
+/// of the descent against 0.006 s for the boxes).
+const LIST_STEPS: f64 = 4.0;
 
 impl Solver {
     /// Builds the particles of `setup`, sorts them and evaluates the initial rates.
@@ -200,7 +212,7 @@ impl Solver {
         let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
         s.sort();
         // The pair list weighs a first two-level cycle, as in the uninterrupted run.
-        s.build_blocks(None);
+        s.build_blocks();
         s.update_eos(false);
         s
     }
@@ -217,6 +229,8 @@ impl Solver {
             particle_updates: 0,
             orderer: Orderer::default(),
             resort: Resort::default(),
+            last_dt: 0.0,
+            export_rows: Vec::new(),
         }
     }
 
@@ -260,12 +274,12 @@ impl Solver {
     /// [`Solver::compute_rates`] for the blocks flagged in `active` only (all without),
     /// from all their pairs; the other blocks keep their rates. Returns the kernel calls.
     fn compute_rates_of(&mut self, active: Option<&[bool]>) -> u64 {
-        self.build_blocks(active);
+        self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        let calls = for_each_pair(&self.blocks, &pass, outputs, active);
+        let calls = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.export_rows);
         self.particle_updates += match active {
             None => p.len() as u64,
             Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
@@ -274,23 +288,25 @@ impl Solver {
         calls
     }
 
-    /// The blocks' boxes and pair list (only the pairs with a block flagged in
-    /// `active`, with it).
-    fn build_blocks(&mut self, active: Option<&[bool]>) {
+    /// The blocks' boxes, and the pair list kept or rebuilt ([`BlockPairs::update`])
+    /// to outlast about [`LIST_STEPS`] steps of the last length.
+    fn build_blocks(&mut self) {
         let clock = Instant::now();
-        self.blocks.build_parallel(&self.p.x, &self.p.y, &self.p.z, &self.p.h, active);
+        let p = &self.p;
+        let motion = Motion { v: [&p.vx, &p.vy, &p.vz], horizon: (LIST_STEPS * self.last_dt) as f32 };
+        self.blocks.update(&p.x, &p.y, &p.z, &p.h, motion);
         self.timings.neighbours += clock.elapsed().as_secs_f64();
     }
 
     /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
     /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
     fn compute_density(&mut self) {
-        self.build_blocks(None);
+        self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
         let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None);
+        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None, &mut self.export_rows);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -391,7 +407,7 @@ impl Solver {
             self.sort();
             if self.params.two_level {
                 // The new partition's list, to weigh a two-level cycle.
-                self.build_blocks(None);
+                self.build_blocks();
             }
         }
         let clock = Instant::now();
@@ -409,8 +425,10 @@ impl Solver {
         {
             let fast: Vec<bool> = bdt.iter().map(|&d| (d as f64) < t).collect();
             let d1 = t / steps as f64;
+            self.last_dt = d1;
             return self.cycle(&fast, steps, d1, k.step(d1), clock);
         }
+        self.last_dt = dt;
         integrate::predict(&mut self.p, &k);
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
@@ -737,6 +755,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
     pass: &P,
     mut outputs: [&mut [f32]; N],
     active: Option<&[bool]>,
+    pool: &mut Vec<Vec<f32>>,
 ) -> u64 {
     let nb = blocks.n_blocks();
     let nt = TILES.min(nb).max(1);
@@ -746,11 +765,14 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         let mut per_field = outputs.each_mut().map(|f| split_at_starts(f, starts).into_iter());
         (1..starts.len()).map(|_| per_field.each_mut().map(|f| f.next().expect("one slice per tile"))).collect()
     }
+    pool.resize_with(nt, Vec::new);
     let exports: Vec<Exports> = per_tile(&mut outputs, &tile_starts)
         .into_par_iter()
+        .zip(pool.par_iter_mut())
         .enumerate()
-        .map(|(t, mut out)| {
-            tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize, active)
+        .map(|(t, (mut out, buf))| {
+            let exports = Exports::of_tile(blocks, bounds[t]..bounds[t + 1], N, active, std::mem::take(buf));
+            tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize, active, exports)
         })
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
@@ -760,9 +782,6 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
             let lo = e.blocks.partition_point(|&b| (b as usize) < bounds[t]);
             let hi = e.blocks.partition_point(|&b| (b as usize) < bounds[t + 1]);
             for (k, &jb) in e.blocks[lo..hi].iter().enumerate() {
-                if !is_active(active, jb as usize) {
-                    continue;
-                }
                 let jr = blocks.range(jb as usize);
                 let vals = &e.sums[e.offsets[lo + k] as usize..e.offsets[lo + k + 1] as usize];
                 let rows: [&[f32]; N] = std::array::from_fn(|f| &vals[f * jr.len()..(f + 1) * jr.len()]);
@@ -770,7 +789,9 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
             }
         }
     });
-    exports.iter().map(|e| e.calls).sum()
+    let calls = exports.iter().map(|e| e.calls).sum();
+    pool.iter_mut().zip(exports).for_each(|(buf, e)| *buf = e.sums);
+    calls
 }
 
 /// Whether block `b` takes its outputs in a pass over the `active` blocks (all without).
@@ -790,6 +811,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     tile: std::ops::Range<usize>,
     base: usize,
     active: Option<&[bool]>,
+    mut exports: Exports,
 ) -> Exports {
     let (b0, b1) = (tile.start, tile.end);
     let pos = pass.source();
@@ -797,7 +819,6 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
         let r = blocks.range(b);
         out.iter_mut().for_each(|f| f[r.start - base..r.end - base].fill(0.0));
     }
-    let mut exports = Exports::of_tile(blocks, b0..b1, N);
     let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
     // Per-block state, set for the block's `nv` vectors only (clearing all
     // MAX_BLOCK_VECTORS entries per block was 6% of the pass's instructions).
@@ -884,7 +905,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
 /// The partner sums a tile owes to the blocks of later tiles: one dense run of `N`
 /// rows per block, found by binary search.
 struct Exports {
-    /// The later-tile blocks that neighbour a block of the tile, sorted.
+    /// The (active) later-tile blocks that neighbour a block of the tile, sorted.
     blocks: Vec<u32>,
     /// Offsets of their runs in `sums`, plus the end.
     offsets: Vec<u32>,
@@ -894,10 +915,22 @@ struct Exports {
 }
 
 impl Exports {
-    fn of_tile(bp: &BlockPairs, tile: std::ops::Range<usize>, n: usize) -> Self {
+    /// The rows for the `active` blocks (all without) of later tiles, zeroed, in the
+    /// memory of `sums`: a buffer kept from pass to pass, since fresh rows (5 MB a pass
+    /// at n_imp = 1e4) came from the system each time, zeroed by page faults (64% of
+    /// the faults of a run, about 5,000 a step).
+    fn of_tile(
+        bp: &BlockPairs,
+        tile: std::ops::Range<usize>,
+        n: usize,
+        active: Option<&[bool]>,
+        mut sums: Vec<f32>,
+    ) -> Self {
         let end = tile.end;
-        let mut blocks: Vec<u32> =
-            tile.flat_map(|a| bp.neighbours(a).iter().copied()).filter(|&b| b as usize >= end).collect();
+        let mut blocks: Vec<u32> = tile
+            .flat_map(|a| bp.neighbours(a).iter().copied())
+            .filter(|&b| b as usize >= end && is_active(active, b as usize))
+            .collect();
         blocks.sort_unstable();
         blocks.dedup();
         let mut offsets = Vec::with_capacity(blocks.len() + 1);
@@ -907,7 +940,9 @@ impl Exports {
             total += (n * bp.range(b as usize).len()) as u32;
             offsets.push(total);
         }
-        Exports { blocks, offsets, sums: vec![0.0; total as usize], calls: 0 }
+        sums.clear();
+        sums.resize(total as usize, 0.0);
+        Exports { blocks, offsets, sums, calls: 0 }
     }
 
     /// The rows of block `b`.
