@@ -351,6 +351,11 @@ impl Solver {
             .reduce(|| (0, 0), |a, c| (a.0 + c.0, a.1 + c.1))
     }
 
+    /// Bytes held between passes by the pair loop's rows of partner sums.
+    pub fn export_bytes(&self) -> usize {
+        self.export_rows.iter().map(|r| r.capacity() * 4).sum()
+    }
+
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
     pub fn timestep(&self) -> f64 {
         smallest(&self.block_timesteps(None))
