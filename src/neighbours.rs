@@ -49,9 +49,13 @@ impl Node {
         self.dist2(o) < reach * reach
     }
 
-    /// How far this block's particles may now lie from the pairs listed for it at
-    /// `built`: the distance its box has grown out of the box then, plus the growth
-    /// of its largest `h`.
+    /// How far this block has outgrown its state at `built`: the distance its box
+    /// reaches out of the box then, plus the growth of its largest `h`. While every
+    /// block's is within its skin `s`, an unlisted pair of blocks `A`, `B` (boxes then
+    /// at least `hmax_A + hmax_B + s_A + s_B` apart) has boxes now at least
+    /// `hmax_A + hmax_B + s_A + s_B - g_A - g_B` apart (`g` the box growth), which is at
+    /// least the largest `h_i + h_j` of their particles now: no pair within reach is
+    /// missed.
     fn outgrown(&self, built: &Node) -> f32 {
         let mut d2 = 0.0;
         for k in 0..3 {

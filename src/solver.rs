@@ -589,8 +589,8 @@ fn runs<'a>(blocks: &BlockPairs, fast: &[bool], f: KickPair<'a>, s: KickPair<'a>
 type KickPair<'a> = (Option<Kick<'a>>, Option<Kick<'a>>);
 
 /// Share of a step's wall time in the pair loop (n_imp = 1e4: 0.105-0.115 of
-/// 0.12-0.135 s); a cycle's midpoint pays the rest (lists, integration) about in full
-/// (its list is cut to the fast blocks' pairs, but its integration pass is whole).
+/// 0.12-0.135 s); a cycle's partial passes pay the rest (lists, integration) about in
+/// full (their integration passes are whole, and a list outgrown there is rebuilt).
 const PAIR_SHARE: f64 = 0.85;
 
 /// The most fine steps a cycle takes. A slow block's step is then at most 3 times its
