@@ -144,8 +144,8 @@ pub fn bench(
         particle_steps_per_s: (n as f64 * steps as f64) / wall_s,
         updates_per_s: (s.particle_updates - updates0) as f64 / wall_s,
         simulated_ns: (s.t - t0) * 1e9,
-        // Passes counted as force evaluations over particles: a cycle's midpoint
-        // evaluates only its fast blocks (without cycles, one per step).
+        // Passes counted as force evaluations over particles: a cycle's partial passes
+        // evaluate only its fast blocks (without cycles, one per step).
         ns_per_pair: timings.rates / ((s.particle_updates - updates0) as f64 / n as f64) / pairs as f64 * 1e9,
         pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,

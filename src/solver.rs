@@ -1213,7 +1213,7 @@ mod tests {
         let mut s = smoke_after(1);
         let k = s.p.id.iter().position(|&id| id == 77).unwrap();
         s.p.u[k] = f32::NAN;
-        // The first fine step after: the end of a step, or a two-level cycle's midpoint.
+        // The first fine step after: the end of a step, or a cycle's first fine step.
         let step = s.step + 1;
         let e = s.advance(1.0).unwrap_err();
         assert_eq!(e.step, step);
@@ -1306,7 +1306,7 @@ mod tests {
         assert_eq!(rates(3, &mut s), one);
     }
 
-    /// A pass over some blocks only (a cycle's midpoint) gives those blocks the rates of
+    /// A pass over some blocks only (a cycle's partial pass) gives those blocks the rates of
     /// the full pass, bit for bit: their pairs are the same and are summed in the same
     /// order; the other blocks keep what they had.
     #[test]
