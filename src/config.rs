@@ -151,8 +151,8 @@ pub struct SphSection {
     /// Most steps between Morton re-sorts; sooner once the order has decayed by the
     /// cost of a sort (see `solver::Resort`).
     pub sort_interval: usize,
-    /// Whether blocks of particles that allow twice the smallest step take one step
-    /// while the others take two (`solver::Solver::advance`); continuity density only,
+    /// Whether blocks of particles that allow two or three times the smallest step take
+    /// one step while the others take two or three (`solver::Solver::advance`); continuity density only,
     /// `summation` always takes global steps.
     pub two_level_steps: bool,
     /// `"continuity"` (default) or `"summation"` (gas tests).

@@ -238,11 +238,12 @@ fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
 }
 
 impl Chunk<'_> {
-    /// `v, u, rho, h = half-step value + rate kdt`, with `dh/dt = -(h/(3 rho)) drho/dt`
+    /// `v, u, rho, h = half-step value + rate pred`, with `dh/dt = -(h/(3 rho)) drho/dt`
     /// at the current `h, rho`: the prediction (old rates) and the closing kick (new
     /// rates). Without continuity `rho` and `h` stay. With `keep_rates`, `drho` is
     /// re-expressed at the new `rho` (same log rate).
-    fn kick_from_half(&mut self, k: &Kick, kdt: f32) {
+    fn kick_from_half(&mut self, k: &Kick) {
+        let kdt = k.pred;
         for axis in 0..3 {
             let (v, vh, a) = (&mut *self.v[axis], &*self.v_half[axis], self.a[axis]);
             v.iter_mut().zip(vh).zip(a).for_each(|((v, &vh), &a)| *v = vh + a * kdt);
@@ -318,7 +319,7 @@ impl Chunk<'_> {
             store(r, self.rho_half, s);
             store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h_half, s);
         }
-        self.kick_from_half(k, k.pred);
+        self.kick_from_half(k);
         if k.continuity {
             self.eos(k.eos, k.floor, false);
         }
@@ -327,7 +328,7 @@ impl Chunk<'_> {
     /// The closing kick with the new rates, the EOS of the new state and its peak
     /// pressure; returns whether every evolved field of the chunk is finite.
     fn close(&mut self, k: &Kick) -> bool {
-        self.kick_from_half(k, k.pred);
+        self.kick_from_half(k);
         self.eos(k.eos, k.floor, true);
         let fields = [&*self.x[0], &*self.x[1], &*self.x[2], &*self.v[0], &*self.v[1], &*self.v[2]];
         fields.into_iter().chain([&*self.rho, &*self.u, &*self.h, &*self.p, &*self.c]).all(all_finite)
@@ -492,13 +493,16 @@ mod tests {
                 assert_eq!((q.p[i], q.c[i], q.p_peak[i]), (r.p[i], r.c[i], r.p_peak[i]), "fast particle {i}");
             }
             // Relative to each field's largest value (positions and velocities cross 0).
-            let mut scale = [0.0f32; 13];
+            let mut largest = [0.0f32; 13];
             for i in split..n {
-                scale.iter_mut().zip(fields(&g, i)).for_each(|(s, b)| *s = s.max(b.abs()));
+                largest.iter_mut().zip(fields(&g, i)).for_each(|(s, b)| *s = s.max(b.abs()));
             }
             for i in split..n {
                 for (k, (a, b)) in fields(&q, i).into_iter().zip(fields(&g, i)).enumerate() {
-                    assert!((a - b).abs() <= 1e-6 * scale[k], "slow particle {i}, field {k}: {a} vs {b}, steps {d:?}");
+                    assert!(
+                        (a - b).abs() <= 1e-6 * largest[k],
+                        "slow particle {i}, field {k}: {a} vs {b}, steps {d:?}"
+                    );
                 }
             }
         }

@@ -178,9 +178,25 @@ impl BlockPairs {
     /// skin), else rebuilt with new skins for `motion`. Returns whether it was rebuilt.
     /// Runs in parallel (rayon) over blocks.
     pub fn update(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], motion: Motion) -> bool {
+        let leaves = self.leaves(x, y, z, h);
+        let holds = self.has_list()
+            && (0..leaves.len()).into_par_iter().all(|b| leaves[b].outgrown(&self.built[b]) <= self.skins[b]);
+        if !holds {
+            self.rebuild(leaves, motion);
+        }
+        !holds
+    }
+
+    /// [`BlockPairs::update`] that always builds a new list.
+    pub fn rebuild_list(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], motion: Motion) {
+        let leaves = self.leaves(x, y, z, h);
+        self.rebuild(leaves, motion);
+    }
+
+    /// The blocks' current boxes and largest `h`.
+    fn leaves(&self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) -> Vec<Node> {
         assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
-        let nb = self.n_blocks();
-        let leaves: Vec<Node> = (0..nb)
+        (0..self.n_blocks())
             .into_par_iter()
             .map(|b| {
                 let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
@@ -194,19 +210,7 @@ impl BlockPairs {
                 }
                 nd
             })
-            .collect();
-        let holds =
-            self.has_list() && (0..nb).into_par_iter().all(|b| leaves[b].outgrown(&self.built[b]) <= self.skins[b]);
-        if !holds {
-            self.rebuild(leaves, motion);
-        }
-        !holds
-    }
-
-    /// [`BlockPairs::update`] that always builds a new list.
-    pub fn rebuild_list(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32], motion: Motion) {
-        self.offsets.clear();
-        self.update(x, y, z, h, motion);
+            .collect()
     }
 
     /// A new list from the blocks' current boxes `leaves`, with skins for `motion`.

@@ -264,7 +264,7 @@ pub fn run(
         (solver, 1, log, history)
     };
     // A frame each time the step count reaches or passes a multiple of `every` since
-    // `prev` (a two-level cycle advances it by 2); the first frame always.
+    // `prev` (a two-level cycle advances it by 2 or 3); the first frame always.
     let history_frame = |solver: &Solver, prev: Option<u64>, history: &mut Option<HistoryWriter>| match history {
         Some(h) if prev.is_none_or(|p| solver.step / every > p / every) => {
             h.append(&solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))

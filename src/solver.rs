@@ -14,9 +14,9 @@
 //!
 //! (the element-wise parts in two passes over the particles, [`crate::integrate`]),
 //! with `dh/dt = -(h / (3 rho)) drho/dt` and `h` clamped to `[h_min, h_max]` times each
-//! particle's `h0`. Where blocks of particles allow twice the smallest step, a
-//! two-level cycle replaces two such steps: those blocks take one step, the others
-//! two ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
+//! particle's `h0`. Where blocks of particles allow two or three times the smallest
+//! step, a two-level cycle replaces two or three such steps: those blocks take one
+//! step, the others two or three ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
@@ -264,8 +264,9 @@ impl Solver {
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
 
-    /// Rebuilds the block boxes and pair lists and evaluates drho/dt, dv/dt, du/dt and
-    /// max |mu| (symmetric pair loop, SIMD lanes, rayon over tiles).
+    /// Updates the block boxes and pair list ([`Solver::build_blocks`]) and evaluates
+    /// drho/dt, dv/dt, du/dt and max |mu| (symmetric pair loop, SIMD lanes, rayon over
+    /// tiles).
     fn compute_rates(&mut self) {
         let calls = self.compute_rates_of(None);
         self.resort.after_pass(calls);
@@ -897,11 +898,13 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                 combine(&mut rows, 0, vals, P::MAX);
             }
         }
-        for (v, sums) in acc.iter().take(nv).enumerate().filter(|_| a_active) {
-            let s = range.start + v * LANES;
-            let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
-            let n = (range.end - s).min(LANES);
-            combine(out, s - base, lanes.each_ref().map(|l| &l[..n]), P::MAX);
+        if a_active {
+            for (v, sums) in acc.iter().take(nv).enumerate() {
+                let s = range.start + v * LANES;
+                let lanes = pass.finish_lanes(&iv[v], sums).map(|x| x.to_array());
+                let n = (range.end - s).min(LANES);
+                combine(out, s - base, lanes.each_ref().map(|l| &l[..n]), P::MAX);
+            }
         }
     }
     exports

@@ -210,7 +210,7 @@ fn history_frames_agree_with_snapshots() {
 }
 
 /// With `every_steps = 4` the history takes one frame in each run of four steps, also
-/// where two-level cycles advance the step count by 2.
+/// where two-level cycles advance the step count by 2 (or 3).
 #[test]
 fn history_takes_a_frame_in_every_run_of_every_steps() {
     let dir = scratch("history_every");

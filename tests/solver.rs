@@ -57,8 +57,8 @@ fn smoke_run_conserves_momentum_and_energy() {
 /// The smoke impact to its end with two-level cycles (the default) against global steps.
 /// The cycles must be taken and save force evaluations (5% at least, the least gain a
 /// cycle is taken for; 13% measured at this coarse resolution, where blocks are large
-/// against the contact zone). Their midpoint forces between fast and slow blocks act on
-/// the fast side only, an error of the cycle's truncation order: energy within the same
+/// against the contact zone). Their forces between fine steps, from fast to slow blocks,
+/// act on the fast side only, an error of the cycle's truncation order: energy within the same
 /// 1% bound, momentum within the global test's 1e-4 of |p0| (3e-5 measured, 5e-5 on
 /// the n_imp = 1e4 run). The outcome is the global run's: the heat deposited within
 /// 1e-3 (two second-order schemes; 1e-5 measured) and the ejecta count within 2%.
