@@ -180,9 +180,8 @@ pub struct Solver {
     /// The current (fine) step (s), 0 before the first: what the pair list's skins are
     /// sized by.
     last_dt: f64,
-    /// The pair loop's rows of partner sums for later tiles, one buffer per tile
-    /// ([`Exports::of_tile`]).
-    export_rows: Vec<Vec<f32>>,
+    /// The pair loop's buffers kept between passes.
+    pair_scratch: PairScratch,
 }
 
 /// The steps of the current length a pair list's skins are sized to outlast (a list
@@ -230,7 +229,7 @@ impl Solver {
             orderer: Orderer::default(),
             resort: Resort::default(),
             last_dt: 0.0,
-            export_rows: Vec::new(),
+            pair_scratch: PairScratch::default(),
         }
     }
 
@@ -278,9 +277,9 @@ impl Solver {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair };
+        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair, skip_still: true };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        let calls = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.export_rows);
+        let calls = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.pair_scratch);
         self.particle_updates += match active {
             None => p.len() as u64,
             Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
@@ -307,7 +306,7 @@ impl Solver {
         let p = &mut self.p;
         // The density term does not read `rho` (it is the output): any slice will do.
         let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None, &mut self.export_rows);
+        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None, &mut self.pair_scratch);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -354,7 +353,7 @@ impl Solver {
 
     /// Bytes held between passes by the pair loop's rows of partner sums.
     pub fn export_bytes(&self) -> usize {
-        self.export_rows.iter().map(|r| r.capacity() * 4).sum()
+        self.pair_scratch.bytes()
     }
 
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
@@ -730,6 +729,9 @@ trait PairPass<const N: usize>: Sync {
     fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
     /// The outputs of partner `j` from its sums spread over the lanes.
     fn finish_one(&self, j: &Self::Partner, sums: &Self::Sums) -> [f32; N];
+    /// `Some(v)` where every pair between particles of `r` and of another run with the
+    /// same `Some(v)` adds exactly zero to every sum (such pairs are skipped).
+    fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]>;
 }
 
 /// Adds (or, for `MAX` fields, takes the max of) `vals` into `out` at `at`.
@@ -755,15 +757,20 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// broadcast once to all the vectors it can reach, its own sums gathered in lanes and
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
-/// so the result does not depend on the schedule. Returns the kernel calls made.
+/// so the result does not depend on the schedule. Pairs of two blocks with the same
+/// [`PairPass::still`] are not evaluated. Returns the kernel calls made (those of the
+/// skipped pairs included).
 fn for_each_pair<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
     pass: &P,
     mut outputs: [&mut [f32]; N],
     active: Option<&[bool]>,
-    pool: &mut Vec<Vec<f32>>,
+    scratch: &mut PairScratch,
 ) -> u64 {
     let nb = blocks.n_blocks();
+    scratch.still.clear();
+    scratch.still.par_extend((0..nb).into_par_iter().map(|b| pass.still(blocks.range(b))));
+    let (pool, still) = (&mut scratch.rows, &scratch.still[..]);
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
     let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
@@ -778,7 +785,8 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         .enumerate()
         .map(|(t, (mut out, buf))| {
             let exports = Exports::of_tile(blocks, bounds[t]..bounds[t + 1], N, active, std::mem::take(buf));
-            tile_pairs(blocks, pass, &mut out, bounds[t]..bounds[t + 1], tile_starts[t] as usize, active, exports)
+            let tile = bounds[t]..bounds[t + 1];
+            tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still }, exports)
         })
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
@@ -805,6 +813,32 @@ fn is_active(active: Option<&[bool]>, b: usize) -> bool {
     active.is_none_or(|f| f[b])
 }
 
+/// What the pair loop keeps from pass to pass: buffers that, allocated afresh, came
+/// zeroed from the system by page faults every pass.
+#[derive(Default)]
+struct PairScratch {
+    /// Rows of partner sums for later tiles, one buffer per tile ([`Exports::of_tile`]).
+    rows: Vec<Vec<f32>>,
+    /// [`PairPass::still`] of each block.
+    still: Vec<Option<[f32; 3]>>,
+}
+
+impl PairScratch {
+    /// Bytes held.
+    fn bytes(&self) -> usize {
+        self.rows.iter().map(|r| r.capacity() * 4).sum::<usize>()
+            + self.still.capacity() * std::mem::size_of::<Option<[f32; 3]>>()
+    }
+}
+
+/// The pairs a pass leaves out: those without an `active` block (none without), and
+/// those between two blocks with the same [`PairPass::still`].
+#[derive(Clone, Copy)]
+struct Skips<'a> {
+    active: Option<&'a [bool]>,
+    still: &'a [Option<[f32; 3]>],
+}
+
 /// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
 /// slices start at particle `base`; returns what the tile owes to later tiles. With
 /// `active`, only the pairs that touch an active block, and only active blocks'
@@ -816,9 +850,10 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     out: &mut [&mut [f32]; N],
     tile: std::ops::Range<usize>,
     base: usize,
-    active: Option<&[bool]>,
+    skips: Skips,
     mut exports: Exports,
 ) -> Exports {
+    let active = skips.active;
     let (b0, b1) = (tile.start, tile.end);
     let pos = pass.source();
     for b in tile.clone().filter(|&b| is_active(active, b)) {
@@ -853,7 +888,12 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             }
             let jr = blocks.range(jb as usize);
             let same = jb as usize == a;
-            jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
+            // Every pair adds exactly zero: only its kernel calls are counted, as the
+            // re-sort rule's measure of the order's decay ([`Resort`]).
+            let inert = skips.still[a].is_some() && skips.still[a] == skips.still[jb as usize];
+            if !inert {
+                jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
+            }
             for js in jr.clone().step_by(LANES) {
                 let jmask = tail_mask(jr.end - js);
                 let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
@@ -868,6 +908,12 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
                     let j = js + k;
+                    if inert {
+                        let calls =
+                            (0..nv).filter(|&v| bits[v] >> k & 1 != 0 && (!same || j > range.start + v * LANES));
+                        exports.calls += calls.count() as u64;
+                        continue;
+                    }
                     let jp = pass.partner(j);
                     let jl = pass.splat(&jp);
                     let mut sj = P::Sums::default();
@@ -887,7 +933,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                 }
             }
             let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
-            if !jb_active {
+            if !jb_active || inert {
                 continue;
             }
             if (b0..b1).contains(&(jb as usize)) {
@@ -964,6 +1010,8 @@ impl Exports {
 struct RatesPass<'a> {
     src: PairSource<'a>,
     pp: PairParams,
+    /// Skip the pairs of still blocks ([`PairPass::still`]); off only to test the skip.
+    skip_still: bool,
 }
 
 impl PairPass<6> for RatesPass<'_> {
@@ -1004,6 +1052,20 @@ impl PairPass<6> for RatesPass<'_> {
     fn finish_one(&self, j: &PairPartner, sums: &PairSums) -> [f32; 6] {
         let r = sums.rates_of_one(&j.p, self.pp);
         [r.drho, r.ax, r.ay, r.az, r.du, r.mu_max]
+    }
+
+    /// The common velocity of particles that all have zero (floored) pressure: between
+    /// two such runs with equal velocities `v_ij = 0`, so `mu_ij = Pi_ij = 0` and every
+    /// term of [`accumulate_pair_simd`] is `0 * F`. Early in an impact most of the target
+    /// is at rest with zero pressure: at n_imp = 1e4, 94% of the particles at contact,
+    /// 53% at 0.4 us, 17% at 1.0 us and none from 1.6 us on.
+    fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]> {
+        let s = &self.src;
+        if !self.skip_still {
+            return None;
+        }
+        let v = [s.vx[r.start], s.vy[r.start], s.vz[r.start]];
+        r.into_iter().all(|k| s.p_rho2[k] == 0.0 && [s.vx[k], s.vy[k], s.vz[k]] == v).then_some(v)
     }
 }
 
@@ -1048,6 +1110,11 @@ impl PairPass<1> for DensityPass<'_> {
     #[inline(always)]
     fn finish_one(&self, _: &PairParticle, sums: &Vf) -> [f32; 1] {
         [sums.reduce_add()]
+    }
+
+    /// None: the kernel sum is not zero for particles at rest.
+    fn still(&self, _: std::ops::Range<usize>) -> Option<[f32; 3]> {
+        None
     }
 }
 
@@ -1287,6 +1354,45 @@ mod tests {
                     of(mag)
                 );
             }
+        }
+    }
+
+    /// Skipping the pairs between still blocks of equal velocity changes no bit of any
+    /// rate, nor the kernel calls counted for the re-sort rule. Five steps into the
+    /// smoke impact a quarter of the blocks are still (the target ahead of the shock,
+    /// the projectile); one of them is then given a pressure and another a velocity,
+    /// which must end their stillness.
+    #[test]
+    fn skipping_still_pairs_changes_no_rate() {
+        let mut s = smoke_after(5);
+        let still_blocks = |s: &Solver| {
+            let pass = RatesPass { src: PairSource::of(&s.p), pp: s.params.pair, skip_still: true };
+            (0..s.blocks.n_blocks()).filter(|&b| pass.still(s.blocks.range(b)).is_some()).collect::<Vec<_>>()
+        };
+        let before = still_blocks(&s);
+        let share = before.len() as f64 / s.blocks.n_blocks() as f64;
+        assert!((0.1..0.9).contains(&share), "{share} of the blocks still: the case needs both kinds");
+        let (b1, b2) = (before[before.len() / 3], before[2 * before.len() / 3]);
+        let (k1, k2) = (s.blocks.range(b1).start, s.blocks.range(b2).start);
+        s.p.p_rho2[k1] = 1e3;
+        s.p.vx[k2] += 1.0;
+        let after = still_blocks(&s);
+        assert!(!after.contains(&b1) && !after.contains(&b2) && after.len() == before.len() - 2);
+        let rates = |s: &mut Solver, skip_still: bool| {
+            let p = &mut s.p;
+            let pass = RatesPass { src: pair_source!(p, &p.rho), pp: s.params.pair, skip_still };
+            let out = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
+            let calls = for_each_pair(&s.blocks, &pass, out, None, &mut s.pair_scratch);
+            let bits = [&p.drho, &p.ax, &p.ay, &p.az, &p.du, &p.mu_max]
+                .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            (bits, calls)
+        };
+        let (all, calls_all) = rates(&mut s, false);
+        let (skipped, calls_skipped) = rates(&mut s, true);
+        assert!(all[1][k1] != 0 && all[1][k2] != 0, "the changed particles feel no force");
+        assert_eq!(calls_skipped, calls_all);
+        for (f, (a, b)) in all.iter().zip(&skipped).enumerate() {
+            assert!(a == b, "field {f} differs");
         }
     }
 
