@@ -41,6 +41,10 @@ pub struct BenchReport {
     pub pairs_per_particle: f64,
     /// Interacting pairs / lane slots of the pair loop.
     pub lane_efficiency: f64,
+    /// Share of the rate passes' kernel calls skipped because both blocks were still
+    /// (at rest, zero pressure): early in an impact most of the work, which makes a
+    /// state there cheap and its throughput no guide to a later one.
+    pub still_call_share: f64,
     /// Pair lists built per step (a list is kept while its skins hold).
     pub list_builds_per_step: f64,
     /// Block pairs in the list at the end, per block.
@@ -120,6 +124,7 @@ pub fn bench(
     };
     run(&mut s, warmup);
     let (before, step0, t0, updates0, builds0) = (s.timings, s.step, s.t, s.particle_updates, s.blocks.builds);
+    let (calls0, still0) = (s.kernel_calls, s.still_calls);
     let clock = Instant::now();
     run(&mut s, steps);
     let wall_s = clock.elapsed().as_secs_f64();
@@ -149,6 +154,7 @@ pub fn bench(
         ns_per_pair: timings.rates / ((s.particle_updates - updates0) as f64 / n as f64) / pairs as f64 * 1e9,
         pairs_per_particle: 2.0 * pairs as f64 / n as f64,
         lane_efficiency: pairs as f64 / slots as f64,
+        still_call_share: (s.still_calls - still0) as f64 / (s.kernel_calls - calls0).max(1) as f64,
         list_builds_per_step: (s.blocks.builds - builds0) as f64 / steps as f64,
         block_pairs_per_block: s.blocks.list.len() as f64 / s.blocks.n_blocks() as f64,
         bytes_per_particle: store as f64 + (lists + s.export_bytes()) as f64 / n as f64,
@@ -176,6 +182,7 @@ impl BenchReport {
             ("ns_per_pair".into(), format!("{:.3}", self.ns_per_pair)),
             ("pairs_per_particle".into(), format!("{:.2}", self.pairs_per_particle)),
             ("lane_efficiency".into(), format!("{:.4}", self.lane_efficiency)),
+            ("still_call_share".into(), format!("{:.4}", self.still_call_share)),
             ("list_builds_per_step".into(), format!("{:.3}", self.list_builds_per_step)),
             ("block_pairs_per_block".into(), format!("{:.2}", self.block_pairs_per_block)),
             ("bytes_per_particle".into(), format!("{:.1}", self.bytes_per_particle)),
@@ -281,6 +288,7 @@ mod tests {
             ns_per_pair: 1.0,
             pairs_per_particle: 50.0,
             lane_efficiency: 0.2,
+            still_call_share: 0.0,
             list_builds_per_step: 1.0,
             block_pairs_per_block: 14.0,
             bytes_per_particle: 140.0,

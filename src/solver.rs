@@ -175,6 +175,10 @@ pub struct Solver {
     pub timings: StepTimings,
     /// Force evaluations so far: particles whose rates a pass computed.
     pub particle_updates: u64,
+    /// Kernel calls of the rate passes so far, those skipped as still included.
+    pub kernel_calls: u64,
+    /// Kernel calls skipped as still ([`PairPass::still`]).
+    pub still_calls: u64,
     orderer: Orderer,
     resort: Resort,
     /// The current (fine) step (s), 0 before the first: what the pair list's skins are
@@ -226,6 +230,8 @@ impl Solver {
             blocks: BlockPairs::default(),
             timings: StepTimings::default(),
             particle_updates: 0,
+            kernel_calls: 0,
+            still_calls: 0,
             orderer: Orderer::default(),
             resort: Resort::default(),
             last_dt: 0.0,
@@ -279,7 +285,9 @@ impl Solver {
         let p = &mut self.p;
         let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair, skip_still: true };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        let calls = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.pair_scratch);
+        let (calls, still) = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.pair_scratch);
+        self.kernel_calls += calls;
+        self.still_calls += still;
         self.particle_updates += match active {
             None => p.len() as u64,
             Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
@@ -351,7 +359,8 @@ impl Solver {
             .reduce(|| (0, 0), |a, c| (a.0 + c.0, a.1 + c.1))
     }
 
-    /// Bytes held between passes by the pair loop's rows of partner sums.
+    /// Bytes held between passes by the pair loop: its rows of partner sums and the
+    /// blocks' stillness.
     pub fn export_bytes(&self) -> usize {
         self.pair_scratch.bytes()
     }
@@ -758,15 +767,15 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule. Pairs of two blocks with the same
-/// [`PairPass::still`] are not evaluated. Returns the kernel calls made (those of the
-/// skipped pairs included).
+/// [`PairPass::still`] are not evaluated. Returns the kernel calls, those of the
+/// skipped pairs included, and the skipped ones.
 fn for_each_pair<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
     pass: &P,
     mut outputs: [&mut [f32]; N],
     active: Option<&[bool]>,
     scratch: &mut PairScratch,
-) -> u64 {
+) -> (u64, u64) {
     let nb = blocks.n_blocks();
     scratch.still.clear();
     scratch.still.par_extend((0..nb).into_par_iter().map(|b| pass.still(blocks.range(b))));
@@ -803,7 +812,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
             }
         }
     });
-    let calls = exports.iter().map(|e| e.calls).sum();
+    let calls = exports.iter().map(|e| (e.calls, e.still_calls)).fold((0, 0), |a, c| (a.0 + c.0, a.1 + c.1));
     pool.iter_mut().zip(exports).for_each(|(buf, e)| *buf = e.sums);
     calls
 }
@@ -904,16 +913,23 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
                     any |= bits[v];
                 }
+                if inert {
+                    // The calls the loop below would make: in `A` itself, only the
+                    // partners `j > s` of the vector starting at `s`.
+                    let calls: u32 = (0..nv)
+                        .map(|v| {
+                            let after = (range.start + v * LANES + 1).saturating_sub(js).min(LANES);
+                            (bits[v] & if same { !((1u64 << after) - 1) as u32 } else { u32::MAX }).count_ones()
+                        })
+                        .sum();
+                    exports.calls += calls as u64;
+                    exports.still_calls += calls as u64;
+                    continue;
+                }
                 while any != 0 {
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
                     let j = js + k;
-                    if inert {
-                        let calls =
-                            (0..nv).filter(|&v| bits[v] >> k & 1 != 0 && (!same || j > range.start + v * LANES));
-                        exports.calls += calls.count() as u64;
-                        continue;
-                    }
                     let jp = pass.partner(j);
                     let jl = pass.splat(&jp);
                     let mut sj = P::Sums::default();
@@ -964,8 +980,10 @@ struct Exports {
     /// Offsets of their runs in `sums`, plus the end.
     offsets: Vec<u32>,
     sums: Vec<f32>,
-    /// Kernel calls made by the tile.
+    /// Kernel calls made by the tile, those skipped as still included.
     calls: u64,
+    /// Kernel calls skipped as still.
+    still_calls: u64,
 }
 
 impl Exports {
@@ -996,7 +1014,7 @@ impl Exports {
         }
         sums.clear();
         sums.resize(total as usize, 0.0);
-        Exports { blocks, offsets, sums, calls: 0 }
+        Exports { blocks, offsets, sums, calls: 0, still_calls: 0 }
     }
 
     /// The rows of block `b`.
@@ -1382,7 +1400,7 @@ mod tests {
             let p = &mut s.p;
             let pass = RatesPass { src: pair_source!(p, &p.rho), pp: s.params.pair, skip_still };
             let out = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-            let calls = for_each_pair(&s.blocks, &pass, out, None, &mut s.pair_scratch);
+            let (calls, _) = for_each_pair(&s.blocks, &pass, out, None, &mut s.pair_scratch);
             let bits = [&p.drho, &p.ax, &p.ay, &p.az, &p.du, &p.mu_max]
                 .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
             (bits, calls)
