@@ -361,7 +361,7 @@ impl Solver {
 
     /// Bytes held between passes by the pair loop: its rows of partner sums and the
     /// blocks' stillness.
-    pub fn export_bytes(&self) -> usize {
+    pub fn pair_loop_bytes(&self) -> usize {
         self.pair_scratch.bytes()
     }
 
