@@ -793,8 +793,8 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         .zip(pool.par_iter_mut())
         .enumerate()
         .map(|(t, (mut out, buf))| {
-            let exports = Exports::of_tile(blocks, bounds[t]..bounds[t + 1], N, active, std::mem::take(buf));
             let tile = bounds[t]..bounds[t + 1];
+            let exports = Exports::of_tile(blocks, tile.clone(), N, active, std::mem::take(buf));
             tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still }, exports)
         })
         .collect();
@@ -1078,10 +1078,10 @@ impl PairPass<6> for RatesPass<'_> {
     /// is at rest with zero pressure: at n_imp = 1e4, 94% of the particles at contact,
     /// 53% at 0.4 us, 17% at 1.0 us and none from 1.6 us on.
     fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]> {
-        let s = &self.src;
         if !self.skip_still {
             return None;
         }
+        let s = &self.src;
         let v = [s.vx[r.start], s.vy[r.start], s.vz[r.start]];
         r.into_iter().all(|k| s.p_rho2[k] == 0.0 && [s.vx[k], s.vy[k], s.vz[k]] == v).then_some(v)
     }
