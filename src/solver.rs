@@ -779,7 +779,8 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
     let nb = blocks.n_blocks();
     scratch.still.clear();
     scratch.still.par_extend((0..nb).into_par_iter().map(|b| pass.still(blocks.range(b))));
-    let (pool, still) = (&mut scratch.rows, &scratch.still[..]);
+    scratch.boxes.update(blocks, pass.source());
+    let (pool, still, boxes) = (&mut scratch.rows, &scratch.still[..], &scratch.boxes);
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
     let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
@@ -795,7 +796,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         .map(|(t, (mut out, buf))| {
             let tile = bounds[t]..bounds[t + 1];
             let exports = Exports::of_tile(blocks, tile.clone(), N, active, std::mem::take(buf));
-            tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still }, exports)
+            tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still, boxes }, exports)
         })
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
@@ -830,6 +831,8 @@ struct PairScratch {
     rows: Vec<Vec<f32>>,
     /// [`PairPass::still`] of each block.
     still: Vec<Option<[f32; 3]>>,
+    /// The boxes of every vector of every block, in block order ([`VectorBoxes`]).
+    boxes: VectorBoxes,
 }
 
 impl PairScratch {
@@ -837,6 +840,7 @@ impl PairScratch {
     fn bytes(&self) -> usize {
         self.rows.iter().map(|r| r.capacity() * 4).sum::<usize>()
             + self.still.capacity() * std::mem::size_of::<Option<[f32; 3]>>()
+            + self.boxes.bytes()
     }
 }
 
@@ -846,6 +850,7 @@ impl PairScratch {
 struct Skips<'a> {
     active: Option<&'a [bool]>,
     still: &'a [Option<[f32; 3]>],
+    boxes: &'a VectorBoxes,
 }
 
 /// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
@@ -875,7 +880,6 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
     let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
     let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
-    let mut boxes = [VectorBox::default(); MAX_BLOCK_VECTORS];
     for a in b0..b1 {
         let a_active = is_active(active, a);
         if !a_active && !blocks.neighbours(a).iter().any(|&jb| is_active(active, jb as usize)) {
@@ -888,8 +892,9 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             iv[v] = pass.lanes(s);
             acc[v] = P::Sums::default();
             masks[v] = tail_mask(range.end - s);
-            boxes[v] = VectorBox::of(pos, s, range.end.min(s + LANES));
         }
+        let boxes = skips.boxes.of_block(a);
+        let lanes = BoxLanes::of(boxes);
         for &jb in blocks.neighbours(a) {
             let jb_active = is_active(active, jb as usize);
             if !a_active && !jb_active {
@@ -903,20 +908,26 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             if !inert {
                 jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
             }
-            for js in jr.clone().step_by(LANES) {
+            for (js, jbox) in jr.clone().step_by(LANES).zip(skips.boxes.of_block(jb as usize)) {
+                // The vectors whose boxes come within reach of the partners' box: only
+                // they can pass the partners' own test below.
+                let near = lanes.reaching(jbox);
+                if near == 0 {
+                    continue;
+                }
                 let jmask = tail_mask(jr.end - js);
                 let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
                 let jh = load(pos.h, js, 0.0);
                 let mut bits = [0u32; MAX_BLOCK_VECTORS];
                 let mut any = 0u32;
-                for v in 0..nv {
+                for v in ones(near) {
                     bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
                     any |= bits[v];
                 }
                 if inert {
                     // The calls the loop below would make: in `A` itself, only the
                     // partners `j > s` of the vector starting at `s`.
-                    let calls: u32 = (0..nv)
+                    let calls: u32 = ones(near)
                         .map(|v| {
                             let after = (range.start + v * LANES + 1).saturating_sub(js).min(LANES);
                             (bits[v] & if same { !((1u64 << after) - 1) as u32 } else { u32::MAX }).count_ones()
@@ -933,7 +944,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let jp = pass.partner(j);
                     let jl = pass.splat(&jp);
                     let mut sj = P::Sums::default();
-                    for v in (0..nv).filter(|&v| bits[v] >> k & 1 != 0) {
+                    for v in ones(near).filter(|&v| bits[v] >> k & 1 != 0) {
                         let s = range.start + v * LANES;
                         let mask = match same {
                             false => masks[v],
@@ -1176,6 +1187,87 @@ impl VectorBox {
     }
 }
 
+/// The [`VectorBox`] of every vector of every block (vectors start at the block's
+/// start, every [`LANES`] particles), in block order, made once a pass.
+#[derive(Default)]
+struct VectorBoxes {
+    boxes: Vec<VectorBox>,
+    /// Index of each block's first box, and the end.
+    first: Vec<u32>,
+}
+
+impl VectorBoxes {
+    fn update(&mut self, blocks: &BlockPairs, src: &PairSource) {
+        let nb = blocks.n_blocks();
+        self.first.clear();
+        self.first.push(0);
+        let mut n = 0;
+        for b in 0..nb {
+            n += blocks.range(b).len().div_ceil(LANES) as u32;
+            self.first.push(n);
+        }
+        self.boxes.clear();
+        self.boxes.par_extend((0..nb).into_par_iter().flat_map_iter(|b| {
+            let r = blocks.range(b);
+            r.clone().step_by(LANES).map(move |s| VectorBox::of(src, s, r.end.min(s + LANES)))
+        }));
+    }
+
+    /// The boxes of block `b`'s vectors.
+    fn of_block(&self, b: usize) -> &[VectorBox] {
+        &self.boxes[self.first[b] as usize..self.first[b + 1] as usize]
+    }
+
+    fn bytes(&self) -> usize {
+        self.boxes.capacity() * std::mem::size_of::<VectorBox>() + self.first.capacity() * 4
+    }
+}
+
+/// The boxes of up to [`LANES`] vectors (one block's), one per lane, to test a box
+/// against all of them at once.
+struct BoxLanes {
+    lo: [Vf; 3],
+    hi: [Vf; 3],
+    hmax: Vf,
+}
+
+impl BoxLanes {
+    /// Lanes past `boxes.len()` hold empty boxes (`lo > hi` at `f32::MAX`), which reach nothing.
+    fn of(boxes: &[VectorBox]) -> Self {
+        let lane =
+            |f: &dyn Fn(&VectorBox) -> f32, pad: f32| Vf::new(std::array::from_fn(|v| boxes.get(v).map_or(pad, f)));
+        BoxLanes {
+            lo: [0, 1, 2].map(|a| lane(&|b| b.lo[a], f32::MAX)),
+            hi: [0, 1, 2].map(|a| lane(&|b| b.hi[a], f32::MIN)),
+            hmax: lane(&|b| b.hmax, 0.0),
+        }
+    }
+
+    /// The lanes (bits) whose box comes within `hmax + w.hmax` of `w`. A particle in
+    /// `w` that passes [`VectorBox::reaches`] of a lane's box passes this too: each
+    /// gap here is at most that particle's, by the same operations, and rounding is
+    /// monotonic.
+    #[inline]
+    fn reaching(&self, w: &VectorBox) -> u32 {
+        let gap =
+            |a: usize| (self.lo[a] - Vf::splat(w.hi[a])).fast_max(Vf::splat(w.lo[a]) - self.hi[a]).fast_max(Vf::ZERO);
+        let (gx, gy, gz) = (gap(0), gap(1), gap(2));
+        let reach = self.hmax + Vf::splat(w.hmax);
+        (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach).to_bitmask()
+    }
+}
+
+/// The indices of the set bits of `m`, lowest first.
+fn ones(mut m: u32) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (m != 0).then(|| {
+            let k = m.trailing_zeros() as usize;
+            m &= m - 1;
+            k
+        })
+    })
+}
+
 /// A [`PairSource`] over the particles `$p` with density slice `$rho`, borrowing field by
 /// field so that the passes can write other fields of `$p` meanwhile.
 macro_rules! pair_source {
@@ -1380,6 +1472,70 @@ mod tests {
     /// smoke impact a quarter of the blocks are still (the target ahead of the shock,
     /// the projectile); one of them is then given a pressure and another a velocity,
     /// which must end their stillness.
+    /// The test of whole vector boxes ([`BoxLanes::reaching`]) may only drop vectors
+    /// that no partner of the group reaches by [`VectorBox::reaches`], the pair loop's
+    /// own test; and it must drop some, or it would be no filter.
+    #[test]
+    fn the_box_test_of_vectors_keeps_every_partner_in_reach() {
+        let mut seed = 7u64;
+        let mut uniform = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let (mut kept, mut dropped, mut reached) = (0, 0, 0);
+        for _ in 0..400 {
+            // 16 vectors of one block in a unit cube (eight corners, twice), then one
+            // partner group: a small cluster somewhere near it.
+            let n = (MAX_BLOCK_VECTORS + 1) * LANES;
+            let centre = [0, 1, 2].map(|_| 1.4 * uniform() - 0.2);
+            let particle = |k: usize, uniform: &mut dyn FnMut() -> f32| {
+                let (base, spread) = match k < n - LANES {
+                    true => ([0, 1, 2].map(|a| ((k / LANES) >> a & 1) as f32 * 0.5), 0.25),
+                    false => (centre, 0.1),
+                };
+                [
+                    base[0] + spread * uniform(),
+                    base[1] + spread * uniform(),
+                    base[2] + spread * uniform(),
+                    0.02 + 0.1 * uniform(),
+                ]
+            };
+            let rows: Vec<[f32; 4]> = (0..n).map(|k| particle(k, &mut uniform)).collect();
+            let f: Vec<Vec<f32>> = (0..4).map(|a| rows.iter().map(|r| r[a]).collect()).collect();
+            let zero = vec![0.0f32; n];
+            let src = PairSource {
+                x: &f[0],
+                y: &f[1],
+                z: &f[2],
+                vx: &zero,
+                vy: &zero,
+                vz: &zero,
+                h: &f[3],
+                m: &zero,
+                rho: &zero,
+                p_rho2: &zero,
+                c: &zero,
+            };
+            let boxes: Vec<VectorBox> =
+                (0..MAX_BLOCK_VECTORS).map(|v| VectorBox::of(&src, v * LANES, (v + 1) * LANES)).collect();
+            let js = n - LANES;
+            let jbox = VectorBox::of(&src, js, n);
+            let near = BoxLanes::of(&boxes).reaching(&jbox);
+            assert_eq!(BoxLanes::of(&boxes[..5]).reaching(&jbox), near & 0b11111, "lanes past the boxes reach nothing");
+            for (v, b) in boxes.iter().enumerate() {
+                let bits =
+                    b.reaches(load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0), load(src.h, js, 0.0));
+                let within = near >> v & 1 == 1;
+                assert!(within || bits.to_bitmask() == 0, "vector {v} dropped, but a partner reaches it");
+                reached += (bits.to_bitmask() != 0) as u32;
+                kept += within as u32;
+                dropped += !within as u32;
+            }
+        }
+        assert!(dropped > 500 && reached > 500, "{dropped} dropped, {reached} reached: the case tests little");
+        assert!(kept >= reached);
+    }
+
     #[test]
     fn skipping_still_pairs_changes_no_rate() {
         let mut s = smoke_after(5);
