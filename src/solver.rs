@@ -937,6 +937,13 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     exports.still_calls += calls as u64;
                     continue;
                 }
+                // For each partner, the vectors it reaches.
+                let mut reached = [0u32; LANES];
+                for v in ones(near) {
+                    for k in ones(bits[v]) {
+                        reached[k] |= 1 << v;
+                    }
+                }
                 while any != 0 {
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
@@ -944,7 +951,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let jp = pass.partner(j);
                     let jl = pass.splat(&jp);
                     let mut sj = P::Sums::default();
-                    for v in ones(near).filter(|&v| bits[v] >> k & 1 != 0) {
+                    for v in ones(reached[k]) {
                         let s = range.start + v * LANES;
                         let mask = match same {
                             false => masks[v],
