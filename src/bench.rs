@@ -85,13 +85,15 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
 }
 
 /// Runs the benchmark on the current rayon pool, from the initial state of `cfg` or
-/// from `start` (particles, time in s and step of a snapshot of a run of `cfg`).
+/// from `start` (particles, time in s and step of a snapshot of a run of `cfg`); with
+/// `all_pairs`, the pairs of still blocks are evaluated too ([`Solver::skip_still`]).
 pub fn bench(
     cfg: &Config,
     lib: &MaterialLibrary,
     warmup: u64,
     steps: u64,
     start: Option<(Particles, f64, u64)>,
+    all_pairs: bool,
 ) -> Result<BenchReport, String> {
     let setup = Setup::from_config(cfg, lib);
     let clock = Instant::now();
@@ -115,6 +117,7 @@ pub fn bench(
         }
     };
     let setup_s = clock.elapsed().as_secs_f64();
+    s.skip_still = !all_pairs;
     // Steps are fine steps: a two-level cycle takes two or three.
     let run = |s: &mut Solver, n: u64| {
         let end = s.step + n;
@@ -200,8 +203,8 @@ impl BenchReport {
 }
 
 /// Header of the CSV that `ejecta bench --record` appends to.
-pub const RECORD_HEADER: &str =
-    "config,particles,threads,steps,step_s,particle_steps_per_s,ns_per_pair,bytes_per_particle,peak_rss_mib";
+pub const RECORD_HEADER: &str = "config,particles,threads,steps,step_s,particle_steps_per_s,ns_per_pair,\
+bytes_per_particle,peak_rss_mib,still_call_share";
 
 /// Appends `r` to `csv` (creating it with a header; an earlier row of the same config
 /// and thread count is replaced) and redraws `csv` with extension
@@ -229,7 +232,7 @@ pub fn record(
         .flat_map(|l| [l, "\n"])
         .collect();
     text.push_str(&format!(
-        "{config},{},{},{},{:.6},{:.4e},{:.3},{:.1},{:.1}\n",
+        "{config},{},{},{},{:.6},{:.4e},{:.3},{:.1},{:.1},{:.4}\n",
         r.particles,
         r.threads,
         r.steps,
@@ -237,7 +240,8 @@ pub fn record(
         r.particle_steps_per_s,
         r.ns_per_pair,
         r.bytes_per_particle,
-        r.peak_rss_mib
+        r.peak_rss_mib,
+        r.still_call_share
     ));
     std::fs::write(csv, &text).map_err(io)?;
     let mut by_threads: std::collections::BTreeMap<usize, Vec<(f64, f64)>> = Default::default();

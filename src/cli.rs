@@ -178,6 +178,10 @@ enum Command {
         /// (a run spends most of its steps after the impact).
         #[arg(long, value_name = "SNAPSHOT")]
         from: Option<PathBuf>,
+        /// Evaluate the pairs of still blocks too (the same results): times the pair
+        /// loop where most pairs are still and skipped, such as at the start.
+        #[arg(long)]
+        all_pairs: bool,
     },
 }
 
@@ -665,7 +669,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Bench { config, steps, warmup, threads, json, record, from } => {
+        Command::Bench { config, steps, warmup, threads, json, record, from, all_pairs } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if steps == 0 {
@@ -679,7 +683,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 None => None,
             };
-            let report = crate::bench::bench(&cfg, &lib, warmup, steps, start).map_err(|e| match &from {
+            let report = crate::bench::bench(&cfg, &lib, warmup, steps, start, all_pairs).map_err(|e| match &from {
                 Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),
                 None => anyhow::anyhow!(e),
             })?;

@@ -179,6 +179,9 @@ pub struct Solver {
     pub kernel_calls: u64,
     /// Kernel calls skipped as still ([`PairPass::still`]).
     pub still_calls: u64,
+    /// Leave out the pairs of still blocks (default). Their terms are exactly zero, so
+    /// the results are the same bits either way: off only to time every pair.
+    pub skip_still: bool,
     orderer: Orderer,
     resort: Resort,
     /// The current (fine) step (s), 0 before the first: what the pair list's skins are
@@ -232,6 +235,7 @@ impl Solver {
             particle_updates: 0,
             kernel_calls: 0,
             still_calls: 0,
+            skip_still: true,
             orderer: Orderer::default(),
             resort: Resort::default(),
             last_dt: 0.0,
@@ -283,7 +287,7 @@ impl Solver {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair, skip_still: true };
+        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair, skip_still: self.skip_still };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
         let (calls, still) = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.pair_scratch);
         self.kernel_calls += calls;
@@ -1241,13 +1245,14 @@ struct BoxLanes {
 impl BoxLanes {
     /// Lanes past `boxes.len()` hold empty boxes (`lo > hi` at `f32::MAX`), which reach nothing.
     fn of(boxes: &[VectorBox]) -> Self {
-        let lane =
-            |f: &dyn Fn(&VectorBox) -> f32, pad: f32| Vf::new(std::array::from_fn(|v| boxes.get(v).map_or(pad, f)));
-        BoxLanes {
-            lo: [0, 1, 2].map(|a| lane(&|b| b.lo[a], f32::MAX)),
-            hi: [0, 1, 2].map(|a| lane(&|b| b.hi[a], f32::MIN)),
-            hmax: lane(&|b| b.hmax, 0.0),
+        let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
+        for (v, b) in boxes.iter().enumerate() {
+            for a in 0..3 {
+                (lo[a][v], hi[a][v]) = (b.lo[a], b.hi[a]);
+            }
+            hmax[v] = b.hmax;
         }
+        BoxLanes { lo: lo.map(Vf::new), hi: hi.map(Vf::new), hmax: Vf::new(hmax) }
     }
 
     /// The lanes (bits) whose box comes within `hmax + w.hmax` of `w`. A particle in
@@ -1474,11 +1479,25 @@ mod tests {
         }
     }
 
-    /// Skipping the pairs between still blocks of equal velocity changes no bit of any
-    /// rate, nor the kernel calls counted for the re-sort rule. Five steps into the
-    /// smoke impact a quarter of the blocks are still (the target ahead of the shock,
-    /// the projectile); one of them is then given a pressure and another a velocity,
-    /// which must end their stillness.
+    /// `skip_still = false` evaluates the still pairs too, with the same results.
+    #[test]
+    fn steps_with_and_without_the_still_skip_are_the_same_bits() {
+        let run = |skip: bool| {
+            let mut s = smoke_after(0);
+            s.skip_still = skip;
+            let (still0, calls0) = (s.still_calls, s.kernel_calls);
+            for _ in 0..5 {
+                s.advance(1.0).unwrap();
+            }
+            let bits = [&s.p.x, &s.p.vz, &s.p.u, &s.p.rho].map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            (bits, s.still_calls - still0, s.kernel_calls - calls0)
+        };
+        let (skipped, all) = (run(true), run(false));
+        assert!(skipped.1 > 0 && all.1 == 0, "still calls {} and {}", skipped.1, all.1);
+        assert_eq!(skipped.2, all.2, "the same calls counted");
+        assert!(skipped.0 == all.0, "the states differ");
+    }
+
     /// The test of whole vector boxes ([`BoxLanes::reaching`]) may only drop vectors
     /// that no partner of the group reaches by [`VectorBox::reaches`], the pair loop's
     /// own test; and it must drop some, or it would be no filter.
@@ -1543,6 +1562,11 @@ mod tests {
         assert!(kept >= reached);
     }
 
+    /// Skipping the pairs between still blocks of equal velocity changes no bit of any
+    /// rate, nor the kernel calls counted for the re-sort rule. Five steps into the
+    /// smoke impact a quarter of the blocks are still (the target ahead of the shock,
+    /// the projectile); one of them is then given a pressure and another a velocity,
+    /// which must end their stillness.
     #[test]
     fn skipping_still_pairs_changes_no_rate() {
         let mut s = smoke_after(5);
