@@ -142,7 +142,7 @@ pub fn bench(
     let snapshot_write_s = clock.elapsed().as_secs_f64();
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);
-    let lists = (s.blocks.list.len() + s.blocks.offsets.len()) * 4;
+    let lists = s.blocks.bytes();
     Ok(BenchReport {
         particles: n,
         steps,

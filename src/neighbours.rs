@@ -15,6 +15,7 @@
 //! linear in the blocks (a descent per block from the root cost 12 ms a step at
 //! n_imp = 1e4) and follows the particles wherever they fly (no fixed grid).
 
+use ejecta_kernels::simd::{LANES, Vf, load, max_lane, min_lane, tail_mask};
 use rayon::prelude::*;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -66,6 +67,50 @@ impl Node {
     }
 }
 
+/// Bounding box and largest `h` of one vector of a block: up to [`LANES`] consecutive
+/// particles from the block's start on (the pair loop's i-vectors and partner groups).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct VectorBox {
+    /// Lower corner (m).
+    pub lo: [f32; 3],
+    /// Upper corner (m).
+    pub hi: [f32; 3],
+    /// Largest `h` (m).
+    pub hmax: f32,
+}
+
+impl VectorBox {
+    /// The box of the particles `s..e` (`s < e <= s + LANES`) of the fields
+    /// `[x, y, z, h]`, in lanes: the lanes past `e` repeat particle `s`.
+    pub fn of(f: [&[f32]; 4], s: usize, e: usize) -> Self {
+        let valid = tail_mask(e - s);
+        let [x, y, z, h] = f.map(|f| valid.select(load(f, s, 0.0), Vf::splat(f[s])));
+        VectorBox {
+            lo: [min_lane(x), min_lane(y), min_lane(z)],
+            hi: [max_lane(x), max_lane(y), max_lane(z)],
+            hmax: max_lane(h),
+        }
+    }
+
+    /// Lanes whose particle lies within `hmax + h_j` of the box: those that can reach
+    /// one of the vector's particles.
+    #[inline]
+    pub fn reaches(&self, x: Vf, y: Vf, z: Vf, h: Vf) -> Vf {
+        let gap = |v: Vf, a: usize| (Vf::splat(self.lo[a]) - v).fast_max(v - Vf::splat(self.hi[a])).fast_max(Vf::ZERO);
+        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
+        let reach = Vf::splat(self.hmax) + h;
+        (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)
+    }
+
+    /// Scalar twin of [`VectorBox::reaches`].
+    pub fn reaches_one(&self, x: f32, y: f32, z: f32, h: f32) -> bool {
+        let gap = |v: f32, a: usize| (self.lo[a] - v).max(v - self.hi[a]).max(0.0);
+        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
+        let reach = self.hmax + h;
+        gx * gx + gy * gy + gz * gz < reach * reach
+    }
+}
+
 /// What a pair list is built to outlast: the particles' velocities, over `horizon`
 /// (s). A block's skin is `horizon` times its fastest particle's speed plus
 /// [`H_SKIN`] of its largest `h`.
@@ -101,6 +146,11 @@ pub struct BlockPairs {
     /// reach plus both skins, so it stays complete while no block has outgrown
     /// its box by more than its skin ([`Node::outgrown`]).
     skins: Vec<f32>,
+    /// The boxes of every block's vectors, in block order, made with the blocks'
+    /// boxes at each update (one sweep of the positions for both).
+    vectors: Vec<VectorBox>,
+    /// Index of each block's first vector box, plus the end.
+    first_vector: Vec<u32>,
     /// Lists built (for the benchmarks).
     pub builds: u64,
 }
@@ -149,12 +199,29 @@ impl BlockPairs {
             split(keys, 0, self.n, ejecta_kernels::morton::BITS_PER_AXIS, block_size, &mut self.starts);
         }
         self.starts.push(self.n as u32);
+        self.first_vector.clear();
+        self.first_vector.push(0);
+        for w in self.starts.windows(2) {
+            let last = self.first_vector[self.first_vector.len() - 1];
+            self.first_vector.push(last + (w[1] - w[0]).div_ceil(LANES as u32));
+        }
     }
 
     /// Whether the pair list belongs to the current partition (it is dropped by
     /// [`BlockPairs::partition`] until the next build).
     pub fn has_list(&self) -> bool {
         self.n_blocks() > 0 && self.offsets.len() == self.n_blocks() + 1
+    }
+
+    /// The boxes of block `b`'s vectors at the last update.
+    pub fn vector_boxes(&self, b: usize) -> &[VectorBox] {
+        &self.vectors[self.first_vector[b] as usize..self.first_vector[b + 1] as usize]
+    }
+
+    /// Bytes of the pair list and the vector boxes.
+    pub fn bytes(&self) -> usize {
+        (self.list.capacity() + self.offsets.capacity() + self.first_vector.capacity()) * 4
+            + self.vectors.capacity() * std::mem::size_of::<VectorBox>()
     }
 
     /// Each listed block pair `(a, b)` once, with the product of the block sizes: a
@@ -193,22 +260,26 @@ impl BlockPairs {
         self.rebuild(leaves, motion);
     }
 
-    /// The blocks' current boxes and largest `h`.
-    fn leaves(&self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) -> Vec<Node> {
+    /// The blocks' current boxes and largest `h`, merged from their vectors' boxes,
+    /// which are kept ([`BlockPairs::vector_boxes`]).
+    fn leaves(&mut self, x: &[f32], y: &[f32], z: &[f32], h: &[f32]) -> Vec<Node> {
         assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
+        let nv = self.first_vector.last().map_or(0, |&n| n as usize);
+        self.vectors.resize(nv, VectorBox::default());
+        let starts = &self.starts;
+        split_at_starts(&mut self.vectors, &self.first_vector).into_par_iter().enumerate().for_each(|(b, out)| {
+            let (start, end) = (starts[b] as usize, starts[b + 1] as usize);
+            for (v, o) in out.iter_mut().enumerate() {
+                let s = start + v * LANES;
+                *o = VectorBox::of([x, y, z, h], s, end.min(s + LANES));
+            }
+        });
         (0..self.n_blocks())
             .into_par_iter()
             .map(|b| {
-                let mut nd = Node { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
-                for k in self.range(b) {
-                    let p = [x[k], y[k], z[k]];
-                    for (a, &v) in p.iter().enumerate() {
-                        nd.lo[a] = nd.lo[a].min(v);
-                        nd.hi[a] = nd.hi[a].max(v);
-                    }
-                    nd.hmax = nd.hmax.max(h[k]);
-                }
-                nd
+                let of = |v: &VectorBox| Node { lo: v.lo, hi: v.hi, hmax: v.hmax };
+                let boxes = self.vector_boxes(b);
+                boxes[1..].iter().fold(of(&boxes[0]), |nd, v| Node::merge(&nd, &of(v)))
             })
             .collect()
     }

@@ -21,7 +21,7 @@
 
 use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
 use crate::integrate::{self, CH, Kick, SlowStep, Stage, all_finite};
-use crate::neighbours::{BlockPairs, Motion, split_at_starts};
+use crate::neighbours::{BlockPairs, Motion, VectorBox, split_at_starts};
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
@@ -337,7 +337,6 @@ impl Solver {
     pub fn count_pairs(&self) -> (u64, u64) {
         let p = &self.p;
         let b = &self.blocks;
-        let src = PairSource::of(p);
         (0..b.n_blocks())
             .into_par_iter()
             .map(|blk| {
@@ -347,7 +346,7 @@ impl Solver {
                 for &jb in b.neighbours(blk) {
                     let later = |i: usize, j: usize| jb as usize > blk || j > i;
                     for s in range.clone().step_by(LANES) {
-                        let vb = VectorBox::of(&src, s, range.end.min(s + LANES));
+                        let vb = VectorBox::of([&p.x, &p.y, &p.z, &p.h], s, range.end.min(s + LANES));
                         for j in b.range(jb as usize) {
                             if later(s, j) && vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
                                 slots += LANES as u64;
@@ -783,8 +782,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
     let nb = blocks.n_blocks();
     scratch.still.clear();
     scratch.still.par_extend((0..nb).into_par_iter().map(|b| pass.still(blocks.range(b))));
-    scratch.boxes.update(blocks, pass.source());
-    let (pool, still, boxes) = (&mut scratch.rows, &scratch.still[..], &scratch.boxes);
+    let (pool, still) = (&mut scratch.rows, &scratch.still[..]);
     let nt = TILES.min(nb).max(1);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
     let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
@@ -800,7 +798,7 @@ fn for_each_pair<P: PairPass<N>, const N: usize>(
         .map(|(t, (mut out, buf))| {
             let tile = bounds[t]..bounds[t + 1];
             let exports = Exports::of_tile(blocks, tile.clone(), N, active, std::mem::take(buf));
-            tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still, boxes }, exports)
+            tile_pairs(blocks, pass, &mut out, tile, tile_starts[t] as usize, Skips { active, still }, exports)
         })
         .collect();
     per_tile(&mut outputs, &tile_starts).into_par_iter().enumerate().for_each(|(t, mut out)| {
@@ -835,8 +833,6 @@ struct PairScratch {
     rows: Vec<Vec<f32>>,
     /// [`PairPass::still`] of each block.
     still: Vec<Option<[f32; 3]>>,
-    /// The boxes of every vector of every block, in block order ([`VectorBoxes`]).
-    boxes: VectorBoxes,
 }
 
 impl PairScratch {
@@ -844,7 +840,6 @@ impl PairScratch {
     fn bytes(&self) -> usize {
         self.rows.iter().map(|r| r.capacity() * 4).sum::<usize>()
             + self.still.capacity() * std::mem::size_of::<Option<[f32; 3]>>()
-            + self.boxes.bytes()
     }
 }
 
@@ -854,7 +849,6 @@ impl PairScratch {
 struct Skips<'a> {
     active: Option<&'a [bool]>,
     still: &'a [Option<[f32; 3]>],
-    boxes: &'a VectorBoxes,
 }
 
 /// The pairs of the blocks `tile` (one tile of [`for_each_pair`]) into `out`, whose
@@ -897,7 +891,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             acc[v] = P::Sums::default();
             masks[v] = tail_mask(range.end - s);
         }
-        let boxes = skips.boxes.of_block(a);
+        let boxes = blocks.vector_boxes(a);
         let lanes = BoxLanes::of(boxes);
         for &jb in blocks.neighbours(a) {
             let jb_active = is_active(active, jb as usize);
@@ -912,7 +906,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             if !inert {
                 jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
             }
-            for (js, jbox) in jr.clone().step_by(LANES).zip(skips.boxes.of_block(jb as usize)) {
+            for (js, jbox) in jr.clone().step_by(LANES).zip(blocks.vector_boxes(jb as usize)) {
                 // The vectors whose boxes come within reach of the partners' box: only
                 // they can pass the partners' own test below.
                 let near = lanes.reaching(jbox);
@@ -1158,82 +1152,6 @@ impl PairPass<1> for DensityPass<'_> {
     }
 }
 
-/// Bounding box and largest `h` of one i-vector.
-#[derive(Clone, Copy, Debug, Default)]
-struct VectorBox {
-    lo: [f32; 3],
-    hi: [f32; 3],
-    hmax: f32,
-}
-
-impl VectorBox {
-    fn of(src: &PairSource, s: usize, e: usize) -> Self {
-        let mut b = VectorBox { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 };
-        for k in s..e {
-            for (a, v) in [src.x[k], src.y[k], src.z[k]].into_iter().enumerate() {
-                b.lo[a] = b.lo[a].min(v);
-                b.hi[a] = b.hi[a].max(v);
-            }
-            b.hmax = b.hmax.max(src.h[k]);
-        }
-        b
-    }
-
-    /// Lanes whose particle lies within `hmax + h_j` of the box: those that can reach
-    /// one of the vector's particles.
-    #[inline]
-    fn reaches(&self, x: Vf, y: Vf, z: Vf, h: Vf) -> Vf {
-        let gap = |v: Vf, a: usize| (Vf::splat(self.lo[a]) - v).fast_max(v - Vf::splat(self.hi[a])).fast_max(Vf::ZERO);
-        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
-        let reach = Vf::splat(self.hmax) + h;
-        (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)
-    }
-
-    /// Scalar twin of [`VectorBox::reaches`].
-    fn reaches_one(&self, x: f32, y: f32, z: f32, h: f32) -> bool {
-        let gap = |v: f32, a: usize| (self.lo[a] - v).max(v - self.hi[a]).max(0.0);
-        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
-        let reach = self.hmax + h;
-        gx * gx + gy * gy + gz * gz < reach * reach
-    }
-}
-
-/// The [`VectorBox`] of every vector of every block (vectors start at the block's
-/// start, every [`LANES`] particles), in block order, made once a pass.
-#[derive(Default)]
-struct VectorBoxes {
-    boxes: Vec<VectorBox>,
-    /// Index of each block's first box, and the end.
-    first: Vec<u32>,
-}
-
-impl VectorBoxes {
-    fn update(&mut self, blocks: &BlockPairs, src: &PairSource) {
-        let nb = blocks.n_blocks();
-        self.first.clear();
-        self.first.push(0);
-        let mut n = 0;
-        for b in 0..nb {
-            n += blocks.range(b).len().div_ceil(LANES) as u32;
-            self.first.push(n);
-        }
-        self.boxes.clear();
-        self.boxes.par_extend((0..nb).into_par_iter().flat_map_iter(|b| {
-            let r = blocks.range(b);
-            r.clone().step_by(LANES).map(move |s| VectorBox::of(src, s, r.end.min(s + LANES)))
-        }));
-    }
-
-    /// The boxes of block `b`'s vectors.
-    fn of_block(&self, b: usize) -> &[VectorBox] {
-        &self.boxes[self.first[b] as usize..self.first[b + 1] as usize]
-    }
-
-    fn bytes(&self) -> usize {
-        self.boxes.capacity() * std::mem::size_of::<VectorBox>() + self.first.capacity() * 4
-    }
-}
-
 /// The boxes of up to [`LANES`] vectors (one block's), one per lane, to test a box
 /// against all of them at once.
 struct BoxLanes {
@@ -1317,6 +1235,7 @@ struct PairSource<'a> {
 }
 
 impl<'a> PairSource<'a> {
+    #[cfg(test)]
     fn of(p: &'a Particles) -> Self {
         pair_source!(p, &p.rho)
     }
@@ -1542,10 +1461,11 @@ mod tests {
                 p_rho2: &zero,
                 c: &zero,
             };
-            let boxes: Vec<VectorBox> =
-                (0..MAX_BLOCK_VECTORS).map(|v| VectorBox::of(&src, v * LANES, (v + 1) * LANES)).collect();
+            let boxes: Vec<VectorBox> = (0..MAX_BLOCK_VECTORS)
+                .map(|v| VectorBox::of([src.x, src.y, src.z, src.h], v * LANES, (v + 1) * LANES))
+                .collect();
             let js = n - LANES;
-            let jbox = VectorBox::of(&src, js, n);
+            let jbox = VectorBox::of([src.x, src.y, src.z, src.h], js, n);
             let near = BoxLanes::of(&boxes).reaching(&jbox);
             assert_eq!(BoxLanes::of(&boxes[..5]).reaching(&jbox), near & 0b11111, "lanes past the boxes reach nothing");
             for (v, b) in boxes.iter().enumerate() {

@@ -110,6 +110,14 @@ pub fn max_lane(v: Vf) -> f32 {
     lo.fast_max(hi).to_array().into_iter().fold(f32::MIN, f32::max)
 }
 
+/// The smallest lane of `v` (the twin of [`max_lane`]).
+#[inline]
+pub fn min_lane(v: Vf) -> f32 {
+    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
+    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.fast_min(hi));
+    lo.fast_min(hi).to_array().into_iter().fold(f32::MAX, f32::min)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -136,7 +144,7 @@ mod tests {
     }
 
     #[test]
-    fn sum8_and_max_lane_match_scalar_folds() {
+    fn sum8_and_the_lane_extremes_match_scalar_folds() {
         let v: [Vf; 8] = std::array::from_fn(|k| Vf::new(std::array::from_fn(|l| ((k * 16 + l) as f32).sin() * 3.0)));
         let got = sum8(v);
         for (k, x) in v.iter().enumerate() {
@@ -144,6 +152,8 @@ mod tests {
             assert!((got[k] - want).abs() <= 1e-5, "vector {k}: {} against {want}", got[k]);
             let want_max = x.to_array().iter().copied().fold(f32::MIN, f32::max);
             assert_eq!(max_lane(*x), want_max);
+            let want_min = x.to_array().iter().copied().fold(f32::MAX, f32::min);
+            assert_eq!(min_lane(*x), want_min);
         }
     }
 }
