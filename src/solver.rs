@@ -770,7 +770,9 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// reduced once. Partner sums for blocks of the same tile are added directly; those for
 /// other tiles are kept per block and added after every tile is done, in tile order,
 /// so the result does not depend on the schedule. Pairs of two blocks with the same
-/// [`PairPass::still`] are not evaluated. Returns the kernel calls, those of the
+/// [`PairPass::still`] are not evaluated. The vector boxes of `blocks` must be those of
+/// the current positions ([`BlockPairs::update`] since the last drift), as every pass
+/// makes sure. Returns the kernel calls, those of the
 /// skipped pairs included, and the skipped ones.
 fn for_each_pair<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
@@ -1447,30 +1449,16 @@ mod tests {
             };
             let rows: Vec<[f32; 4]> = (0..n).map(|k| particle(k, &mut uniform)).collect();
             let f: Vec<Vec<f32>> = (0..4).map(|a| rows.iter().map(|r| r[a]).collect()).collect();
-            let zero = vec![0.0f32; n];
-            let src = PairSource {
-                x: &f[0],
-                y: &f[1],
-                z: &f[2],
-                vx: &zero,
-                vy: &zero,
-                vz: &zero,
-                h: &f[3],
-                m: &zero,
-                rho: &zero,
-                p_rho2: &zero,
-                c: &zero,
-            };
-            let boxes: Vec<VectorBox> = (0..MAX_BLOCK_VECTORS)
-                .map(|v| VectorBox::of([src.x, src.y, src.z, src.h], v * LANES, (v + 1) * LANES))
-                .collect();
+            let fields = [&f[0][..], &f[1], &f[2], &f[3]];
+            let boxes: Vec<VectorBox> =
+                (0..MAX_BLOCK_VECTORS).map(|v| VectorBox::of(fields, v * LANES, (v + 1) * LANES)).collect();
             let js = n - LANES;
-            let jbox = VectorBox::of([src.x, src.y, src.z, src.h], js, n);
+            let jbox = VectorBox::of(fields, js, n);
             let near = BoxLanes::of(&boxes).reaching(&jbox);
             assert_eq!(BoxLanes::of(&boxes[..5]).reaching(&jbox), near & 0b11111, "lanes past the boxes reach nothing");
             for (v, b) in boxes.iter().enumerate() {
-                let bits =
-                    b.reaches(load(src.x, js, 0.0), load(src.y, js, 0.0), load(src.z, js, 0.0), load(src.h, js, 0.0));
+                let [x, y, z, h] = fields.map(|f| load(f, js, 0.0));
+                let bits = b.reaches(x, y, z, h);
                 let within = near >> v & 1 == 1;
                 assert!(within || bits.to_bitmask() == 0, "vector {v} dropped, but a partner reaches it");
                 reached += (bits.to_bitmask() != 0) as u32;
