@@ -18,13 +18,9 @@
 use ejecta_kernels::simd::{LANES, Vf, load, max_lane, min_lane, tail_mask};
 use rayon::prelude::*;
 
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct Node {
-    lo: [f32; 3],
-    hi: [f32; 3],
-    /// The largest `h` under the node (in the tree, plus the block's skin).
-    hmax: f32,
-}
+/// A box of the block tree: a block's, or the merged boxes under a node. Its `hmax` is
+/// the largest `h` under it (in the tree, plus the block's skin).
+type Node = VectorBox;
 
 impl Node {
     fn merge(a: &Node, b: &Node) -> Node {
@@ -45,7 +41,7 @@ impl Node {
         d2
     }
 
-    fn reaches(&self, o: &Node) -> bool {
+    fn reaches_box(&self, o: &Node) -> bool {
         let reach = self.hmax + o.hmax;
         self.dist2(o) < reach * reach
     }
@@ -69,7 +65,7 @@ impl Node {
 
 /// Bounding box and largest `h` of one vector of a block: up to [`LANES`] consecutive
 /// particles from the block's start on (the pair loop's i-vectors and partner groups).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct VectorBox {
     /// Lower corner (m).
     pub lo: [f32; 3],
@@ -277,9 +273,8 @@ impl BlockPairs {
         (0..self.n_blocks())
             .into_par_iter()
             .map(|b| {
-                let of = |v: &VectorBox| Node { lo: v.lo, hi: v.hi, hmax: v.hmax };
                 let boxes = self.vector_boxes(b);
-                boxes[1..].iter().fold(of(&boxes[0]), |nd, v| Node::merge(&nd, &of(v)))
+                boxes[1..].iter().fold(boxes[0], |nd, v| Node::merge(&nd, v))
             })
             .collect()
     }
@@ -381,7 +376,7 @@ fn self_into(levels: &[Vec<Node>], lvl: usize, idx: usize, out: &mut Vec<(u32, u
 /// index) each; every block under `m` precedes every block under `n`).
 fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
-    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+    if m.0.max(n.0) >= PARALLEL_LEVEL && levels[m.0][m.1].reaches_box(&levels[n.0][n.1]) {
         // Split the higher node between two tasks.
         let (parts, other, split_m) = if m.0 >= n.0 { (m, n, true) } else { (n, m, false) };
         let kids: Vec<usize> = children(levels, parts.0, parts.1).collect();
@@ -406,7 +401,7 @@ fn cross_pairs(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize)) -> Ve
 
 /// [`cross_pairs`] on one thread, appending to `out`.
 fn cross_into(levels: &[Vec<Node>], m: (usize, usize), n: (usize, usize), out: &mut Vec<(u32, u32)>) {
-    if !levels[m.0][m.1].reaches(&levels[n.0][n.1]) {
+    if !levels[m.0][m.1].reaches_box(&levels[n.0][n.1]) {
         return;
     }
     match (m.0, n.0) {

@@ -345,8 +345,7 @@ impl Solver {
                 let mut slots = 0u64;
                 for &jb in b.neighbours(blk) {
                     let later = |i: usize, j: usize| jb as usize > blk || j > i;
-                    for s in range.clone().step_by(LANES) {
-                        let vb = VectorBox::of([&p.x, &p.y, &p.z, &p.h], s, range.end.min(s + LANES));
+                    for (s, vb) in range.clone().step_by(LANES).zip(b.vector_boxes(blk)) {
                         for j in b.range(jb as usize) {
                             if later(s, j) && vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
                                 slots += LANES as u64;
@@ -772,8 +771,8 @@ fn combine<const N: usize>(out: &mut [&mut [f32]; N], at: usize, vals: [&[f32]; 
 /// so the result does not depend on the schedule. Pairs of two blocks with the same
 /// [`PairPass::still`] are not evaluated. The vector boxes of `blocks` must be those of
 /// the current positions ([`BlockPairs::update`] since the last drift), as every pass
-/// makes sure. Returns the kernel calls, those of the
-/// skipped pairs included, and the skipped ones.
+/// makes sure. Returns the kernel calls, those of the skipped pairs included, and the
+/// skipped ones.
 fn for_each_pair<P: PairPass<N>, const N: usize>(
     blocks: &BlockPairs,
     pass: &P,
@@ -1046,7 +1045,8 @@ impl Exports {
 struct RatesPass<'a> {
     src: PairSource<'a>,
     pp: PairParams,
-    /// Skip the pairs of still blocks ([`PairPass::still`]); off only to test the skip.
+    /// Skip the pairs of still blocks ([`PairPass::still`]); off to time every pair
+    /// ([`Solver::skip_still`]) and to test the skip.
     skip_still: bool,
 }
 
