@@ -904,7 +904,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
             // Every pair adds exactly zero: only its kernel calls are counted, as the
             // re-sort rule's measure of the order's decay ([`Resort`]).
             let inert = skips.still[a].is_some() && skips.still[a] == skips.still[jb as usize];
-            if !inert {
+            if jb_active && !inert {
                 jbuf.iter_mut().for_each(|row| row[..jr.len()].fill(0.0));
             }
             for (js, jbox) in jr.clone().step_by(LANES).zip(blocks.vector_boxes(jb as usize)) {
@@ -960,15 +960,18 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                         pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
                         exports.calls += 1;
                     }
-                    for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
-                        row[j - jr.start] = x;
+                    // A partner block that takes no outputs (a partial pass) drops them.
+                    if jb_active {
+                        for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
+                            row[j - jr.start] = x;
+                        }
                     }
                 }
             }
-            let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
             if !jb_active || inert {
                 continue;
             }
+            let vals = jbuf.each_ref().map(|row| &row[..jr.len()]);
             if (b0..b1).contains(&(jb as usize)) {
                 combine(out, jr.start - base, vals, P::MAX);
             } else {
