@@ -218,7 +218,8 @@ mod tests {
     #[test]
     fn compact_lanes_makes_compact_runs_of_a_shuffled_grid() {
         // A 4 x 4 x 8 grid in a scrambled order: every run of 16 must come out as a
-        // 2 x 2 x 4 or 2 x 4 x 2 (or 4 x 2 x 2) brick, extents summing to 5 spacings.
+        // 2 x 2 x 4 or 2 x 4 x 2 (or 4 x 2 x 2) brick, extents summing to 5 spacings;
+        // every run of 8 as a 2 x 2 x 2 cube, extents summing to 3.
         let n = 128usize;
         let site = |k: usize| [(k % 4) as f32, (k / 4 % 4) as f32, (k / 16) as f32];
         let (mut x, mut y, mut z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
@@ -239,7 +240,7 @@ mod tests {
                     v.clone().fold(f32::MIN, f32::max) - v.fold(f32::MAX, f32::min)
                 })
                 .sum();
-            assert_eq!(ext, 5.0, "run {run:?}");
+            assert_eq!(ext, if LANES == 16 { 5.0 } else { 3.0 }, "run {run:?}");
         }
     }
 }

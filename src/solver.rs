@@ -38,8 +38,12 @@ use ejecta_kernels::timestep::Timestep;
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Largest supported block, in SIMD vectors of i-particles.
-pub const MAX_BLOCK_VECTORS: usize = 16;
+/// Largest supported block, in SIMD vectors of i-particles: 256 particles at either
+/// lane width.
+pub const MAX_BLOCK_VECTORS: usize = 256 / LANES;
+
+/// Lane sets of [`BoxLanes`]: one vector box per lane.
+const BOX_SETS: usize = MAX_BLOCK_VECTORS.div_ceil(LANES);
 
 /// A run stopped by a non-finite value.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -1160,35 +1164,51 @@ impl PairPass<1> for DensityPass<'_> {
 /// The boxes of up to [`LANES`] vectors (one block's), one per lane, to test a box
 /// against all of them at once.
 struct BoxLanes {
-    lo: [Vf; 3],
-    hi: [Vf; 3],
-    hmax: Vf,
+    lo: [[Vf; 3]; BOX_SETS],
+    hi: [[Vf; 3]; BOX_SETS],
+    hmax: [Vf; BOX_SETS],
+    /// Lane sets in use.
+    sets: usize,
 }
 
 impl BoxLanes {
     /// Lanes past `boxes.len()` hold empty boxes (`lo > hi` at `f32::MAX`), which reach nothing.
     fn of(boxes: &[VectorBox]) -> Self {
-        let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
-        for (v, b) in boxes.iter().enumerate() {
-            for a in 0..3 {
-                (lo[a][v], hi[a][v]) = (b.lo[a], b.hi[a]);
+        let mut lanes = BoxLanes {
+            lo: [[Vf::ZERO; 3]; BOX_SETS],
+            hi: [[Vf::ZERO; 3]; BOX_SETS],
+            hmax: [Vf::ZERO; BOX_SETS],
+            sets: 0,
+        };
+        for (set, boxes) in boxes.chunks(LANES).enumerate() {
+            let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
+            for (v, b) in boxes.iter().enumerate() {
+                for a in 0..3 {
+                    (lo[a][v], hi[a][v]) = (b.lo[a], b.hi[a]);
+                }
+                hmax[v] = b.hmax;
             }
-            hmax[v] = b.hmax;
+            (lanes.lo[set], lanes.hi[set], lanes.hmax[set]) = (lo.map(Vf::new), hi.map(Vf::new), Vf::new(hmax));
+            lanes.sets = set + 1;
         }
-        BoxLanes { lo: lo.map(Vf::new), hi: hi.map(Vf::new), hmax: Vf::new(hmax) }
+        lanes
     }
 
-    /// The lanes (bits) whose box comes within `hmax + w.hmax` of `w`. A particle in
-    /// `w` that passes [`VectorBox::reaches`] of a lane's box passes this too: each
+    /// The vectors (bits) whose box comes within `hmax + w.hmax` of `w`. A particle in
+    /// `w` that passes [`VectorBox::reaches`] of a vector's box passes this too: each
     /// gap here is at most that particle's, by the same operations, and rounding is
     /// monotonic.
     #[inline]
     fn reaching(&self, w: &VectorBox) -> u32 {
-        let gap =
-            |a: usize| (self.lo[a] - Vf::splat(w.hi[a])).fast_max(Vf::splat(w.lo[a]) - self.hi[a]).fast_max(Vf::ZERO);
-        let (gx, gy, gz) = (gap(0), gap(1), gap(2));
-        let reach = self.hmax + Vf::splat(w.hmax);
-        (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach).to_bitmask()
+        let mut bits = 0;
+        for set in 0..self.sets {
+            let (lo, hi) = (&self.lo[set], &self.hi[set]);
+            let gap = |a: usize| (lo[a] - Vf::splat(w.hi[a])).fast_max(Vf::splat(w.lo[a]) - hi[a]).fast_max(Vf::ZERO);
+            let (gx, gy, gz) = (gap(0), gap(1), gap(2));
+            let reach = self.hmax[set] + Vf::splat(w.hmax);
+            bits |= (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach).to_bitmask() << (set * LANES);
+        }
+        bits
     }
 }
 
@@ -1434,8 +1454,8 @@ mod tests {
         };
         let (mut kept, mut dropped, mut reached) = (0, 0, 0);
         for _ in 0..400 {
-            // 16 vectors of one block in a unit cube (eight corners, twice), then one
-            // partner group: a small cluster somewhere near it.
+            // The vectors of one block in a unit cube (eight corners, twice or four
+            // times), then one partner group: a small cluster somewhere near it.
             let n = (MAX_BLOCK_VECTORS + 1) * LANES;
             let centre = [0, 1, 2].map(|_| 1.4 * uniform() - 0.2);
             let particle = |k: usize, uniform: &mut dyn FnMut() -> f32| {

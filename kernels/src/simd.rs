@@ -1,14 +1,29 @@
 //! The one place the SIMD lane width is chosen.
 //!
-//! `f32x16` maps to one AVX-512 register when the crate is built with
-//! `-C target-cpu=native` on an AVX-512 machine, and to two AVX2 registers (or arrays)
-//! elsewhere; every function in this crate is written against [`Vf`] and [`LANES`] only.
+//! The width follows the build's target: `f32x16`, one AVX-512 register, when the crate
+//! is built for AVX-512 (`-C target-cpu=native` on an AVX-512 machine), and `f32x8`,
+//! one AVX2 register, otherwise. On an AVX2 machine `f32x16` is a pair of registers, and
+//! the pair kernel's state no longer fits the 16 of them: measured on a Zen 1 machine,
+//! a quarter of the pair loop's time went to spills. Every function in this crate is
+//! written against [`Vf`] and [`LANES`] only.
 
-/// The SIMD type of particle fields.
-pub type Vf = wide::f32x16;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+mod width {
+    /// The SIMD type of particle fields.
+    pub type Vf = wide::f32x16;
+    /// Number of `f32` lanes in [`Vf`].
+    pub const LANES: usize = 16;
+}
 
-/// Number of `f32` lanes in [`Vf`].
-pub const LANES: usize = 16;
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+mod width {
+    /// The SIMD type of particle fields.
+    pub type Vf = wide::f32x8;
+    /// Number of `f32` lanes in [`Vf`].
+    pub const LANES: usize = 8;
+}
+
+pub use width::{LANES, Vf};
 
 /// Lane indices `0, 1, ..., LANES - 1` as floats, for building tail masks.
 fn lane_index() -> Vf {
@@ -54,8 +69,10 @@ pub fn store(v: Vf, s: &mut [f32], start: usize) {
 }
 
 /// The lane totals of eight vectors, `[v[0].reduce_add(), ..., v[7].reduce_add()]`, by a
-/// transposing tree: 23 permutes and adds for all eight where separate reductions take
-/// about 64 (the symmetric pair loop reduces its partner sums once per partner).
+/// transposing tree: with 16 lanes 23 permutes and adds for all eight where separate
+/// reductions take about 64, with 8 lanes six horizontal adds, two permutes and an add
+/// where they take about 40 (the symmetric pair loop reduces its partner sums once per
+/// partner).
 #[inline]
 pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
     #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
@@ -94,7 +111,19 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
         let out: [f32; 16] = fold(t, t, L4.0, L4.1).into();
         [out[0], out[2], out[4], out[6], out[1], out[3], out[5], out[7]]
     }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx", not(target_feature = "avx512f")))]
+    {
+        use safe_arch::{add_horizontal_m256, add_m256, m256, permute2z_m256};
+        // Pairs, then quads, of adjacent lanes: q0123 holds the four-lane sums of
+        // v[0..4] in its 128-bit halves (low lanes 0-3, high lanes 4-7), q4567 those of v[4..8].
+        let m: [m256; 8] = bytemuck::cast(v);
+        let h = |a: usize| add_horizontal_m256(m[a], m[a + 1]);
+        let (q0123, q4567) = (add_horizontal_m256(h(0), h(2)), add_horizontal_m256(h(4), h(6)));
+        let lo = permute2z_m256::<0x20>(q0123, q4567);
+        let hi = permute2z_m256::<0x31>(q0123, q4567);
+        bytemuck::cast(add_m256(lo, hi))
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
     {
         v.map(|x| x.reduce_add())
     }
@@ -105,17 +134,30 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
 /// the state after the step through the other rates of the pair).
 #[inline]
 pub fn max_lane(v: Vf) -> f32 {
-    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
-    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.fast_max(hi));
+    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(to_f32x8(v, wide::f32x8::fast_max));
     lo.fast_max(hi).to_array().into_iter().fold(f32::MIN, f32::max)
 }
 
 /// The smallest lane of `v` (the twin of [`max_lane`]).
 #[inline]
 pub fn min_lane(v: Vf) -> f32 {
-    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
-    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(lo.fast_min(hi));
+    let [lo, hi]: [wide::f32x4; 2] = bytemuck::cast(to_f32x8(v, wide::f32x8::fast_min));
     lo.fast_min(hi).to_array().into_iter().fold(f32::MAX, f32::min)
+}
+
+/// `v` folded to eight lanes by `op` of its halves.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[inline]
+fn to_f32x8(v: Vf, op: fn(wide::f32x8, wide::f32x8) -> wide::f32x8) -> wide::f32x8 {
+    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
+    op(lo, hi)
+}
+
+/// `v`, which has eight lanes.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+#[inline]
+fn to_f32x8(v: Vf, _op: fn(wide::f32x8, wide::f32x8) -> wide::f32x8) -> wide::f32x8 {
+    v
 }
 
 #[cfg(test)]
@@ -145,7 +187,8 @@ mod tests {
 
     #[test]
     fn sum8_and_the_lane_extremes_match_scalar_folds() {
-        let v: [Vf; 8] = std::array::from_fn(|k| Vf::new(std::array::from_fn(|l| ((k * 16 + l) as f32).sin() * 3.0)));
+        let v: [Vf; 8] =
+            std::array::from_fn(|k| Vf::new(std::array::from_fn(|l| ((k * LANES + l) as f32).sin() * 3.0)));
         let got = sum8(v);
         for (k, x) in v.iter().enumerate() {
             let want: f32 = x.to_array().iter().sum();
