@@ -77,10 +77,10 @@ fn pair(c: &mut Criterion) {
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
     let visc = PairParams::default();
-    // Both sides of each of the 16 x 128 pairs: the scalar reference evaluates every
+    // Both sides of each of the LANES x 128 pairs: the scalar reference evaluates every
     // pair twice (i from j, j from i), the symmetric SIMD kernel once, with the partner
     // sums of each j reduced once per j (as the pair loop does).
-    let mut g = c.benchmark_group("pair_16x128");
+    let mut g = c.benchmark_group(format!("pair_{LANES}x128"));
     g.bench_function("scalar", |b| {
         b.iter(|| {
             let mut s = 0.0;
