@@ -97,14 +97,6 @@ impl VectorBox {
         let reach = Vf::splat(self.hmax) + h;
         (gx * gx + gy * gy + gz * gz).simd_lt(reach * reach)
     }
-
-    /// Scalar twin of [`VectorBox::reaches`].
-    pub fn reaches_one(&self, x: f32, y: f32, z: f32, h: f32) -> bool {
-        let gap = |v: f32, a: usize| (self.lo[a] - v).max(v - self.hi[a]).max(0.0);
-        let (gx, gy, gz) = (gap(x, 0), gap(y, 1), gap(z, 2));
-        let reach = self.hmax + h;
-        gx * gx + gy * gy + gz * gz < reach * reach
-    }
 }
 
 /// What a pair list is built to outlast: the particles' velocities, over `horizon`

@@ -336,28 +336,36 @@ impl Solver {
 
     /// Pairs within reach (`r < h_i + h_j`, each pair once, self pairs excluded) and
     /// the lane slots the symmetric pair loop spends on them (i-vectors times the
-    /// partners that pass the box test), for the lane efficiency. Scalar and slow: for
-    /// benchmarks.
+    /// partners that pass the box test), for the lane efficiency: for benchmarks. Each
+    /// partner vector is tested in lanes (scalar pair by pair, it took longer than the
+    /// bench's steps).
     pub fn count_pairs(&self) -> (u64, u64) {
         let p = &self.p;
         let b = &self.blocks;
+        // The lanes of the partners `js..` counted for `i`: those after it (all of a
+        // later block, none of an earlier one).
+        let later = |i: usize, js: usize| !((1u64 << (i + 1).saturating_sub(js).min(LANES)) - 1) as u32;
         (0..b.n_blocks())
             .into_par_iter()
             .map(|blk| {
                 let range = b.range(blk);
-                let mut hits = 0u64;
-                let mut slots = 0u64;
+                let (mut hits, mut slots) = (0u64, 0u64);
                 for &jb in b.neighbours(blk) {
-                    let later = |i: usize, j: usize| jb as usize > blk || j > i;
-                    for (s, vb) in range.clone().step_by(LANES).zip(b.vector_boxes(blk)) {
-                        for j in b.range(jb as usize) {
-                            if later(s, j) && vb.reaches_one(p.x[j], p.y[j], p.z[j], p.h[j]) {
-                                slots += LANES as u64;
-                            }
+                    let jr = b.range(jb as usize);
+                    for js in jr.clone().step_by(LANES) {
+                        let jmask = tail_mask(jr.end - js).to_bitmask();
+                        let [jx, jy, jz, jh] = [&p.x, &p.y, &p.z, &p.h].map(|f| load(f, js, 0.0));
+                        for (s, vb) in range.clone().step_by(LANES).zip(b.vector_boxes(blk)) {
+                            let reached = vb.reaches(jx, jy, jz, jh).to_bitmask() & jmask & later(s, js);
+                            slots += (LANES as u32 * reached.count_ones()) as u64;
                         }
-                    }
-                    for i in range.clone() {
-                        hits += b.range(jb as usize).filter(|&j| later(i, j) && p.within_reach(i, j)).count() as u64;
+                        for i in range.clone() {
+                            let d = |f: &[f32], v: Vf| Vf::splat(f[i]) - v;
+                            let (dx, dy, dz) = (d(&p.x, jx), d(&p.y, jy), d(&p.z, jz));
+                            let reach = Vf::splat(p.h[i]) + jh;
+                            let within = (dx * dx + dy * dy + dz * dz).simd_lt(reach * reach).to_bitmask();
+                            hits += (within & jmask & later(i, js)).count_ones() as u64;
+                        }
                     }
                 }
                 (hits, slots)
@@ -1319,6 +1327,20 @@ mod tests {
             s.advance(1.0).unwrap();
         }
         s
+    }
+
+    /// The bench's pair count is every pair within reach, each once: against all
+    /// pairs tested one by one, on the smoke impact after some steps (so the blocks
+    /// hold moved particles and partial vectors).
+    #[test]
+    fn count_pairs_counts_every_pair_within_reach_once() {
+        let s = smoke_after(5);
+        let n = s.p.len();
+        let want: u64 = (0..n).map(|i| (i + 1..n).filter(|&j| s.p.within_reach(i, j)).count() as u64).sum();
+        let (hits, slots) = s.count_pairs();
+        assert!(want > 1000, "{want} pairs: the case tests little");
+        assert_eq!(hits, want);
+        assert!(slots >= hits && slots % LANES as u64 == 0, "{slots} slots for {hits} pairs");
     }
 
     /// The re-sort rule: steady work waits for the step cap; growing work re-sorts once
