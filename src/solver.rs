@@ -342,9 +342,6 @@ impl Solver {
     pub fn count_pairs(&self) -> (u64, u64) {
         let p = &self.p;
         let b = &self.blocks;
-        // The lanes of the partners `js..` counted for `i`: those after it (all of a
-        // later block, none of an earlier one).
-        let later = |i: usize, js: usize| !((1u64 << (i + 1).saturating_sub(js).min(LANES)) - 1) as u32;
         (0..b.n_blocks())
             .into_par_iter()
             .map(|blk| {
@@ -356,7 +353,7 @@ impl Solver {
                         let jmask = tail_mask(jr.end - js).to_bitmask();
                         let [jx, jy, jz, jh] = [&p.x, &p.y, &p.z, &p.h].map(|f| load(f, js, 0.0));
                         for (s, vb) in range.clone().step_by(LANES).zip(b.vector_boxes(blk)) {
-                            let reached = vb.reaches(jx, jy, jz, jh).to_bitmask() & jmask & later(s, js);
+                            let reached = vb.reaches(jx, jy, jz, jh).to_bitmask() & jmask & lanes_after(s, js);
                             slots += (LANES as u32 * reached.count_ones()) as u64;
                         }
                         for i in range.clone() {
@@ -364,7 +361,7 @@ impl Solver {
                             let (dx, dy, dz) = (d(&p.x, jx), d(&p.y, jy), d(&p.z, jz));
                             let reach = Vf::splat(p.h[i]) + jh;
                             let within = (dx * dx + dy * dy + dz * dz).simd_lt(reach * reach).to_bitmask();
-                            hits += (within & jmask & later(i, js)).count_ones() as u64;
+                            hits += (within & jmask & lanes_after(i, js)).count_ones() as u64;
                         }
                     }
                 }
@@ -940,8 +937,8 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     // partners `j > s` of the vector starting at `s`.
                     let calls: u32 = ones(near)
                         .map(|v| {
-                            let after = (range.start + v * LANES + 1).saturating_sub(js).min(LANES);
-                            (bits[v] & if same { !((1u64 << after) - 1) as u32 } else { u32::MAX }).count_ones()
+                            let s = range.start + v * LANES;
+                            (bits[v] & if same { lanes_after(s, js) } else { u32::MAX }).count_ones()
                         })
                         .sum();
                     exports.calls += calls as u64;
@@ -1186,7 +1183,7 @@ impl BoxLanes {
             lo: [[Vf::ZERO; 3]; BOX_SETS],
             hi: [[Vf::ZERO; 3]; BOX_SETS],
             hmax: [Vf::ZERO; BOX_SETS],
-            sets: 0,
+            sets: boxes.len().div_ceil(LANES),
         };
         for (set, boxes) in boxes.chunks(LANES).enumerate() {
             let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
@@ -1197,7 +1194,6 @@ impl BoxLanes {
                 hmax[v] = b.hmax;
             }
             (lanes.lo[set], lanes.hi[set], lanes.hmax[set]) = (lo.map(Vf::new), hi.map(Vf::new), Vf::new(hmax));
-            lanes.sets = set + 1;
         }
         lanes
     }
@@ -1218,6 +1214,12 @@ impl BoxLanes {
         }
         bits
     }
+}
+
+/// The lanes (bits) of the vector of partners starting at `js` that come after
+/// particle `i`: all if `js > i`, none if `i` is at or past its last lane.
+fn lanes_after(i: usize, js: usize) -> u32 {
+    !((1u64 << (i + 1).saturating_sub(js).min(LANES)) - 1) as u32
 }
 
 /// The indices of the set bits of `m`, lowest first.

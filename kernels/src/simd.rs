@@ -145,19 +145,11 @@ pub fn min_lane(v: Vf) -> f32 {
     lo.fast_min(hi).to_array().into_iter().fold(f32::MAX, f32::min)
 }
 
-/// `v` folded to eight lanes by `op` of its halves.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+/// `v` folded to eight lanes by `op` of its halves (`v` itself where it has eight).
 #[inline]
 fn to_f32x8(v: Vf, op: fn(wide::f32x8, wide::f32x8) -> wide::f32x8) -> wide::f32x8 {
-    let [lo, hi]: [wide::f32x8; 2] = bytemuck::cast(v);
-    op(lo, hi)
-}
-
-/// `v`, which has eight lanes.
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
-#[inline]
-fn to_f32x8(v: Vf, _op: fn(wide::f32x8, wide::f32x8) -> wide::f32x8) -> wide::f32x8 {
-    v
+    let halves: [wide::f32x8; LANES / 8] = bytemuck::cast(v);
+    halves.into_iter().reduce(op).expect("at least eight lanes")
 }
 
 #[cfg(test)]
