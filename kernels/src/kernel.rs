@@ -91,24 +91,29 @@ pub fn dw_dr_simd(r: Vf, h: Vf) -> Vf {
 pub fn grad_factor_simd(r: Vf, h: Vf) -> Vf {
     let inv_h = Vf::ONE / h;
     let q = r * inv_h;
-    grad_factor_of_q_simd(q, inv_h, Vf::ONE / q.fast_max(Vf::ONE))
+    Vf::splat(GRAD_SCALE) * grad_shape_of_q_simd(q, inv_h, Vf::ONE / q.fast_max(Vf::ONE))
 }
 
-/// [`grad_factor_simd`] from `q = r/h`, `1/h` and `1/max(q, 1)`, for callers that get
-/// their reciprocals more cheaply than by a division each (the pair kernel takes all of
-/// its own from one). Beyond `q = 2` it is zero.
+/// The constant factor of [`grad_factor`]: `grad_factor = GRAD_SCALE * shape` with the
+/// shape of [`grad_shape_of_q_simd`].
+pub const GRAD_SCALE: f32 = -0.75 / PI;
+
+/// [`grad_factor_simd`] without its constant [`GRAD_SCALE`], from `q = r/h`, `1/h` and
+/// `1/max(q, 1)`: `(4 - 3q) / h^5` for `q < 1`, `(2 - q)^2 / (q h^5)` for `1 <= q < 2`,
+/// zero beyond. For callers that get the reciprocals more cheaply than by a division
+/// each and apply the constant once to sums of many pairs (the pair kernel takes all of
+/// its reciprocals from one division, and its sums are linear in the factor): seven
+/// multiplications instead of ten, where the pair kernel is bound by its
+/// multiplications on a machine with two 128-bit FMA pipes.
 #[inline]
-pub fn grad_factor_of_q_simd(q: Vf, inv_h: Vf, inv_q1: Vf) -> Vf {
+pub fn grad_shape_of_q_simd(q: Vf, inv_h: Vf, inv_q1: Vf) -> Vf {
     let inv_h2 = inv_h * inv_h;
     let inv_h5 = inv_h2 * inv_h2 * inv_h;
-    // Products that do not need q are formed beside it (shorter dependency chain).
-    let inner_scale = Vf::splat(1.0 / PI) * inv_h5;
-    let outer_scale = Vf::splat(-0.75 / PI) * inv_h5 * inv_q1;
-    let inner = q.mul_add(Vf::splat(2.25), Vf::splat(-3.0)) * inner_scale;
+    let inner = q.mul_add(Vf::splat(-3.0), Vf::splat(4.0));
     let t = (Vf::splat(2.0) - q).fast_max(Vf::ZERO);
     // `inv_q1 = 1/q` in the lanes that use `outer`; elsewhere the blend discards it.
-    let outer = t * t * outer_scale;
-    q.simd_lt(Vf::ONE).select(inner, outer)
+    let outer = t * t * inv_q1;
+    q.simd_lt(Vf::ONE).select(inner, outer) * inv_h5
 }
 
 #[cfg(test)]

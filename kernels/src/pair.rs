@@ -27,7 +27,7 @@
 //!
 //! The pressures entering here are already floored by the caller (no tension).
 
-use crate::kernel::{SUPPORT, grad_factor, grad_factor_of_q_simd, w, w_simd};
+use crate::kernel::{GRAD_SCALE, SUPPORT, grad_factor, grad_shape_of_q_simd, w, w_simd};
 use crate::simd::{Vf, max_lane, sum8};
 
 // The support test of the pair kernels is written as `r < h_i + h_j`.
@@ -260,6 +260,9 @@ pub struct PairRatesLanes {
 /// u  = sum_b m_b fvr (pw_b + Pi/2)    dv_a   = -sum_b m_b q (r_a - r_b)
 /// fvr = F(r, h_ab) v_ab . r_ab        q      = (P_a/rho_a^2 + P_b/rho_b^2 + Pi) F
 /// ```
+///
+/// The sums hold `F / GRAD_SCALE` ([`grad_shape_of_q_simd`]); the rates apply the
+/// constant once.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PairSums {
     /// Continuity sum.
@@ -283,12 +286,13 @@ impl PairSums {
     #[inline]
     pub fn rates(&self, p: &PairLanes, pp: PairParams) -> PairRatesLanes {
         let k = Vf::splat(pp.drho_volume);
+        let scale = Vf::splat(GRAD_SCALE);
         PairRatesLanes {
-            drho: (k * p.rho + (Vf::ONE - k)) * self.g,
-            ax: self.ax,
-            ay: self.ay,
-            az: self.az,
-            du: Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u,
+            drho: (k * p.rho + (Vf::ONE - k)) * self.g * scale,
+            ax: self.ax * scale,
+            ay: self.ay * scale,
+            az: self.az * scale,
+            du: (Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u) * scale,
             mu_max: self.mu_max,
         }
     }
@@ -299,11 +303,11 @@ impl PairSums {
         let [g, m, u, ax, ay, az, _, _] = sum8([self.g, self.m, self.u, self.ax, self.ay, self.az, Vf::ZERO, Vf::ZERO]);
         let k = pp.drho_volume;
         PairRates {
-            drho: (k * p.rho + (1.0 - k)) * g,
-            ax,
-            ay,
-            az,
-            du: pp.u_self_weight * p.p_rho2 * m + u,
+            drho: (k * p.rho + (1.0 - k)) * g * GRAD_SCALE,
+            ax: ax * GRAD_SCALE,
+            ay: ay * GRAD_SCALE,
+            az: az * GRAD_SCALE,
+            du: (pp.u_self_weight * p.p_rho2 * m + u) * GRAD_SCALE,
             mu_max: max_lane(self.mu_max),
         }
     }
@@ -354,7 +358,7 @@ pub fn accumulate_pair_simd(
     let inv = Vf::ONE / (h * den_r2m);
     let (inv_h, inv_den, inv_r2m) = (den_r2m * inv, h_r2m * inv, h_den * inv);
     let r = r2.sqrt();
-    let f = grad_factor_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
+    let f = grad_shape_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
     let f = inside.select(f, Vf::ZERO);
     // mu/rhobar for approaching pairs inside the support (|mu| = h |v.r| / (r^2 + eps h^2)).
     let mu_rho = (inside & vr.simd_lt(Vf::ZERO)).select(-(h * vr) * inv_den, Vf::ZERO);
