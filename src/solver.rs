@@ -926,11 +926,12 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                 let jmask = tail_mask(jr.end - js);
                 let (jx, jy, jz) = (load(pos.x, js, 0.0), load(pos.y, js, 0.0), load(pos.z, js, 0.0));
                 let jh = load(pos.h, js, 0.0);
-                let mut bits = [0u32; MAX_BLOCK_VECTORS];
+                let mut bits = ReachBits::default();
                 let mut any = 0u32;
                 for v in ones(near) {
-                    bits[v] = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
-                    any |= bits[v];
+                    let m = (boxes[v].reaches(jx, jy, jz, jh) & jmask).to_bitmask();
+                    bits.set(v, m);
+                    any |= m;
                 }
                 if inert {
                     // The calls the loop below would make: in `A` itself, only the
@@ -938,20 +939,14 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let calls: u32 = ones(near)
                         .map(|v| {
                             let s = range.start + v * LANES;
-                            (bits[v] & if same { lanes_after(s, js) } else { u32::MAX }).count_ones()
+                            (bits.of(v) & if same { lanes_after(s, js) } else { u32::MAX }).count_ones()
                         })
                         .sum();
                     exports.calls += calls as u64;
                     exports.still_calls += calls as u64;
                     continue;
                 }
-                // For each partner, the vectors it reaches.
-                let mut reached = [0u32; LANES];
-                for v in ones(near) {
-                    for k in ones(bits[v]) {
-                        reached[k] |= 1 << v;
-                    }
-                }
+                let reached = bits.transposed(any);
                 while any != 0 {
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
@@ -1216,6 +1211,51 @@ impl BoxLanes {
     }
 }
 
+/// The partner lanes (bits) that reach each vector of a block, for one vector of
+/// partners, as a bit matrix in bytes that transposes by vector shifts and sign masks:
+/// byte `g * MAX_BLOCK_VECTORS + v` holds bits `8 g .. 8 g + 8` of vector `v`'s lanes.
+/// The transpose replaced a loop over the set bits, which took 7.5% of the pair pass
+/// on the AVX2 machine.
+#[derive(Default)]
+struct ReachBits([u8; 32]);
+
+const _: () = assert!(MAX_BLOCK_VECTORS * LANES == 8 * 32, "one byte per vector and 8 lanes");
+
+impl ReachBits {
+    /// Vector `v` is reached by the partner lanes `m`.
+    #[inline]
+    fn set(&mut self, v: usize, m: u32) {
+        for g in 0..LANES / 8 {
+            self.0[g * MAX_BLOCK_VECTORS + v] = (m >> (8 * g)) as u8;
+        }
+    }
+
+    /// The partner lanes that reach vector `v`.
+    #[inline]
+    fn of(&self, v: usize) -> u32 {
+        (0..LANES / 8).fold(0, |m, g| m | (self.0[g * MAX_BLOCK_VECTORS + v] as u32) << (8 * g))
+    }
+
+    /// For each partner lane `k`, the vectors (bits) it reaches; `lanes` holds every
+    /// lane that reaches one, and the others are left empty.
+    #[inline]
+    fn transposed(&self, lanes: u32) -> [u32; LANES] {
+        let b: wide::u16x16 = bytemuck::cast(self.0);
+        let mut t = [0u32; LANES];
+        for s in 0..8 {
+            if lanes & (0x0101_0101 << s) == 0 {
+                continue;
+            }
+            // Bit `s` of every byte to its top bit (16-bit shifts carry nothing into it).
+            let top = bytemuck::cast::<wide::u16x16, wide::u8x32>(b << (7 - s) as u32).to_bitmask() as u64;
+            for g in 0..LANES / 8 {
+                t[8 * g + s] = (top >> (g * MAX_BLOCK_VECTORS) & ((1 << MAX_BLOCK_VECTORS) - 1)) as u32;
+            }
+        }
+        t
+    }
+}
+
 /// The lanes (bits) of the vector of partners starting at `js` that come after
 /// particle `i`: all if `js > i`, none if `i` is at or past its last lane.
 fn lanes_after(i: usize, js: usize) -> u32 {
@@ -1319,6 +1359,36 @@ mod tests {
     use crate::config::Config;
     use crate::materials::MaterialLibrary;
     use std::path::Path;
+
+    /// The byte-matrix transpose against setting bits one by one, for masks of every
+    /// lane pattern over random sets of vectors (a pseudo-random sequence, fixed seed).
+    #[test]
+    fn reach_bits_transpose_matches_bit_by_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for _ in 0..2000 {
+            let mut bits = ReachBits::default();
+            let (mut want, mut any) = ([0u32; LANES], 0u32);
+            for v in 0..MAX_BLOCK_VECTORS {
+                if next() % 3 == 0 {
+                    continue;
+                }
+                let m = (next() & ((1 << LANES) - 1)) as u32;
+                bits.set(v, m);
+                assert_eq!(bits.of(v), m, "vector {v}");
+                any |= m;
+                for k in ones(m) {
+                    want[k] |= 1 << v;
+                }
+            }
+            assert_eq!(bits.transposed(any), want);
+        }
+    }
 
     /// The smoke impact after `steps` steps.
     fn smoke_after(steps: usize) -> Solver {
