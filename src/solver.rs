@@ -954,16 +954,18 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let jp = pass.partner(j);
                     let jl = pass.splat(&jp);
                     let mut sj = P::Sums::default();
-                    for v in ones(reached[k]) {
+                    // In `A` itself, only the vectors that start before `j`, and in them
+                    // the lanes before `j`.
+                    let vs = match same {
+                        false => reached[k],
+                        true => reached[k] & ((1u64 << (j - range.start).div_ceil(LANES)) - 1) as u32,
+                    };
+                    for v in ones(vs) {
                         let s = range.start + v * LANES;
-                        let mask = match same {
-                            false => masks[v],
-                            true if j > s => masks[v] & tail_mask(j - s),
-                            true => continue,
-                        };
+                        let mask = if same { masks[v] & tail_mask(j - s) } else { masks[v] };
                         pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
-                        exports.calls += 1;
                     }
+                    exports.calls += vs.count_ones() as u64;
                     // A partner block that takes no outputs (a partial pass) drops them.
                     if jb_active {
                         for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
