@@ -508,47 +508,48 @@ impl Solver {
         checked
     }
 
-    /// Global sums (f64) over the particles.
+    /// Global sums (f64) over the particles: over fixed runs of particles in parallel,
+    /// then the runs' sums in order, so that they come out the same bit for bit at
+    /// any thread count and from run to run (rayon's adaptive splits summed in a
+    /// different order each run, which changed the log's last digits).
     pub fn diagnostics(&self) -> Diagnostics {
+        const RUN: usize = 4096;
         let p = &self.p;
         let v_ej2 = self.params.ejecta_speed * self.params.ejecta_speed;
-        let zero = || Diagnostics { finite: true, p_max: f64::MIN, ..Default::default() };
-        (0..p.len())
+        let zero = Diagnostics { finite: true, p_max: f64::MIN, ..Default::default() };
+        let runs: Vec<Diagnostics> = (0..p.len().div_ceil(RUN))
             .into_par_iter()
-            .fold(zero, |mut d, k| {
-                let m = p.m[k] as f64;
-                let (vx, vy, vz) = (p.vx[k] as f64, p.vy[k] as f64, p.vz[k] as f64);
-                let v2 = vx * vx + vy * vy + vz * vz;
-                d.e_kin += 0.5 * m * v2;
-                d.e_int += m * p.u[k] as f64;
-                d.momentum[0] += m * vx;
-                d.momentum[1] += m * vy;
-                d.momentum[2] += m * vz;
-                d.mass += m;
-                d.p_max = d.p_max.max(p.p[k] as f64);
-                if p.z[k] > 0.0 && vz > 0.0 && v2 > v_ej2 {
-                    d.n_ejecta += 1;
-                }
-                d
+            .map(|r| {
+                (r * RUN..p.len().min((r + 1) * RUN)).fold(zero, |mut d, k| {
+                    let m = p.m[k] as f64;
+                    let (vx, vy, vz) = (p.vx[k] as f64, p.vy[k] as f64, p.vz[k] as f64);
+                    let v2 = vx * vx + vy * vy + vz * vz;
+                    d.e_kin += 0.5 * m * v2;
+                    d.e_int += m * p.u[k] as f64;
+                    d.momentum[0] += m * vx;
+                    d.momentum[1] += m * vy;
+                    d.momentum[2] += m * vz;
+                    d.mass += m;
+                    d.p_max = d.p_max.max(p.p[k] as f64);
+                    if p.z[k] > 0.0 && vz > 0.0 && v2 > v_ej2 {
+                        d.n_ejecta += 1;
+                    }
+                    d
+                })
             })
-            .reduce(zero, |a, b| {
-                let mut d = Diagnostics {
-                    e_kin: a.e_kin + b.e_kin,
-                    e_int: a.e_int + b.e_int,
-                    momentum: [0.0; 3],
-                    mass: a.mass + b.mass,
-                    p_max: a.p_max.max(b.p_max),
-                    n_ejecta: a.n_ejecta + b.n_ejecta,
-                    finite: true,
-                };
-                for k in 0..3 {
-                    d.momentum[k] = a.momentum[k] + b.momentum[k];
-                }
-                d.finite = [d.e_kin, d.e_int, d.momentum[0], d.momentum[1], d.momentum[2], d.p_max]
-                    .iter()
-                    .all(|v| v.is_finite());
-                d
-            })
+            .collect();
+        let mut d = runs.into_iter().fold(zero, |a, b| Diagnostics {
+            e_kin: a.e_kin + b.e_kin,
+            e_int: a.e_int + b.e_int,
+            momentum: std::array::from_fn(|k| a.momentum[k] + b.momentum[k]),
+            mass: a.mass + b.mass,
+            p_max: a.p_max.max(b.p_max),
+            n_ejecta: a.n_ejecta + b.n_ejecta,
+            finite: true,
+        });
+        d.finite =
+            [d.e_kin, d.e_int, d.momentum[0], d.momentum[1], d.momentum[2], d.p_max].iter().all(|v| v.is_finite());
+        d
     }
 
     /// Finds the first particle with a non-finite evolved field.
@@ -1401,6 +1402,18 @@ mod tests {
             s.advance(1.0).unwrap();
         }
         s
+    }
+
+    /// The diagnostics are the same bit for bit on one, two and three threads.
+    #[test]
+    fn diagnostics_do_not_depend_on_the_thread_count() {
+        let s = smoke_after(3);
+        let on = |t: usize| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| s.diagnostics());
+        let one = on(1);
+        assert!(one.finite && one.e_kin > 0.0);
+        for t in [2, 3] {
+            assert_eq!(on(t), one, "{t} threads");
+        }
     }
 
     /// The bench's pair count is every pair within reach, each once: against all
