@@ -28,7 +28,7 @@
 //! The pressures entering here are already floored by the caller (no tension).
 
 use crate::kernel::{GRAD_SCALE, SUPPORT, grad_factor, grad_shape_of_q_simd, w, w_simd};
-use crate::simd::{Vf, max_lane, sum8};
+use crate::simd::{SEPARATE_DIVISIONS, Vf, max_lane, sum8};
 
 // The support test of the pair kernels is written as `r < h_i + h_j`.
 const _: () = assert!(SUPPORT == 2.0);
@@ -344,19 +344,24 @@ pub fn accumulate_pair_simd(
     // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
     let rhobar = half * (i.rho + j.rho);
-    // One division gives every reciprocal: 1/h, 1/max(r^2, h^2) (so 1/max(q, 1) =
-    // h r / max(r^2, h^2) where q >= 1) and 1/((r^2 + eps h^2) rhobar) for mu and Pi.
-    // It needs only r^2 and h, so it runs beside the square root instead of after it,
-    // which shortens the kernel's chain of dependent operations. Every factor is
-    // positive, so lanes outside the support stay finite too. The product is at least
-    // eps rhobar h^5, inside f32's normal range in SI units for h above about 0.3 um
-    // even at rhobar = 1e-3 kg/m^3 (the paper's runs have h of 30 to 220 um).
+    // The reciprocals 1/h, 1/max(r^2, h^2) (so 1/max(q, 1) = h r / max(r^2, h^2)
+    // where q >= 1) and 1/((r^2 + eps h^2) rhobar) for mu and Pi need only r^2 and h,
+    // so they run beside the square root instead of after it. By one division each,
+    // or, where that is slower ([`SEPARATE_DIVISIONS`]), all from one division of
+    // their product. Every factor is positive, so lanes outside the support stay
+    // finite too. The product is at least eps rhobar h^5, inside f32's normal range in
+    // SI units for h above about 0.3 um even at rhobar = 1e-3 kg/m^3 (the paper's runs
+    // have h of 30 to 220 um).
     let hh = h * h;
     let r2m = r2.fast_max(hh);
     let den = Vf::splat(visc.eps).mul_add(hh, r2) * rhobar;
-    let (den_r2m, h_r2m, h_den) = (den * r2m, h * r2m, h * den);
-    let inv = Vf::ONE / (h * den_r2m);
-    let (inv_h, inv_den, inv_r2m) = (den_r2m * inv, h_r2m * inv, h_den * inv);
+    let (inv_h, inv_den, inv_r2m) = if SEPARATE_DIVISIONS {
+        (Vf::ONE / h, Vf::ONE / den, Vf::ONE / r2m)
+    } else {
+        let (den_r2m, h_r2m, h_den) = (den * r2m, h * r2m, h * den);
+        let inv = Vf::ONE / (h * den_r2m);
+        (den_r2m * inv, h_r2m * inv, h_den * inv)
+    };
     let r = r2.sqrt();
     let f = grad_shape_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
     let f = inside.select(f, Vf::ZERO);

@@ -13,6 +13,8 @@ mod width {
     pub type Vf = wide::f32x16;
     /// Number of `f32` lanes in [`Vf`].
     pub const LANES: usize = 16;
+    /// See [`super::SEPARATE_DIVISIONS`].
+    pub const SEPARATE_DIVISIONS: bool = false;
 }
 
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
@@ -21,9 +23,18 @@ mod width {
     pub type Vf = wide::f32x8;
     /// Number of `f32` lanes in [`Vf`].
     pub const LANES: usize = 8;
+    /// See [`super::SEPARATE_DIVISIONS`].
+    pub const SEPARATE_DIVISIONS: bool = true;
 }
 
 pub use width::{LANES, Vf};
+
+/// Whether the pair kernel takes its reciprocals by one division each (true at 8
+/// lanes) or all three from one division and seven multiplications (at 16). Measured:
+/// on the Zen 4 AVX-512 machine the one division gained about 4% of the pair loop
+/// (session 4); on the Zen 1 AVX2 machine, whose kernel is bound by its two 128-bit
+/// multiply pipes while the divider idles, three divisions gained 3-8% (session 12).
+pub const SEPARATE_DIVISIONS: bool = width::SEPARATE_DIVISIONS;
 
 /// Lane indices `0, 1, ..., LANES - 1` as floats, for building tail masks.
 fn lane_index() -> Vf {
