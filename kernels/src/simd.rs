@@ -6,8 +6,12 @@
 //! the pair kernel's state no longer fits the 16 of them: measured on a Zen 1 machine,
 //! a quarter of the pair loop's time went to spills. Every function in this crate is
 //! written against [`Vf`] and [`LANES`] only.
+//!
+//! `--cfg ejecta_lanes16` (in `RUSTFLAGS`) forces 16 lanes on any machine, so that
+//! the AVX-512 build's lane logic can be tested on one without AVX-512 (slowly: the
+//! horizontal sums then take the portable path).
 
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[cfg(any(all(target_arch = "x86_64", target_feature = "avx512f"), ejecta_lanes16))]
 mod width {
     /// The SIMD type of particle fields.
     pub type Vf = wide::f32x16;
@@ -17,7 +21,7 @@ mod width {
     pub const SEPARATE_DIVISIONS: bool = false;
 }
 
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+#[cfg(not(any(all(target_arch = "x86_64", target_feature = "avx512f"), ejecta_lanes16)))]
 mod width {
     /// The SIMD type of particle fields.
     pub type Vf = wide::f32x8;
@@ -122,7 +126,7 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
         let out: [f32; 16] = fold(t, t, L4.0, L4.1).into();
         [out[0], out[2], out[4], out[6], out[1], out[3], out[5], out[7]]
     }
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx", not(target_feature = "avx512f")))]
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx", not(target_feature = "avx512f"), not(ejecta_lanes16)))]
     {
         use safe_arch::{add_horizontal_m256, add_m256, m256, permute2z_m256};
         // Pairs, then quads, of adjacent lanes: q0123 holds the four-lane sums of
@@ -134,7 +138,7 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
         let hi = permute2z_m256::<0x31>(q0123, q4567);
         bytemuck::cast(add_m256(lo, hi))
     }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
+    #[cfg(any(not(all(target_arch = "x86_64", target_feature = "avx")), all(ejecta_lanes16, not(target_feature = "avx512f"))))]
     {
         v.map(|x| x.reduce_add())
     }
