@@ -138,7 +138,10 @@ pub fn sum8(v: [Vf; 8]) -> [f32; 8] {
         let hi = permute2z_m256::<0x31>(q0123, q4567);
         bytemuck::cast(add_m256(lo, hi))
     }
-    #[cfg(any(not(all(target_arch = "x86_64", target_feature = "avx")), all(ejecta_lanes16, not(target_feature = "avx512f"))))]
+    #[cfg(any(
+        not(all(target_arch = "x86_64", target_feature = "avx")),
+        all(ejecta_lanes16, not(target_feature = "avx512f"))
+    ))]
     {
         v.map(|x| x.reduce_add())
     }
