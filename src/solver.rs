@@ -957,10 +957,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let mut sj = P::Sums::default();
                     // In `A` itself, only the vectors that start before `j`, and in them
                     // the lanes before `j`.
-                    let vs = match same {
-                        false => reached[k],
-                        true => reached[k] & ((1u64 << (j - range.start).div_ceil(LANES)) - 1) as u32,
-                    };
+                    let vs = if same { reached[k] & vectors_before(j - range.start) } else { reached[k] };
                     for v in ones(vs) {
                         let s = range.start + v * LANES;
                         let mask = if same { masks[v] & tail_mask(j - s) } else { masks[v] };
@@ -1263,6 +1260,12 @@ impl ReachBits {
 /// particle `i`: all if `js > i`, none if `i` is at or past its last lane.
 fn lanes_after(i: usize, js: usize) -> u32 {
     !((1u64 << (i + 1).saturating_sub(js).min(LANES)) - 1) as u32
+}
+
+/// The vectors (bits) of a block that start before its particle at offset `at`: the
+/// twin of [`lanes_after`] seen from the partner.
+fn vectors_before(at: usize) -> u32 {
+    ((1u64 << at.div_ceil(LANES)) - 1) as u32
 }
 
 /// The indices of the set bits of `m`, lowest first.

@@ -100,10 +100,9 @@ pub const GRAD_SCALE: f32 = -0.75 / PI;
 
 /// [`grad_factor_simd`] without its constant [`GRAD_SCALE`], from `q = r/h`, `1/h` and
 /// `1/max(q, 1)`: `(4 - 3q) / h^5` for `q < 1`, `(2 - q)^2 / (q h^5)` for `1 <= q < 2`,
-/// zero beyond. For callers that get the reciprocals more cheaply than by a division
-/// each and apply the constant once to sums of many pairs (the pair kernel takes all of
-/// its reciprocals from one division, and its sums are linear in the factor): seven
-/// multiplications instead of ten, where the pair kernel is bound by its
+/// zero beyond. For callers that have the reciprocals already and apply the constant
+/// once to sums of many pairs (the pair kernel, whose sums are linear in the factor):
+/// seven multiplications instead of ten, where the pair kernel is bound by its
 /// multiplications on a machine with two 128-bit FMA pipes.
 #[inline]
 pub fn grad_shape_of_q_simd(q: Vf, inv_h: Vf, inv_q1: Vf) -> Vf {

@@ -17,8 +17,6 @@ mod width {
     pub type Vf = wide::f32x16;
     /// Number of `f32` lanes in [`Vf`].
     pub const LANES: usize = 16;
-    /// See [`super::SEPARATE_DIVISIONS`].
-    pub const SEPARATE_DIVISIONS: bool = false;
 }
 
 #[cfg(not(any(all(target_arch = "x86_64", target_feature = "avx512f"), ejecta_lanes16)))]
@@ -27,8 +25,6 @@ mod width {
     pub type Vf = wide::f32x8;
     /// Number of `f32` lanes in [`Vf`].
     pub const LANES: usize = 8;
-    /// See [`super::SEPARATE_DIVISIONS`].
-    pub const SEPARATE_DIVISIONS: bool = true;
 }
 
 pub use width::{LANES, Vf};
@@ -38,7 +34,7 @@ pub use width::{LANES, Vf};
 /// on the Zen 4 AVX-512 machine the one division gained about 4% of the pair loop
 /// (session 4); on the Zen 1 AVX2 machine, whose kernel is bound by its two 128-bit
 /// multiply pipes while the divider idles, three divisions gained 3-8% (session 12).
-pub const SEPARATE_DIVISIONS: bool = width::SEPARATE_DIVISIONS;
+pub const SEPARATE_DIVISIONS: bool = LANES == 8;
 
 /// Lane indices `0, 1, ..., LANES - 1` as floats, for building tail masks.
 fn lane_index() -> Vf {
