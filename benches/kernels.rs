@@ -107,7 +107,7 @@ fn pair(c: &mut Criterion) {
             let mut s = 0.0;
             for j in &js {
                 let mut acc_j = PairSums::default();
-                accumulate_pair_simd(
+                accumulate_pair_simd::<true>(
                     &iv,
                     &PairLanes::splat_partner(&PairPartner::of(j, visc)),
                     tail_mask(LANES),

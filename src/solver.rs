@@ -291,9 +291,10 @@ impl Solver {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        let pass = RatesPass { src: pair_source!(p, &p.rho), pp: self.params.pair, skip_still: self.skip_still };
+        let src = pair_source!(p, &p.rho);
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-        let (calls, still) = for_each_pair(&self.blocks, &pass, outputs, active, &mut self.pair_scratch);
+        let (pp, skip_still) = (self.params.pair, self.skip_still);
+        let (calls, still) = rates_pass(&self.blocks, src, pp, skip_still, outputs, active, &mut self.pair_scratch);
         self.kernel_calls += calls;
         self.still_calls += still;
         self.particle_updates += match active {
@@ -1048,8 +1049,27 @@ impl Exports {
     }
 }
 
-/// The rates pass: continuity, momentum, energy and max |mu| ([`accumulate_pair_simd`]).
-struct RatesPass<'a> {
+/// [`for_each_pair`] of the [`RatesPass`] for the energy form of `pp`, each form with
+/// its own compiled pair loop.
+fn rates_pass(
+    blocks: &BlockPairs,
+    src: PairSource,
+    pp: PairParams,
+    skip_still: bool,
+    outputs: [&mut [f32]; 6],
+    active: Option<&[bool]>,
+    scratch: &mut PairScratch,
+) -> (u64, u64) {
+    if pp.symmetric_energy() {
+        for_each_pair(blocks, &RatesPass::<true> { src, pp, skip_still }, outputs, active, scratch)
+    } else {
+        for_each_pair(blocks, &RatesPass::<false> { src, pp, skip_still }, outputs, active, scratch)
+    }
+}
+
+/// The rates pass: continuity, momentum, energy and max |mu| ([`accumulate_pair_simd`]),
+/// for the energy form `SYMMETRIC_U` ([`PairParams::symmetric_energy`]).
+struct RatesPass<'a, const SYMMETRIC_U: bool> {
     src: PairSource<'a>,
     pp: PairParams,
     /// Skip the pairs of still blocks ([`PairPass::still`]); off to time every pair
@@ -1057,7 +1077,7 @@ struct RatesPass<'a> {
     skip_still: bool,
 }
 
-impl PairPass<6> for RatesPass<'_> {
+impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     type Lanes = PairLanes;
     type Sums = PairSums;
     type Partner = PairPartner;
@@ -1083,7 +1103,7 @@ impl PairPass<6> for RatesPass<'_> {
 
     #[inline(always)]
     fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut PairSums, sj: &mut PairSums) {
-        accumulate_pair_simd(i, j, mask, self.pp, si, sj);
+        accumulate_pair_simd::<SYMMETRIC_U>(i, j, mask, self.pp, si, sj);
     }
 
     fn finish_lanes(&self, i: &PairLanes, sums: &PairSums) -> [Vf; 6] {
@@ -1614,7 +1634,7 @@ mod tests {
     fn skipping_still_pairs_changes_no_rate() {
         let mut s = smoke_after(5);
         let still_blocks = |s: &Solver| {
-            let pass = RatesPass { src: PairSource::of(&s.p), pp: s.params.pair, skip_still: true };
+            let pass = RatesPass::<true> { src: PairSource::of(&s.p), pp: s.params.pair, skip_still: true };
             (0..s.blocks.n_blocks()).filter(|&b| pass.still(s.blocks.range(b)).is_some()).collect::<Vec<_>>()
         };
         let before = still_blocks(&s);
@@ -1628,9 +1648,9 @@ mod tests {
         assert!(!after.contains(&b1) && !after.contains(&b2) && after.len() == before.len() - 2);
         let rates = |s: &mut Solver, skip_still: bool| {
             let p = &mut s.p;
-            let pass = RatesPass { src: pair_source!(p, &p.rho), pp: s.params.pair, skip_still };
             let out = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
-            let (calls, _) = for_each_pair(&s.blocks, &pass, out, None, &mut s.pair_scratch);
+            let src = pair_source!(p, &p.rho);
+            let (calls, _) = rates_pass(&s.blocks, src, s.params.pair, skip_still, out, None, &mut s.pair_scratch);
             let bits = [&p.drho, &p.ax, &p.ay, &p.az, &p.du, &p.mu_max]
                 .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
             (bits, calls)

@@ -69,6 +69,16 @@ impl Default for PairParams {
     }
 }
 
+impl PairParams {
+    /// Whether the energy equation is the symmetric one (`w = 1/2`), whose pair term
+    /// is half the work of the pair's force, `m_j q_ij v_ij . r_ij / 2`
+    /// ([`accumulate_pair_simd`]'s `SYMMETRIC_U`).
+    #[inline]
+    pub fn symmetric_energy(&self) -> bool {
+        self.u_self_weight == 0.5
+    }
+}
+
 /// The state of one particle as the pair interaction needs it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PairParticle {
@@ -261,6 +271,11 @@ pub struct PairRatesLanes {
 /// fvr = F(r, h_ab) v_ab . r_ab        q      = (P_a/rho_a^2 + P_b/rho_b^2 + Pi) F
 /// ```
 ///
+/// With the symmetric energy equation (`w = 1/2`, [`PairParams::symmetric_energy`])
+/// the energy term is half the work of the force, `du_a = u/2` with
+/// `u = sum_b m_b q v_ab . r_ab`, and `m` stays zero: one FMA a side instead of two
+/// products, an FMA and two additions.
+///
 /// The sums hold `F / GRAD_SCALE` ([`grad_shape_of_q_simd`]); the rates apply the
 /// constant once.
 #[derive(Clone, Copy, Debug, Default)]
@@ -292,7 +307,11 @@ impl PairSums {
             ax: self.ax * scale,
             ay: self.ay * scale,
             az: self.az * scale,
-            du: (Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u) * scale,
+            du: if pp.symmetric_energy() {
+                Vf::splat(0.5 * GRAD_SCALE) * self.u
+            } else {
+                (Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u) * scale
+            },
             mu_max: self.mu_max,
         }
     }
@@ -307,7 +326,11 @@ impl PairSums {
             ax: ax * GRAD_SCALE,
             ay: ay * GRAD_SCALE,
             az: az * GRAD_SCALE,
-            du: (pp.u_self_weight * p.p_rho2 * m + u) * GRAD_SCALE,
+            du: if pp.symmetric_energy() {
+                0.5 * GRAD_SCALE * u
+            } else {
+                (pp.u_self_weight * p.p_rho2 * m + u) * GRAD_SCALE
+            },
             mu_max: max_lane(self.mu_max),
         }
     }
@@ -318,8 +341,10 @@ impl PairSums {
 /// ([`PairSums`]; `i` and `j` need their [`PairLanes::with_factors`]). Lanes whose
 /// `mask` is false, or outside `2 h_ij`, add nothing, provided they hold finite values
 /// (the drivers pad batches with finite particles). Either side may be a broadcast.
+/// `SYMMETRIC_U` must be [`PairParams::symmetric_energy`] (a constant, so that the pair
+/// loop compiles once per energy form).
 #[inline]
-pub fn accumulate_pair_simd(
+pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
     i: &PairLanes,
     j: &PairLanes,
     mask: Vf,
@@ -327,6 +352,7 @@ pub fn accumulate_pair_simd(
     si: &mut PairSums,
     sj: &mut PairSums,
 ) {
+    debug_assert_eq!(SYMMETRIC_U, pp.symmetric_energy(), "the energy form of the sums");
     let visc = pp.visc;
     let half = Vf::splat(0.5);
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
@@ -343,18 +369,21 @@ pub fn accumulate_pair_simd(
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
-    let rhobar = half * (i.rho + j.rho);
+    // The pair sums `rho_i + rho_j = 2 rhobar` and `c_i + c_j = 2 cbar` stand for the
+    // means: every factor of 2 below is exact, so `Pi` is the same bits as from the
+    // means, two products fewer.
+    let rho_sum = i.rho + j.rho;
     // The reciprocals 1/h, 1/max(r^2, h^2) (so 1/max(q, 1) = h r / max(r^2, h^2)
-    // where q >= 1) and 1/((r^2 + eps h^2) rhobar) for mu and Pi need only r^2 and h,
+    // where q >= 1) and 1/((r^2 + eps h^2) 2 rhobar) for mu and Pi need only r^2 and h,
     // so they run beside the square root instead of after it. By one division each,
     // or, where that is slower ([`SEPARATE_DIVISIONS`]), all from one division of
     // their product. Every factor is positive, so lanes outside the support stay
-    // finite too. The product is at least eps rhobar h^5, inside f32's normal range in
+    // finite too. The product is at least 2 eps rhobar h^5, inside f32's normal range in
     // SI units for h above about 0.3 um even at rhobar = 1e-3 kg/m^3 (the paper's runs
     // have h of 30 to 220 um).
     let hh = h * h;
     let r2m = r2.fast_max(hh);
-    let den = Vf::splat(visc.eps).mul_add(hh, r2) * rhobar;
+    let den = Vf::splat(visc.eps).mul_add(hh, r2) * rho_sum;
     let (inv_h, inv_den, inv_r2m) = if SEPARATE_DIVISIONS {
         (Vf::ONE / h, Vf::ONE / den, Vf::ONE / r2m)
     } else {
@@ -365,26 +394,33 @@ pub fn accumulate_pair_simd(
     let r = r2.sqrt();
     let f = grad_shape_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
     let f = inside.select(f, Vf::ZERO);
-    // mu/rhobar for approaching pairs inside the support (|mu| = h |v.r| / (r^2 + eps h^2)).
-    let mu_rho = (inside & vr.simd_lt(Vf::ZERO)).select(-(h * vr) * inv_den, Vf::ZERO);
-    let mu = mu_rho * rhobar;
-    let cbar = half * (i.c + j.c);
-    let pi = Vf::splat(visc.beta).mul_add(mu, Vf::splat(visc.alpha) * cbar) * mu_rho;
+    // mu/(2 rhobar) for approaching pairs inside the support (|mu| = h |v.r| / (r^2 +
+    // eps h^2)), and Pi = (beta mu + alpha cbar) mu/rhobar = (2 beta mu + alpha (c_i +
+    // c_j)) mu/(2 rhobar).
+    let mu_rho2 = (inside & vr.simd_lt(Vf::ZERO)).select(-(h * vr) * inv_den, Vf::ZERO);
+    let mu = mu_rho2 * rho_sum;
+    let c_sum = i.c + j.c;
+    let pi = Vf::splat(2.0 * visc.beta).mul_add(mu, Vf::splat(visc.alpha) * c_sum) * mu_rho2;
     let fvr = f * vr;
     let q = (i.p_rho2 + j.p_rho2 + pi) * f;
-    let half_pi = half * pi;
-    let (mfv_i, mfv_j) = (i.m * fvr, j.m * fvr);
     let (qi, qj) = (j.m * q, i.m * q);
+    if SYMMETRIC_U {
+        si.u = qi.mul_add(vr, si.u);
+        sj.u = qj.mul_add(vr, sj.u);
+    } else {
+        let half_pi = half * pi;
+        let (mfv_i, mfv_j) = (i.m * fvr, j.m * fvr);
+        si.m += mfv_j;
+        si.u = mfv_j.mul_add(j.pw + half_pi, si.u);
+        sj.m += mfv_i;
+        sj.u = mfv_i.mul_add(i.pw + half_pi, sj.u);
+    }
     si.g = j.g.mul_add(fvr, si.g);
-    si.m += mfv_j;
-    si.u = mfv_j.mul_add(j.pw + half_pi, si.u);
     si.ax = qi.mul_neg_add(dx, si.ax);
     si.ay = qi.mul_neg_add(dy, si.ay);
     si.az = qi.mul_neg_add(dz, si.az);
     si.mu_max = si.mu_max.fast_max(mu);
     sj.g = i.g.mul_add(fvr, sj.g);
-    sj.m += mfv_i;
-    sj.u = mfv_i.mul_add(i.pw + half_pi, sj.u);
     sj.ax = qj.mul_add(dx, sj.ax);
     sj.ay = qj.mul_add(dy, sj.ay);
     sj.az = qj.mul_add(dz, sj.az);
@@ -600,7 +636,11 @@ mod tests {
                 PairLanes::splat_partner(&PairPartner::of(&j, pp))
             };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
-            accumulate_pair_simd(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
+            if pp.symmetric_energy() {
+                accumulate_pair_simd::<true>(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
+            } else {
+                accumulate_pair_simd::<false>(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
+            }
             let ri = si.rates(&il, pp);
             let lanes_of = |v: Vf| v.to_array();
             let ri = [ri.drho, ri.ax, ri.ay, ri.az, ri.du, ri.mu_max].map(lanes_of);
