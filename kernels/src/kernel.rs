@@ -91,27 +91,30 @@ pub fn dw_dr_simd(r: Vf, h: Vf) -> Vf {
 pub fn grad_factor_simd(r: Vf, h: Vf) -> Vf {
     let inv_h = Vf::ONE / h;
     let q = r * inv_h;
-    Vf::splat(GRAD_SCALE) * grad_shape_of_q_simd(q, inv_h, Vf::ONE / q.fast_max(Vf::ONE))
+    Vf::splat(SHAPE_SCALE) * grad_shape_of_q_simd(q, inv_h, Vf::splat(2.0) / q.fast_max(Vf::ONE))
 }
 
-/// The constant factor of [`grad_factor`]: `grad_factor = GRAD_SCALE * shape` with the
+/// The constant factor of [`grad_factor`]: `grad_factor = SHAPE_SCALE * shape` with the
 /// shape of [`grad_shape_of_q_simd`].
-pub const GRAD_SCALE: f32 = -0.75 / PI;
+pub const SHAPE_SCALE: f32 = -0.375 / PI;
 
-/// [`grad_factor_simd`] without its constant [`GRAD_SCALE`], from `q = r/h`, `1/h` and
-/// `1/max(q, 1)`: `(4 - 3q) / h^5` for `q < 1`, `(2 - q)^2 / (q h^5)` for `1 <= q < 2`,
-/// zero beyond. For callers that have the reciprocals already and apply the constant
-/// once to sums of many pairs (the pair kernel, whose sums are linear in the factor):
-/// seven multiplications instead of ten, where the pair kernel is bound by its
-/// multiplications on a machine with two 128-bit FMA pipes.
+/// [`grad_factor_simd`] without its constant [`SHAPE_SCALE`], from `q = r/h`, `1/h` and
+/// `2/max(q, 1)`: `(8 - 6q) / h^5` for `q < 1`, `(2 - q)^2 (2/q) / h^5` for
+/// `1 <= q < 2`, zero beyond. For callers that have the reciprocals already and apply
+/// the constant once to sums of many pairs (the pair kernel, whose sums are linear in
+/// the factor): seven multiplications instead of ten, where the pair kernel is bound by
+/// its multiplications on a machine with two 128-bit FMA pipes. The shape is twice that
+/// of the kernel's `-4/(3 sigma)` normalisation, so that the pair kernel can form
+/// `2/q = (h_i + h_j) r / r^2` from the sum of the smoothing lengths without halving
+/// it; every factor of 2 is exact.
 #[inline]
-pub fn grad_shape_of_q_simd(q: Vf, inv_h: Vf, inv_q1: Vf) -> Vf {
+pub fn grad_shape_of_q_simd(q: Vf, inv_h: Vf, two_over_q1: Vf) -> Vf {
     let inv_h2 = inv_h * inv_h;
     let inv_h5 = inv_h2 * inv_h2 * inv_h;
-    let inner = q.mul_add(Vf::splat(-3.0), Vf::splat(4.0));
+    let inner = q.mul_add(Vf::splat(-6.0), Vf::splat(8.0));
     let t = (Vf::splat(2.0) - q).fast_max(Vf::ZERO);
-    // `inv_q1 = 1/q` in the lanes that use `outer`; elsewhere the blend discards it.
-    let outer = t * t * inv_q1;
+    // `two_over_q1 = 2/q` in the lanes that use `outer`; elsewhere the blend discards it.
+    let outer = t * t * two_over_q1;
     q.simd_lt(Vf::ONE).select(inner, outer) * inv_h5
 }
 

@@ -27,7 +27,7 @@
 //!
 //! The pressures entering here are already floored by the caller (no tension).
 
-use crate::kernel::{GRAD_SCALE, SUPPORT, grad_factor, grad_shape_of_q_simd, w, w_simd};
+use crate::kernel::{SHAPE_SCALE, SUPPORT, grad_factor, grad_shape_of_q_simd, w, w_simd};
 use crate::simd::{SEPARATE_DIVISIONS, Vf, max_lane, sum8};
 
 // The support test of the pair kernels is written as `r < h_i + h_j`.
@@ -276,7 +276,7 @@ pub struct PairRatesLanes {
 /// `u = sum_b m_b q v_ab . r_ab`, and `m` stays zero: one FMA a side instead of two
 /// products, an FMA and two additions.
 ///
-/// The sums hold `F / GRAD_SCALE` ([`grad_shape_of_q_simd`]); the rates apply the
+/// The sums hold `F / SHAPE_SCALE` ([`grad_shape_of_q_simd`]); the rates apply the
 /// constant once.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PairSums {
@@ -301,14 +301,14 @@ impl PairSums {
     #[inline]
     pub fn rates(&self, p: &PairLanes, pp: PairParams) -> PairRatesLanes {
         let k = Vf::splat(pp.drho_volume);
-        let scale = Vf::splat(GRAD_SCALE);
+        let scale = Vf::splat(SHAPE_SCALE);
         PairRatesLanes {
             drho: (k * p.rho + (Vf::ONE - k)) * self.g * scale,
             ax: self.ax * scale,
             ay: self.ay * scale,
             az: self.az * scale,
             du: if pp.symmetric_energy() {
-                Vf::splat(0.5 * GRAD_SCALE) * self.u
+                Vf::splat(0.5 * SHAPE_SCALE) * self.u
             } else {
                 (Vf::splat(pp.u_self_weight) * p.p_rho2 * self.m + self.u) * scale
             },
@@ -322,14 +322,14 @@ impl PairSums {
         let [g, m, u, ax, ay, az, _, _] = sum8([self.g, self.m, self.u, self.ax, self.ay, self.az, Vf::ZERO, Vf::ZERO]);
         let k = pp.drho_volume;
         PairRates {
-            drho: (k * p.rho + (1.0 - k)) * g * GRAD_SCALE,
-            ax: ax * GRAD_SCALE,
-            ay: ay * GRAD_SCALE,
-            az: az * GRAD_SCALE,
+            drho: (k * p.rho + (1.0 - k)) * g * SHAPE_SCALE,
+            ax: ax * SHAPE_SCALE,
+            ay: ay * SHAPE_SCALE,
+            az: az * SHAPE_SCALE,
             du: if pp.symmetric_energy() {
-                0.5 * GRAD_SCALE * u
+                0.5 * SHAPE_SCALE * u
             } else {
-                (pp.u_self_weight * p.p_rho2 * m + u) * GRAD_SCALE
+                (pp.u_self_weight * p.p_rho2 * m + u) * SHAPE_SCALE
             },
             mu_max: max_lane(self.mu_max),
         }
@@ -358,9 +358,9 @@ pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
     let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
     let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
     let h_sum = i.h + j.h;
-    let h = half * h_sum;
+    let h_sum2 = h_sum * h_sum;
     // r < SUPPORT h with SUPPORT = 2: r^2 < (h_i + h_j)^2.
-    let inside = mask & r2.simd_lt(h_sum * h_sum);
+    let inside = mask & r2.simd_lt(h_sum2);
     // No lane in the support: every term below would be zero. A quarter of the calls
     // of the pair loop at n_imp = 1e4 (the box tests are conservative) end here.
     if inside.to_bitmask() == 0 {
@@ -369,35 +369,38 @@ pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
-    // The pair sums `rho_i + rho_j = 2 rhobar` and `c_i + c_j = 2 cbar` stand for the
-    // means: every factor of 2 below is exact, so `Pi` is the same bits as from the
-    // means, two products fewer.
+    // The pair sums `h_i + h_j = 2 h`, `rho_i + rho_j = 2 rhobar` and `c_i + c_j =
+    // 2 cbar` stand for the means, with the factors of 2 in the constants: every one is
+    // exact.
     let rho_sum = i.rho + j.rho;
-    // The reciprocals 1/h, 1/max(r^2, h^2) (so 1/max(q, 1) = h r / max(r^2, h^2)
-    // where q >= 1) and 1/((r^2 + eps h^2) 2 rhobar) for mu and Pi need only r^2 and h,
-    // so they run beside the square root instead of after it. By one division each,
-    // or, where that is slower ([`SEPARATE_DIVISIONS`]), all from one division of
-    // their product. Every factor is positive, so lanes outside the support stay
-    // finite too. The product is at least 2 eps rhobar h^5, inside f32's normal range in
-    // SI units for h above about 0.3 um even at rhobar = 1e-3 kg/m^3 (the paper's runs
-    // have h of 30 to 220 um).
-    let hh = h * h;
-    let r2m = r2.fast_max(hh);
-    let den = Vf::splat(visc.eps).mul_add(hh, r2) * rho_sum;
-    let (inv_h, inv_den, inv_r2m) = if SEPARATE_DIVISIONS {
-        (Vf::ONE / h, Vf::ONE / den, Vf::ONE / r2m)
+    // The reciprocals 1/h, 1/r^2 (for 2/q = 2h r / r^2 where q >= 1) and the
+    // viscosity's 1/((r^2 + eps h^2) 2 rhobar) need only r^2 and h, so they run beside
+    // the square root instead of after it. By one division each, or, where that is
+    // slower ([`SEPARATE_DIVISIONS`]), all from one division of their product, with
+    // max(r^2, h^2) for r^2 there: every factor positive, so lanes outside the support
+    // stay finite too. The product is at least 2 eps rhobar h^5, inside f32's normal
+    // range in SI units for h above about 0.3 um even at rhobar = 1e-3 kg/m^3 (the
+    // paper's runs have h of 30 to 220 um). `1/r^2` is infinite only at r = 0, where
+    // q < 1 and the blend discards its lane.
+    let den = Vf::splat(0.25 * visc.eps).mul_add(h_sum2, r2) * rho_sum;
+    let r = r2.sqrt();
+    // `-mu/(2 rhobar)` before its selection, and `2/max(q, 1)`.
+    let (inv_h, neg_mu_rho2, two_over_q1) = if SEPARATE_DIVISIONS {
+        let (inv_h, inv_den, inv_r2) = (Vf::splat(2.0) / h_sum, Vf::splat(-0.5) / den, Vf::ONE / r2);
+        (inv_h, (h_sum * vr) * inv_den, (h_sum * r) * inv_r2)
     } else {
+        let h = half * h_sum;
+        let r2m = r2.fast_max(h * h);
         let (den_r2m, h_r2m, h_den) = (den * r2m, h * r2m, h * den);
         let inv = Vf::ONE / (h * den_r2m);
-        (den_r2m * inv, h_r2m * inv, h_den * inv)
+        (den_r2m * inv, -(h * vr) * (h_r2m * inv), (h_sum * r) * (h_den * inv))
     };
-    let r = r2.sqrt();
-    let f = grad_shape_of_q_simd(r * inv_h, inv_h, (h * r) * inv_r2m);
+    let f = grad_shape_of_q_simd(r * inv_h, inv_h, two_over_q1);
     let f = inside.select(f, Vf::ZERO);
     // mu/(2 rhobar) for approaching pairs inside the support (|mu| = h |v.r| / (r^2 +
     // eps h^2)), and Pi = (beta mu + alpha cbar) mu/rhobar = (2 beta mu + alpha (c_i +
     // c_j)) mu/(2 rhobar).
-    let mu_rho2 = (inside & vr.simd_lt(Vf::ZERO)).select(-(h * vr) * inv_den, Vf::ZERO);
+    let mu_rho2 = (inside & vr.simd_lt(Vf::ZERO)).select(neg_mu_rho2, Vf::ZERO);
     let mu = mu_rho2 * rho_sum;
     let c_sum = i.c + j.c;
     let pi = Vf::splat(2.0 * visc.beta).mul_add(mu, Vf::splat(visc.alpha) * c_sum) * mu_rho2;
