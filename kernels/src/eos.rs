@@ -166,6 +166,15 @@ impl Tillotson {
         let dpc_du = rho * (g - b * w1);
         let c2c = dpc_drho + pc * inv_rho2 * dpc_du;
 
+        // The expanded branch's weight: zero where compressed or below the incipient
+        // vaporization energy, which in an impact is most of the particles; where every
+        // lane has zero, the blend below would return the compressed branch's bits.
+        let we = ((u - s(self.e_iv)) * s(1.0 / (self.e_cv - self.e_iv))).clamp(Vf::ZERO, Vf::ONE);
+        let we = rho.simd_ge(rho0).select(Vf::ZERO, we);
+        if we.simd_gt(Vf::ZERO).to_bitmask() == 0 {
+            return (pc, c2c.max(s(self.c2_min)).sqrt());
+        }
+
         // Expanded branch.
         let z = Vf::ONE / eta - Vf::ONE;
         let ea = (-s(self.alpha) * z * z).exp();
@@ -178,8 +187,6 @@ impl Tillotson {
         let dpe_du = a * rho + b * rho * (inv_omega - w1) * ea;
         let c2e = dpe_drho + pe * inv_rho2 * dpe_du;
 
-        let we = ((u - s(self.e_iv)) * s(1.0 / (self.e_cv - self.e_iv))).clamp(Vf::ZERO, Vf::ONE);
-        let we = rho.simd_ge(rho0).select(Vf::ZERO, we);
         let p = pc + we * (pe - pc);
         let c2 = (c2c + we * (c2e - c2c)).max(s(self.c2_min));
         (p, c2.sqrt())
@@ -366,12 +373,15 @@ pub(crate) mod tests {
     fn simd_matches_scalar() {
         let t = polycarbonate();
         let mut rng = Rng::new(11);
-        for _ in 0..4000 {
+        for trial in 0..4000 {
             let mut rho = [0.0f32; LANES];
             let mut u = [0.0f32; LANES];
+            // Every fourth batch is all below the incipient vaporization energy, the
+            // batches that skip the expanded branch; the others mostly mix the regions.
+            let u_max = if trial % 4 == 0 { 0.999 * t.e_iv } else { 4.0 * t.e_cv };
             for k in 0..LANES {
                 rho[k] = (t.rho0 * rng.uniform(0.05, 3.0)) as f32;
-                u[k] = rng.uniform(0.0, 4.0 * t.e_cv) as f32;
+                u[k] = rng.uniform(0.0, u_max) as f32;
             }
             let (ps, cs) = t.pressure_and_sound_speed_simd(Vf::new(rho), Vf::new(u));
             let (ps, cs) = (ps.to_array(), cs.to_array());
