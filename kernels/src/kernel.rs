@@ -103,10 +103,10 @@ pub const SHAPE_SCALE: f32 = -0.375 / PI;
 /// `1 <= q < 2`, zero beyond. For callers that have the reciprocals already and apply
 /// the constant once to sums of many pairs (the pair kernel, whose sums are linear in
 /// the factor): seven multiplications instead of ten, where the pair kernel is bound by
-/// its multiplications on a machine with two 128-bit FMA pipes. The shape is twice that
-/// of the kernel's `-4/(3 sigma)` normalisation, so that the pair kernel can form
-/// `2/q = (h_i + h_j) r / r^2` from the sum of the smoothing lengths without halving
-/// it; every factor of 2 is exact.
+/// its multiplications on a machine with two 128-bit FMA pipes. The shape is twice
+/// `grad_factor / (-0.75/pi)`, so that the pair kernel can form `2/q = (h_i + h_j) r /
+/// r^2` from the sum of the smoothing lengths without halving it; every factor of 2 is
+/// exact.
 #[inline]
 pub fn grad_shape_of_q_simd(q: Vf, inv_h: Vf, two_over_q1: Vf) -> Vf {
     let inv_h2 = inv_h * inv_h;
