@@ -29,7 +29,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
     PairLanes, PairParams, PairParticle, PairPartner, PairSums, Viscosity, accumulate_density_simd,
-    accumulate_pair_simd,
+    accumulate_pair_simd, accumulate_pairs_simd,
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
@@ -723,6 +723,12 @@ impl Resort {
 /// out the same whatever the number of threads.
 const TILES: usize = 64;
 
+/// The i-vectors a partner reaches are evaluated `GROUP` at a time
+/// ([`PairPass::pairs`]). On the AVX2 Zen 2 machine 2 took 0.96 of the time of one at a
+/// time (pair pass at 3.8 us); 3 and 4 took 1.05 and 1.06, evaluating more vectors with
+/// no lane in the support.
+const GROUP: usize = 2;
+
 /// Particles in the largest block.
 const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
 
@@ -747,6 +753,20 @@ trait PairPass<const N: usize>: Sync {
     fn splat(&self, j: &Self::Partner) -> Self::Lanes;
     /// Adds the pairs `(i[k], j[k])` of the lanes in `mask` to both particles' sums.
     fn pair(&self, i: &Self::Lanes, j: &Self::Lanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
+    /// [`PairPass::pair`] for each of `is` in turn (or together, to the same bits).
+    #[inline(always)]
+    fn pairs<const K: usize>(
+        &self,
+        is: [&Self::Lanes; K],
+        j: &Self::Lanes,
+        masks: [Vf; K],
+        sums: [&mut Self::Sums; K],
+        sj: &mut Self::Sums,
+    ) {
+        for ((i, m), si) in is.into_iter().zip(masks).zip(sums) {
+            self.pair(i, j, m, si, sj);
+        }
+    }
     /// The outputs of the i-vector `i` from its sums.
     fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
     /// The outputs of partner `j` from its sums spread over the lanes.
@@ -959,10 +979,23 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     // In `A` itself, only the vectors that start before `j`, and in them
                     // the lanes before `j`.
                     let vs = if same { reached[k] & vectors_before(j - range.start) } else { reached[k] };
-                    for v in ones(vs) {
+                    let mask_of = |v: usize| {
                         let s = range.start + v * LANES;
-                        let mask = if same { masks[v] & tail_mask(j - s) } else { masks[v] };
-                        pass.pair(&iv[v], &jl, mask, &mut acc[v], &mut sj);
+                        if same { masks[v] & tail_mask(j - s) } else { masks[v] }
+                    };
+                    // GROUP vectors a time, in order: the same sums in the same order.
+                    let mut left = vs;
+                    while left.count_ones() as usize >= GROUP {
+                        let vg: [usize; GROUP] = std::array::from_fn(|_| {
+                            let v = left.trailing_zeros() as usize;
+                            left &= left - 1;
+                            v
+                        });
+                        let sums = acc.get_disjoint_mut(vg).expect("distinct vectors");
+                        pass.pairs(vg.map(|v| &iv[v]), &jl, vg.map(mask_of), sums, &mut sj);
+                    }
+                    for v in ones(left) {
+                        pass.pair(&iv[v], &jl, mask_of(v), &mut acc[v], &mut sj);
                     }
                     exports.calls += vs.count_ones() as u64;
                     // A partner block that takes no outputs (a partial pass) drops them.
@@ -1104,6 +1137,18 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     #[inline(always)]
     fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut PairSums, sj: &mut PairSums) {
         accumulate_pair_simd::<SYMMETRIC_U>(i, j, mask, self.pp, si, sj);
+    }
+
+    #[inline(always)]
+    fn pairs<const K: usize>(
+        &self,
+        is: [&PairLanes; K],
+        j: &PairLanes,
+        masks: [Vf; K],
+        sums: [&mut PairSums; K],
+        sj: &mut PairSums,
+    ) {
+        accumulate_pairs_simd::<SYMMETRIC_U, K>(is, j, masks, self.pp, sums, sj);
     }
 
     fn finish_lanes(&self, i: &PairLanes, sums: &PairSums) -> [Vf; 6] {

@@ -352,20 +352,82 @@ pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
     si: &mut PairSums,
     sj: &mut PairSums,
 ) {
+    let s = Support::of(i, j, mask);
+    // No lane in the support: every term below would be zero. A quarter of the calls
+    // of the pair loop at n_imp = 1e4 (the box tests are conservative) end here.
+    if s.any() {
+        pair_terms::<SYMMETRIC_U>(i, j, &s, pp, si, sj);
+    }
+}
+
+/// [`accumulate_pair_simd`] of `K` i-vectors against one `j`, in order: the same sums
+/// in the same order, the same bits. All `K` are evaluated where any has a lane in the
+/// support, in one stretch of code without the branch of each call (on the AVX2 Zen 2
+/// machine, fewer mispredicted branches paid for the extra work at `K = 2`). A vector
+/// with no lane in the support then adds exactly nothing: its gradient factor and `mu`
+/// are selected to zero, so every term is a zero added to a sum that is never `-0`
+/// (the sums start at `+0`) and `mu_max` takes the max with `+0`.
+#[inline]
+pub fn accumulate_pairs_simd<const SYMMETRIC_U: bool, const K: usize>(
+    is: [&PairLanes; K],
+    j: &PairLanes,
+    masks: [Vf; K],
+    pp: PairParams,
+    sums: [&mut PairSums; K],
+    sj: &mut PairSums,
+) {
+    let supports: [Support; K] = std::array::from_fn(|k| Support::of(is[k], j, masks[k]));
+    if supports.iter().any(Support::any) {
+        for ((i, s), si) in is.into_iter().zip(&supports).zip(sums) {
+            pair_terms::<SYMMETRIC_U>(i, j, s, pp, si, sj);
+        }
+    }
+}
+
+/// The separation of a pair of lanes and whether it is in the support.
+#[derive(Clone, Copy)]
+struct Support {
+    dx: Vf,
+    dy: Vf,
+    dz: Vf,
+    r2: Vf,
+    h_sum: Vf,
+    h_sum2: Vf,
+    inside: Vf,
+}
+
+impl Support {
+    #[inline(always)]
+    fn of(i: &PairLanes, j: &PairLanes, mask: Vf) -> Self {
+        let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
+        let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
+        let h_sum = i.h + j.h;
+        let h_sum2 = h_sum * h_sum;
+        // r < SUPPORT h with SUPPORT = 2: r^2 < (h_i + h_j)^2.
+        let inside = mask & r2.simd_lt(h_sum2);
+        Support { dx, dy, dz, r2, h_sum, h_sum2, inside }
+    }
+
+    #[inline(always)]
+    fn any(&self) -> bool {
+        self.inside.to_bitmask() != 0
+    }
+}
+
+/// The terms of [`accumulate_pair_simd`] for the pairs `s` describes.
+#[inline(always)]
+fn pair_terms<const SYMMETRIC_U: bool>(
+    i: &PairLanes,
+    j: &PairLanes,
+    s: &Support,
+    pp: PairParams,
+    si: &mut PairSums,
+    sj: &mut PairSums,
+) {
     debug_assert_eq!(SYMMETRIC_U, pp.symmetric_energy(), "the energy form of the sums");
     let visc = pp.visc;
     let half = Vf::splat(0.5);
-    let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
-    let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
-    let h_sum = i.h + j.h;
-    let h_sum2 = h_sum * h_sum;
-    // r < SUPPORT h with SUPPORT = 2: r^2 < (h_i + h_j)^2.
-    let inside = mask & r2.simd_lt(h_sum2);
-    // No lane in the support: every term below would be zero. A quarter of the calls
-    // of the pair loop at n_imp = 1e4 (the box tests are conservative) end here.
-    if inside.to_bitmask() == 0 {
-        return;
-    }
+    let Support { dx, dy, dz, r2, h_sum, h_sum2, inside } = *s;
     let (dvx, dvy, dvz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
     // Not fused: v.r cancels for grazing pairs, and the scalar twin rounds it this way.
     let vr = dvx * dx + dvy * dy + dvz * dz;
@@ -665,5 +727,74 @@ mod tests {
             let got = [rj.drho, rj.ax, rj.ay, rj.az, rj.du, rj.mu_max];
             assert_rates_close(got, &want_j, scale_j, &format!("trial {trial} (j side)"));
         }
+    }
+
+    /// Random particles in lanes, moved by `dx` along x, with their factors.
+    fn random_lanes(rng: &mut Rng, pp: PairParams, dx: f32) -> PairLanes {
+        let ps: Vec<PairParticle> = (0..LANES).map(|_| random_particle(rng)).collect();
+        let f = |g: fn(&PairParticle) -> f32| Vf::new(std::array::from_fn(|k| g(&ps[k])));
+        PairLanes {
+            x: f(|p| p.x) + Vf::splat(dx),
+            y: f(|p| p.y),
+            z: f(|p| p.z),
+            vx: f(|p| p.vx),
+            vy: f(|p| p.vy),
+            vz: f(|p| p.vz),
+            h: f(|p| p.h),
+            m: f(|p| p.m),
+            rho: f(|p| p.rho),
+            p_rho2: f(|p| p.p_rho2),
+            c: f(|p| p.c),
+            ..Default::default()
+        }
+        .with_factors(pp)
+    }
+
+    /// Two i-vectors evaluated together give the bits of two calls in turn, also where
+    /// one of them has no lane in the support (evaluated anyway: it must add exactly
+    /// nothing), on sums that already hold a pair.
+    #[test]
+    fn pairs_of_two_are_the_bits_of_two_calls() {
+        fn bits(s: &PairSums) -> [[u32; LANES]; 7] {
+            [s.g, s.m, s.u, s.ax, s.ay, s.az, s.mu_max].map(|v| v.to_array().map(f32::to_bits))
+        }
+        fn check<const S: bool>(rng: &mut Rng, pp: PairParams, far: [f32; 2], masks: [Vf; 2]) -> [bool; 2] {
+            let j = PairLanes::splat_partner(&PairPartner::of(&random_particle(rng), pp));
+            let i = far.map(|dx| random_lanes(rng, pp, dx));
+            // Sums holding one pair already, from another partner.
+            let other = PairLanes::splat_partner(&PairPartner::of(&random_particle(rng), pp));
+            let mut start = [PairSums::default(); 3];
+            let [s1, s2, sj] = &mut start;
+            for (k, s) in [s1, s2].into_iter().enumerate() {
+                let near = PairLanes { x: i[k].x - Vf::splat(far[k]), ..i[k] };
+                accumulate_pair_simd::<S>(&near, &other, tail_mask(LANES), pp, s, sj);
+            }
+            let [mut a1, mut a2, mut aj] = start;
+            accumulate_pair_simd::<S>(&i[0], &j, masks[0], pp, &mut a1, &mut aj);
+            accumulate_pair_simd::<S>(&i[1], &j, masks[1], pp, &mut a2, &mut aj);
+            let [mut b1, mut b2, mut bj] = start;
+            accumulate_pairs_simd::<S, 2>([&i[0], &i[1]], &j, masks, pp, [&mut b1, &mut b2], &mut bj);
+            assert_eq!((bits(&a1), bits(&a2), bits(&aj)), (bits(&b1), bits(&b2), bits(&bj)));
+            std::array::from_fn(|k| Support::of(&i[k], &j, masks[k]).any())
+        }
+        let mut rng = Rng::new(21);
+        let mut one_empty = 0;
+        for trial in 0..3000 {
+            let pp = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
+            // One vector or neither 1 mm away (outside every support).
+            let far = match trial % 3 {
+                0 => [1e-3, 0.0],
+                1 => [0.0, 1e-3],
+                _ => [0.0, 0.0],
+            };
+            let masks = [tail_mask(trial % (LANES + 1)), tail_mask(LANES - trial % 4)];
+            let inside = if pp.symmetric_energy() {
+                check::<true>(&mut rng, pp, far, masks)
+            } else {
+                check::<false>(&mut rng, pp, far, masks)
+            };
+            one_empty += (inside[0] != inside[1]) as usize;
+        }
+        assert!(one_empty > 1000, "only {one_empty} trials with one vector out of the support");
     }
 }
