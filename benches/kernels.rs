@@ -1,7 +1,8 @@
 //! Criterion micro-benchmarks: each SIMD kernel against its scalar twin on the same
-//! inputs, plus Morton encode + sort. Run: `cargo bench --bench kernels`.
+//! inputs, plus Morton encode + sort and the core's f32 FMA peak (the pair kernel's
+//! share of it). Run: `cargo bench --bench kernels`.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ejecta::materials::MaterialLibrary;
 use ejecta::order::radix_sort;
 use ejecta_kernels::eos::Eos;
@@ -123,6 +124,33 @@ fn pair(c: &mut Criterion) {
     g.finish();
 }
 
+/// One core's f32 FMA peak: twelve independent chains of `LANES`-wide FMAs (enough to
+/// cover the FMA latency on the machines measured), counted as two flops each; the
+/// throughput line reads in GFLOP/s (`Gelem/s`). The symmetric pair kernel does 72
+/// flops a pair on the default path (an FMA as two; its square root and three
+/// divisions as one each; its compares, selects, maxima and the partner reductions
+/// not at all), so its share of the peak is `72 LANES 128 / (time of pair_..x128/simd)`
+/// over this.
+fn fma_peak(c: &mut Criterion) {
+    const CHAINS: usize = 12;
+    const STEPS: usize = 10_000;
+    let mut g = c.benchmark_group("fma_peak");
+    g.throughput(Throughput::Elements((2 * LANES * CHAINS * STEPS) as u64));
+    g.bench_function("f32_chains", |b| {
+        let (m, a) = (Vf::splat(0.999_999), Vf::splat(1e-7));
+        b.iter(|| {
+            let mut x = [Vf::ONE; CHAINS];
+            for _ in 0..STEPS {
+                for v in &mut x {
+                    *v = v.mul_add(m, a);
+                }
+            }
+            black_box(x.iter().fold(Vf::ZERO, |s, &v| s + v).to_array()[0])
+        })
+    });
+    g.finish();
+}
+
 fn morton(c: &mut Criterion) {
     let n = 1_000_000;
     let x: Vec<f32> = (0..n).map(|k| (k as f32 * 0.618).fract()).collect();
@@ -150,6 +178,6 @@ criterion_group! {
         .without_plots()
         .measurement_time(std::time::Duration::from_secs(2))
         .warm_up_time(std::time::Duration::from_millis(500));
-    targets = kernel, tillotson, pair, morton
+    targets = kernel, tillotson, pair, fma_peak, morton
 }
 criterion_main!(benches);
