@@ -1234,6 +1234,8 @@ struct BoxLanes {
     hmax: [Vf; BOX_SETS],
     /// Lane sets in use.
     sets: usize,
+    /// The union of the boxes, with their largest `hmax`.
+    union: VectorBox,
 }
 
 impl BoxLanes {
@@ -1244,7 +1246,15 @@ impl BoxLanes {
             hi: [[Vf::ZERO; 3]; BOX_SETS],
             hmax: [Vf::ZERO; BOX_SETS],
             sets: boxes.len().div_ceil(LANES),
+            union: VectorBox { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 },
         };
+        for b in boxes {
+            let u = &mut lanes.union;
+            for a in 0..3 {
+                (u.lo[a], u.hi[a]) = (u.lo[a].min(b.lo[a]), u.hi[a].max(b.hi[a]));
+            }
+            u.hmax = u.hmax.max(b.hmax);
+        }
         for (set, boxes) in boxes.chunks(LANES).enumerate() {
             let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
             for (v, b) in boxes.iter().enumerate() {
@@ -1264,6 +1274,16 @@ impl BoxLanes {
     /// monotonic.
     #[inline]
     fn reaching(&self, w: &VectorBox) -> u32 {
+        // First the union of the boxes, by the same operations: where it is out of
+        // reach, so is every box in it (each gap here is at most that box's, and the
+        // reach at least its), and most partner vectors of a neighbour block are.
+        let u = &self.union;
+        let gap = |a: usize| (u.lo[a] - w.hi[a]).max(w.lo[a] - u.hi[a]).max(0.0);
+        let (gx, gy, gz) = (gap(0), gap(1), gap(2));
+        let reach = u.hmax + w.hmax;
+        if gx * gx + gy * gy + gz * gz >= reach * reach {
+            return 0;
+        }
         let mut bits = 0;
         for set in 0..self.sets {
             let (lo, hi) = (&self.lo[set], &self.hi[set]);
