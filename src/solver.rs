@@ -1276,7 +1276,7 @@ impl BoxLanes {
     fn reaching(&self, w: &VectorBox) -> u32 {
         // First the union of the boxes, by the same operations: where it is out of
         // reach, so is every box in it (each gap here is at most that box's, and the
-        // reach at least its), and most partner vectors of a neighbour block are.
+        // reach at least its), and the lane sets' tests are skipped.
         let u = &self.union;
         let gap = |a: usize| (u.lo[a] - w.hi[a]).max(w.lo[a] - u.hi[a]).max(0.0);
         let (gx, gy, gz) = (gap(0), gap(1), gap(2));
