@@ -41,7 +41,9 @@ impl Node {
         d2
     }
 
-    fn reaches_box(&self, o: &Node) -> bool {
+    /// Whether some particle of `o` can reach one of this box's: their boxes lie within
+    /// the sum of their `hmax`.
+    pub fn reaches_box(&self, o: &Node) -> bool {
         let reach = self.hmax + o.hmax;
         self.dist2(o) < reach * reach
     }
@@ -86,6 +88,11 @@ impl VectorBox {
             hi: [max_lane(x), max_lane(y), max_lane(z)],
             hmax: max_lane(h),
         }
+    }
+
+    /// The union of `boxes` (at least one), with their largest `hmax`.
+    pub fn union(boxes: &[VectorBox]) -> VectorBox {
+        boxes[1..].iter().fold(boxes[0], |u, b| Node::merge(&u, b))
     }
 
     /// Lanes whose particle lies within `hmax + h_j` of the box: those that can reach
@@ -262,13 +269,7 @@ impl BlockPairs {
                 *o = VectorBox::of([x, y, z, h], s, end.min(s + LANES));
             }
         });
-        (0..self.n_blocks())
-            .into_par_iter()
-            .map(|b| {
-                let boxes = self.vector_boxes(b);
-                boxes[1..].iter().fold(boxes[0], |nd, v| Node::merge(&nd, v))
-            })
-            .collect()
+        (0..self.n_blocks()).into_par_iter().map(|b| VectorBox::union(self.vector_boxes(b))).collect()
     }
 
     /// A new list from the blocks' current boxes `leaves`, with skins for `motion`.

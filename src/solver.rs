@@ -1239,22 +1239,16 @@ struct BoxLanes {
 }
 
 impl BoxLanes {
-    /// Lanes past `boxes.len()` hold empty boxes (`lo > hi` at `f32::MAX`), which reach nothing.
+    /// The boxes of one block (at least one). Lanes past `boxes.len()` hold empty boxes
+    /// (`lo > hi` at `f32::MAX`), which reach nothing.
     fn of(boxes: &[VectorBox]) -> Self {
         let mut lanes = BoxLanes {
             lo: [[Vf::ZERO; 3]; BOX_SETS],
             hi: [[Vf::ZERO; 3]; BOX_SETS],
             hmax: [Vf::ZERO; BOX_SETS],
             sets: boxes.len().div_ceil(LANES),
-            union: VectorBox { lo: [f32::MAX; 3], hi: [f32::MIN; 3], hmax: 0.0 },
+            union: VectorBox::union(boxes),
         };
-        for b in boxes {
-            let u = &mut lanes.union;
-            for a in 0..3 {
-                (u.lo[a], u.hi[a]) = (u.lo[a].min(b.lo[a]), u.hi[a].max(b.hi[a]));
-            }
-            u.hmax = u.hmax.max(b.hmax);
-        }
         for (set, boxes) in boxes.chunks(LANES).enumerate() {
             let (mut lo, mut hi, mut hmax) = ([[f32::MAX; LANES]; 3], [[f32::MIN; LANES]; 3], [0.0; LANES]);
             for (v, b) in boxes.iter().enumerate() {
@@ -1275,13 +1269,9 @@ impl BoxLanes {
     #[inline]
     fn reaching(&self, w: &VectorBox) -> u32 {
         // First the union of the boxes, by the same operations: where it is out of
-        // reach, so is every box in it (each gap here is at most that box's, and the
+        // reach, so is every box in it (each gap there is at most that box's, and the
         // reach at least its), and the lane sets' tests are skipped.
-        let u = &self.union;
-        let gap = |a: usize| (u.lo[a] - w.hi[a]).max(w.lo[a] - u.hi[a]).max(0.0);
-        let (gx, gy, gz) = (gap(0), gap(1), gap(2));
-        let reach = u.hmax + w.hmax;
-        if gx * gx + gy * gy + gz * gz >= reach * reach {
+        if !self.union.reaches_box(w) {
             return 0;
         }
         let mut bits = 0;
