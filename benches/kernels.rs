@@ -9,7 +9,7 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairPartner, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
+    PairLanes, PairParams, PairParticle, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
 };
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
@@ -98,25 +98,28 @@ fn pair(c: &mut Criterion) {
             black_box(s)
         })
     });
-    let mut iv = PairLanes::default();
-    macro_rules! fill { ($($f:ident),*) => {$( iv.$f = Vf::new(std::array::from_fn(|k| is[k].$f)); )*}; }
-    fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
-    let iv = iv.with_factors(visc);
+    // As the pair loop takes them: the partners in vectors with their factors, each
+    // broadcast from its lane.
+    let lanes_of = |ps: &[PairParticle]| {
+        let mut v = PairLanes::default();
+        let at = |f: fn(&PairParticle) -> f32| Vf::new(std::array::from_fn(|k| ps.get(k).map_or(1.0, f)));
+        (v.x, v.y, v.z, v.vx, v.vy, v.vz) =
+            (at(|p| p.x), at(|p| p.y), at(|p| p.z), at(|p| p.vx), at(|p| p.vy), at(|p| p.vz));
+        (v.h, v.m, v.rho, v.p_rho2, v.c) = (at(|p| p.h), at(|p| p.m), at(|p| p.rho), at(|p| p.p_rho2), at(|p| p.c));
+        v.with_factors(visc)
+    };
+    let iv = lanes_of(&is);
+    let jvs: Vec<(usize, PairLanes)> = js.chunks(LANES).map(|c| (c.len(), lanes_of(c))).collect();
     g.bench_function("simd", |b| {
         b.iter(|| {
             let mut acc = PairSums::default();
             let mut s = 0.0;
-            for j in &js {
-                let mut acc_j = PairSums::default();
-                accumulate_pair_simd::<true>(
-                    &iv,
-                    &PairLanes::splat_partner(&PairPartner::of(j, visc)),
-                    tail_mask(LANES),
-                    visc,
-                    &mut acc,
-                    &mut acc_j,
-                );
-                s += acc_j.rates_of_one(j, visc).ax;
+            for (n, jv) in &jvs {
+                for k in 0..*n {
+                    let mut acc_j = PairSums::default();
+                    accumulate_pair_simd::<true>(&iv, &jv.lane(k), tail_mask(LANES), visc, &mut acc, &mut acc_j);
+                    s += acc_j.rates_of_one(jv.rho.as_array()[k], jv.p_rho2.as_array()[k], visc).ax;
+                }
             }
             black_box(acc.ax.to_array().iter().sum::<f32>() + s)
         })

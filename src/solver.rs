@@ -28,8 +28,7 @@ use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairPartner, PairSums, Viscosity, accumulate_density_simd,
-    accumulate_pair_simd, accumulate_pairs_simd,
+    PairLanes, PairParams, PairSums, Viscosity, accumulate_density_simd, accumulate_pair_simd, accumulate_pairs_simd,
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
@@ -735,22 +734,20 @@ const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
 /// One symmetric pass over the pairs: what is evaluated per pair and how the sums of a
 /// particle become its `N` outputs.
 trait PairPass<const N: usize>: Sync {
-    /// Particles in lanes (an i-vector, or one partner broadcast).
+    /// Particles in lanes (an i-vector, a vector of partners, or one partner
+    /// broadcast).
     type Lanes: Copy + Default;
     /// Per-lane sums.
     type Sums: Copy + Default;
-    /// One particle as a partner, before its broadcast.
-    type Partner: Copy + Default;
     /// Outputs combined by `max`, not by sum.
     const MAX: [bool; N];
     /// The particles (positions and `h` for the box tests).
     fn source(&self) -> &PairSource<'_>;
-    /// The i-vector starting at particle `s` (padded past the end).
+    /// The i-vector, or vector of partners, starting at particle `s` (padded past the
+    /// end).
     fn lanes(&self, s: usize) -> Self::Lanes;
-    /// Particle `j` as a partner, with what its broadcast needs.
-    fn partner(&self, j: usize) -> Self::Partner;
-    /// The partner `j` in every lane.
-    fn splat(&self, j: &Self::Partner) -> Self::Lanes;
+    /// The partner in lane `k` of `partners` in every lane.
+    fn splat(&self, partners: &Self::Lanes, k: usize) -> Self::Lanes;
     /// Adds the pairs `(i[k], j[k])` of the lanes in `mask` to both particles' sums.
     fn pair(&self, i: &Self::Lanes, j: &Self::Lanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
     /// [`PairPass::pair`] for each of `is` in turn (or together, to the same bits).
@@ -769,8 +766,9 @@ trait PairPass<const N: usize>: Sync {
     }
     /// The outputs of the i-vector `i` from its sums.
     fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
-    /// The outputs of partner `j` from its sums spread over the lanes.
-    fn finish_one(&self, j: &Self::Partner, sums: &Self::Sums) -> [f32; N];
+    /// The outputs of the partner in lane `k` of `partners` from its sums spread over
+    /// the lanes.
+    fn finish_one(&self, partners: &Self::Lanes, k: usize, sums: &Self::Sums) -> [f32; N];
     /// `Some(v)` where every pair between particles of `r` and of another run with the
     /// same `Some(v)` adds exactly zero to every sum (such pairs are skipped).
     fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]>;
@@ -969,12 +967,12 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     continue;
                 }
                 let reached = bits.transposed(any);
+                let partners = pass.lanes(js);
                 while any != 0 {
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
                     let j = js + k;
-                    let jp = pass.partner(j);
-                    let jl = pass.splat(&jp);
+                    let jl = pass.splat(&partners, k);
                     let mut sj = P::Sums::default();
                     // In `A` itself, only the vectors that start before `j`, and in them
                     // the lanes before `j`.
@@ -1000,7 +998,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     exports.calls += vs.count_ones() as u64;
                     // A partner block that takes no outputs (a partial pass) drops them.
                     if jb_active {
-                        for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&jp, &sj)) {
+                        for (row, x) in jbuf.iter_mut().zip(pass.finish_one(&partners, k, &sj)) {
                             row[j - jr.start] = x;
                         }
                     }
@@ -1113,7 +1111,6 @@ struct RatesPass<'a, const SYMMETRIC_U: bool> {
 impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     type Lanes = PairLanes;
     type Sums = PairSums;
-    type Partner = PairPartner;
     const MAX: [bool; 6] = [false, false, false, false, false, true];
 
     fn source(&self) -> &PairSource<'_> {
@@ -1125,13 +1122,8 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     }
 
     #[inline(always)]
-    fn partner(&self, j: usize) -> PairPartner {
-        PairPartner::of(&self.src.particle(j), self.pp)
-    }
-
-    #[inline(always)]
-    fn splat(&self, j: &PairPartner) -> PairLanes {
-        PairLanes::splat_partner(j)
+    fn splat(&self, partners: &PairLanes, k: usize) -> PairLanes {
+        partners.lane(k)
     }
 
     #[inline(always)]
@@ -1157,8 +1149,8 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     }
 
     #[inline(always)]
-    fn finish_one(&self, j: &PairPartner, sums: &PairSums) -> [f32; 6] {
-        let r = sums.rates_of_one(&j.p, self.pp);
+    fn finish_one(&self, partners: &PairLanes, k: usize, sums: &PairSums) -> [f32; 6] {
+        let r = sums.rates_of_one(partners.rho.as_array()[k], partners.p_rho2.as_array()[k], self.pp);
         [r.drho, r.ax, r.ay, r.az, r.du, r.mu_max]
     }
 
@@ -1185,7 +1177,6 @@ struct DensityPass<'a> {
 impl PairPass<1> for DensityPass<'_> {
     type Lanes = PairLanes;
     type Sums = Vf;
-    type Partner = PairParticle;
     const MAX: [bool; 1] = [false];
 
     fn source(&self) -> &PairSource<'_> {
@@ -1197,13 +1188,8 @@ impl PairPass<1> for DensityPass<'_> {
     }
 
     #[inline(always)]
-    fn partner(&self, j: usize) -> PairParticle {
-        self.src.particle(j)
-    }
-
-    #[inline(always)]
-    fn splat(&self, j: &PairParticle) -> PairLanes {
-        PairLanes::splat(j)
+    fn splat(&self, partners: &PairLanes, k: usize) -> PairLanes {
+        partners.lane(k)
     }
 
     #[inline(always)]
@@ -1216,7 +1202,7 @@ impl PairPass<1> for DensityPass<'_> {
     }
 
     #[inline(always)]
-    fn finish_one(&self, _: &PairParticle, sums: &Vf) -> [f32; 1] {
+    fn finish_one(&self, _: &PairLanes, _: usize, sums: &Vf) -> [f32; 1] {
         [sums.reduce_add()]
     }
 
@@ -1396,10 +1382,9 @@ impl<'a> PairSource<'a> {
         pair_source!(p, &p.rho)
     }
 
-    // Always: the pair loop calls it per neighbour, and the compiler left it out of line.
-    #[inline(always)]
-    fn particle(&self, j: usize) -> PairParticle {
-        PairParticle {
+    #[cfg(test)]
+    fn particle(&self, j: usize) -> ejecta_kernels::pair::PairParticle {
+        ejecta_kernels::pair::PairParticle {
             x: self.x[j],
             y: self.y[j],
             z: self.z[j],

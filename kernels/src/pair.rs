@@ -152,29 +152,6 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     acc.mu_max = acc.mu_max.max(mu.abs());
 }
 
-/// A particle with the factors of [`PairLanes::with_factors`] computed once in scalar,
-/// for broadcasting as a partner ([`PairLanes::splat_partner`]): the pair loop
-/// broadcasts every partner to several i-vectors, and a vector division per broadcast
-/// would be wasted on identical lanes.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PairPartner {
-    /// The particle.
-    pub p: PairParticle,
-    /// `g = m (k/rho + 1 - k)`.
-    pub g: f32,
-    /// `(1 - w) P/rho^2`.
-    pub pw: f32,
-}
-
-impl PairPartner {
-    /// `p` with its factors for parameters `pp`.
-    #[inline]
-    pub fn of(p: &PairParticle, pp: PairParams) -> Self {
-        let k = pp.drho_volume;
-        Self { p: *p, g: p.m * (k / p.rho + (1.0 - k)), pw: (1.0 - pp.u_self_weight) * p.p_rho2 }
-    }
-}
-
 /// A lane-width batch of [`PairParticle`]s (one field per SIMD vector), with the two
 /// per-particle factors of the symmetric kernel ([`PairLanes::with_factors`]).
 #[derive(Clone, Copy, Debug, Default)]
@@ -229,10 +206,28 @@ impl PairLanes {
         }
     }
 
-    /// The partner `j` in every lane, with its factors.
-    #[inline]
-    pub fn splat_partner(j: &PairPartner) -> Self {
-        Self { g: Vf::splat(j.g), pw: Vf::splat(j.pw), ..Self::splat(&j.p) }
+    /// Lane `k` of every field in every lane: one partner of a vector of partners,
+    /// factors included, broadcast. The pair loop takes each vector of partners (with
+    /// its factors) once and broadcasts from it: one division per vector, not one per
+    /// broadcast, and every field read through one base address.
+    #[inline(always)]
+    pub fn lane(&self, k: usize) -> Self {
+        let at = |v: &Vf| Vf::splat(v.as_array()[k]);
+        Self {
+            x: at(&self.x),
+            y: at(&self.y),
+            z: at(&self.z),
+            vx: at(&self.vx),
+            vy: at(&self.vy),
+            vz: at(&self.vz),
+            h: at(&self.h),
+            m: at(&self.m),
+            rho: at(&self.rho),
+            p_rho2: at(&self.p_rho2),
+            c: at(&self.c),
+            g: at(&self.g),
+            pw: at(&self.pw),
+        }
     }
 
     /// With the factors `g` and `pw` of [`accumulate_pair_simd`] for parameters `pp`.
@@ -316,20 +311,21 @@ impl PairSums {
         }
     }
 
-    /// The rates of the one particle `p` whose sums are spread over the lanes.
+    /// The rates of the one particle of density `rho` and `P/rho^2` `p_rho2` whose sums
+    /// are spread over the lanes.
     #[inline]
-    pub fn rates_of_one(&self, p: &PairParticle, pp: PairParams) -> PairRates {
+    pub fn rates_of_one(&self, rho: f32, p_rho2: f32, pp: PairParams) -> PairRates {
         let [g, m, u, ax, ay, az, _, _] = sum8([self.g, self.m, self.u, self.ax, self.ay, self.az, Vf::ZERO, Vf::ZERO]);
         let k = pp.drho_volume;
         PairRates {
-            drho: (k * p.rho + (1.0 - k)) * g * SHAPE_SCALE,
+            drho: (k * rho + (1.0 - k)) * g * SHAPE_SCALE,
             ax: ax * SHAPE_SCALE,
             ay: ay * SHAPE_SCALE,
             az: az * SHAPE_SCALE,
             du: if pp.symmetric_energy() {
                 0.5 * SHAPE_SCALE * u
             } else {
-                (pp.u_self_weight * p.p_rho2 * m + u) * SHAPE_SCALE
+                (pp.u_self_weight * p_rho2 * m + u) * SHAPE_SCALE
             },
             mu_max: max_lane(self.mu_max),
         }
@@ -698,7 +694,11 @@ mod tests {
             let jl = if trial % 2 == 0 {
                 PairLanes::splat(&j).with_factors(pp)
             } else {
-                PairLanes::splat_partner(&PairPartner::of(&j, pp))
+                // As the pair loop takes it: one lane of a vector of partners.
+                let k = trial % LANES;
+                let mut ps: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
+                ps[k] = j;
+                lanes_of(&ps, 0.0, pp).lane(k)
             };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
             if pp.symmetric_energy() {
@@ -723,7 +723,7 @@ mod tests {
                 let got = std::array::from_fn(|f| ri[f][k]);
                 assert_rates_close(got, &want_i, lifted(i, &j, &want_i), &format!("trial {trial} lane {k} (i side)"));
             }
-            let rj = sj.rates_of_one(&j, pp);
+            let rj = sj.rates_of_one(j.rho, j.p_rho2, pp);
             let got = [rj.drho, rj.ax, rj.ay, rj.az, rj.du, rj.mu_max];
             assert_rates_close(got, &want_j, scale_j, &format!("trial {trial} (j side)"));
         }
@@ -732,6 +732,11 @@ mod tests {
     /// Random particles in lanes, moved by `dx` along x, with their factors.
     fn random_lanes(rng: &mut Rng, pp: PairParams, dx: f32) -> PairLanes {
         let ps: Vec<PairParticle> = (0..LANES).map(|_| random_particle(rng)).collect();
+        lanes_of(&ps, dx, pp)
+    }
+
+    /// The particles `ps` in lanes, moved by `dx` along x, with their factors.
+    fn lanes_of(ps: &[PairParticle], dx: f32, pp: PairParams) -> PairLanes {
         let f = |g: fn(&PairParticle) -> f32| Vf::new(std::array::from_fn(|k| g(&ps[k])));
         PairLanes {
             x: f(|p| p.x) + Vf::splat(dx),
@@ -750,6 +755,30 @@ mod tests {
         .with_factors(pp)
     }
 
+    /// A lane of a vector of partners with its factors is, bit for bit, that partner
+    /// broadcast and given its factors in every lane.
+    #[test]
+    fn a_lane_of_partners_is_the_broadcast_partner() {
+        fn bits(l: &PairLanes) -> Vec<[u32; LANES]> {
+            [l.x, l.y, l.z, l.vx, l.vy, l.vz, l.h, l.m, l.rho, l.p_rho2, l.c, l.g, l.pw]
+                .map(|v| v.to_array().map(f32::to_bits))
+                .to_vec()
+        }
+        let mut rng = Rng::new(8);
+        for trial in 0..200 {
+            let pp = PairParams {
+                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
+                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
+                ..Default::default()
+            };
+            let ps: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
+            let partners = lanes_of(&ps, 0.0, pp);
+            for (k, p) in ps.iter().enumerate() {
+                assert_eq!(bits(&partners.lane(k)), bits(&PairLanes::splat(p).with_factors(pp)), "lane {k}");
+            }
+        }
+    }
+
     /// Two i-vectors evaluated together give the bits of two calls in turn, also where
     /// one of them has no lane in the support (evaluated anyway: it must add exactly
     /// nothing), on sums that already hold a pair.
@@ -759,10 +788,10 @@ mod tests {
             [s.g, s.m, s.u, s.ax, s.ay, s.az, s.mu_max].map(|v| v.to_array().map(f32::to_bits))
         }
         fn check<const S: bool>(rng: &mut Rng, pp: PairParams, far: [f32; 2], masks: [Vf; 2]) -> [bool; 2] {
-            let j = PairLanes::splat_partner(&PairPartner::of(&random_particle(rng), pp));
+            let j = random_lanes(rng, pp, 0.0).lane(0);
             let i = far.map(|dx| random_lanes(rng, pp, dx));
             // Sums holding one pair already, from another partner.
-            let other = PairLanes::splat_partner(&PairPartner::of(&random_particle(rng), pp));
+            let other = random_lanes(rng, pp, 0.0).lane(LANES - 1);
             let mut start = [PairSums::default(); 3];
             let [s1, s2, sj] = &mut start;
             for (k, s) in [s1, s2].into_iter().enumerate() {
