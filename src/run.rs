@@ -75,9 +75,24 @@ pub struct RunOptions {
     pub resume: bool,
 }
 
-fn write_snapshot(out: &Path, k: usize, solver: &Solver) -> Result<(), RunError> {
+/// Writes output `k`, after waiting for the one before it (`pending`) to be complete,
+/// and leaves it in `pending` to complete while the run goes on.
+fn write_snapshot(
+    out: &Path,
+    k: usize,
+    solver: &Solver,
+    pending: &mut Option<snapshot::PendingSnapshot>,
+) -> Result<(), RunError> {
+    finish_snapshot(pending)?;
     let path = out.join("snapshots").join(snapshot::snapshot_name(k));
-    snapshot::write(&path, &solver.p, solver.step, solver.t).map_err(|e| RunError::Snapshot(e.to_string()))
+    let written = snapshot::write_deferred(&path, &solver.p, solver.step, solver.t);
+    *pending = Some(written.map_err(|e| RunError::Snapshot(e.to_string()))?);
+    Ok(())
+}
+
+/// Waits for the `pending` snapshot to be complete.
+fn finish_snapshot(pending: &mut Option<snapshot::PendingSnapshot>) -> Result<(), RunError> {
+    pending.take().map_or(Ok(()), |p| p.finish().map_err(|e| RunError::Snapshot(e.to_string())))
 }
 
 /// Progress after each step, for a progress bar.
@@ -216,6 +231,8 @@ pub fn run(
     let log_path = opts.out.join("log.csv");
     let hist_path = opts.out.join("history.ejh");
     let every = cfg.output.history.every_steps;
+    // The last snapshot written, until it is complete on disk.
+    let mut pending = None;
     let (mut solver, mut next_out, mut log, mut history) = if opts.resume {
         let (k, snap) = resume_point(cfg, lib, opts)?;
         reporter.start(&setup, &setup.count());
@@ -260,7 +277,7 @@ pub fn run(
         let mut log = Log { w: BufWriter::new(file), path: log_path };
         writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
         log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
-        write_snapshot(&opts.out, 0, &solver)?;
+        write_snapshot(&opts.out, 0, &solver, &mut pending)?;
         (solver, 1, log, history)
     };
     // A frame each time the step count reaches or passes a multiple of `every` since
@@ -306,7 +323,7 @@ pub fn run(
             if let Some(h) = &mut history {
                 h.flush().map_err(|e| RunError::Snapshot(e.to_string()))?;
             }
-            write_snapshot(&opts.out, next_out, &solver)?;
+            write_snapshot(&opts.out, next_out, &solver, &mut pending)?;
             next_out += 1;
             wrote_last = true;
         }
@@ -321,8 +338,9 @@ pub fn run(
     }
     if !wrote_last {
         // The end (or --until-us) between two output times: keep a resumable state.
-        write_snapshot(&opts.out, next_out, &solver)?;
+        write_snapshot(&opts.out, next_out, &solver, &mut pending)?;
     }
+    finish_snapshot(&mut pending)?;
     log.flush()?;
     Ok(RunSummary { particles: n, steps: solver.step, wall_s: start.elapsed().as_secs_f64(), first, last })
 }

@@ -366,6 +366,40 @@ pub fn snapshot_fields() -> impl Iterator<Item = &'static FieldInfo> {
 
 /// Writes `p` (any order) as a snapshot in id order at `path`, through `path.tmp`.
 pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
+    write_deferred(path, p, step, time_s)?.finish()
+}
+
+/// A snapshot whose bytes are written (to `path.tmp`) while another thread waits for
+/// them to reach the disk and then renames the file into place: a run goes on with its
+/// next steps meanwhile. The wait is about half of a snapshot's time at n_imp = 1e4
+/// (79 of 164 ms for 54 MB), time the run's two cores would otherwise idle.
+/// [`PendingSnapshot::finish`] waits for the rename and reports its error; dropping the
+/// handle waits too, so a run that stops on an error still leaves its last snapshot
+/// complete.
+#[must_use = "the snapshot is complete only once finished"]
+pub struct PendingSnapshot(Option<std::thread::JoinHandle<Result<(), SnapshotError>>>);
+
+impl PendingSnapshot {
+    /// Waits until the snapshot is on disk under its final name.
+    pub fn finish(mut self) -> Result<(), SnapshotError> {
+        self.wait()
+    }
+
+    fn wait(&mut self) -> Result<(), SnapshotError> {
+        self.0.take().map_or(Ok(()), |h| h.join().expect("the snapshot sync thread does not panic"))
+    }
+}
+
+impl Drop for PendingSnapshot {
+    fn drop(&mut self) {
+        // An error here is the caller's to see only through `finish`; the file then
+        // stays under its temporary name, and the earlier snapshots are untouched.
+        let _ = self.wait();
+    }
+}
+
+/// [`write`] up to the disk sync and rename, which a [`PendingSnapshot`] completes.
+pub fn write_deferred(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<PendingSnapshot, SnapshotError> {
     let n = p.len();
     let io = |source| SnapshotError::Io { path: path.to_owned(), source };
     // where[id] = storage index
@@ -397,8 +431,12 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
         at = c.offset + c.len_bytes;
     }
     let file = w.into_inner().map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    let path = path.to_owned();
+    Ok(PendingSnapshot(Some(std::thread::spawn(move || {
+        let io = |source| SnapshotError::Io { path: path.clone(), source };
+        file.sync_all().map_err(io)?;
+        std::fs::rename(&tmp, &path).map_err(io)
+    }))))
 }
 
 /// Snapshot file name of output index `k`.
@@ -438,6 +476,26 @@ mod tests {
             p.mat[k] = (id % 3) as u8;
         }
         p
+    }
+
+    /// A deferred snapshot is complete once its handle is dropped (as when a run stops
+    /// on an error), and a failed rename is reported by `finish`, leaving what held
+    /// the final name as it was.
+    #[test]
+    fn deferred_snapshots_complete_or_report() {
+        let dir = std::env::temp_dir().join(format!("ejecta-snap-deferred-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (path, p) = (dir.join("a.ejs"), sample(500));
+        drop(write_deferred(&path, &p, 3, 1e-6).unwrap());
+        assert!(!dir.join("a.ejs.tmp").exists());
+        assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
+        // A non-empty directory under the final name: the rename must fail.
+        let blocked = dir.join("b.ejs");
+        std::fs::create_dir_all(blocked.join("keep")).unwrap();
+        let err = write_deferred(&blocked, &p, 4, 2e-6).unwrap().finish().unwrap_err();
+        assert!(err.to_string().contains("b.ejs"), "{err}");
+        assert!(blocked.join("keep").is_dir());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
