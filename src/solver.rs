@@ -733,10 +733,10 @@ const MAX_BLOCK: usize = MAX_BLOCK_VECTORS * LANES;
 
 /// One symmetric pass over the pairs: what is evaluated per pair and how the sums of a
 /// particle become its `N` outputs.
+///
+/// Particles in lanes, whether an i-vector, a vector of partners or one partner
+/// broadcast from it ([`PairLanes::lane`]), are [`PairLanes`] in every pass.
 trait PairPass<const N: usize>: Sync {
-    /// Particles in lanes (an i-vector, a vector of partners, or one partner
-    /// broadcast).
-    type Lanes: Copy + Default;
     /// Per-lane sums.
     type Sums: Copy + Default;
     /// Outputs combined by `max`, not by sum.
@@ -745,17 +745,15 @@ trait PairPass<const N: usize>: Sync {
     fn source(&self) -> &PairSource<'_>;
     /// The i-vector, or vector of partners, starting at particle `s` (padded past the
     /// end).
-    fn lanes(&self, s: usize) -> Self::Lanes;
-    /// The partner in lane `k` of `partners` in every lane.
-    fn splat(&self, partners: &Self::Lanes, k: usize) -> Self::Lanes;
+    fn lanes(&self, s: usize) -> PairLanes;
     /// Adds the pairs `(i[k], j[k])` of the lanes in `mask` to both particles' sums.
-    fn pair(&self, i: &Self::Lanes, j: &Self::Lanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
+    fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut Self::Sums, sj: &mut Self::Sums);
     /// [`PairPass::pair`] for each of `is` in turn (or together, to the same bits).
     #[inline(always)]
     fn pairs<const K: usize>(
         &self,
-        is: [&Self::Lanes; K],
-        j: &Self::Lanes,
+        is: [&PairLanes; K],
+        j: &PairLanes,
         masks: [Vf; K],
         sums: [&mut Self::Sums; K],
         sj: &mut Self::Sums,
@@ -765,10 +763,10 @@ trait PairPass<const N: usize>: Sync {
         }
     }
     /// The outputs of the i-vector `i` from its sums.
-    fn finish_lanes(&self, i: &Self::Lanes, sums: &Self::Sums) -> [Vf; N];
+    fn finish_lanes(&self, i: &PairLanes, sums: &Self::Sums) -> [Vf; N];
     /// The outputs of the partner in lane `k` of `partners` from its sums spread over
     /// the lanes.
-    fn finish_one(&self, partners: &Self::Lanes, k: usize, sums: &Self::Sums) -> [f32; N];
+    fn finish_one(&self, partners: &PairLanes, k: usize, sums: &Self::Sums) -> [f32; N];
     /// `Some(v)` where every pair between particles of `r` and of another run with the
     /// same `Some(v)` adds exactly zero to every sum (such pairs are skipped).
     fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]>;
@@ -905,7 +903,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
     let mut jbuf = [[0.0f32; MAX_BLOCK]; N];
     // Per-block state, set for the block's `nv` vectors only (clearing all
     // MAX_BLOCK_VECTORS entries per block was 6% of the pass's instructions).
-    let mut iv = [P::Lanes::default(); MAX_BLOCK_VECTORS];
+    let mut iv = [PairLanes::default(); MAX_BLOCK_VECTORS];
     let mut acc = [P::Sums::default(); MAX_BLOCK_VECTORS];
     let mut masks = [Vf::ZERO; MAX_BLOCK_VECTORS];
     for a in b0..b1 {
@@ -972,7 +970,7 @@ fn tile_pairs<P: PairPass<N>, const N: usize>(
                     let k = any.trailing_zeros() as usize;
                     any &= any - 1;
                     let j = js + k;
-                    let jl = pass.splat(&partners, k);
+                    let jl = partners.lane(k);
                     let mut sj = P::Sums::default();
                     // In `A` itself, only the vectors that start before `j`, and in them
                     // the lanes before `j`.
@@ -1109,7 +1107,6 @@ struct RatesPass<'a, const SYMMETRIC_U: bool> {
 }
 
 impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
-    type Lanes = PairLanes;
     type Sums = PairSums;
     const MAX: [bool; 6] = [false, false, false, false, false, true];
 
@@ -1119,11 +1116,6 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
 
     fn lanes(&self, s: usize) -> PairLanes {
         self.src.lanes(s).with_factors(self.pp)
-    }
-
-    #[inline(always)]
-    fn splat(&self, partners: &PairLanes, k: usize) -> PairLanes {
-        partners.lane(k)
     }
 
     #[inline(always)]
@@ -1175,7 +1167,6 @@ struct DensityPass<'a> {
 }
 
 impl PairPass<1> for DensityPass<'_> {
-    type Lanes = PairLanes;
     type Sums = Vf;
     const MAX: [bool; 1] = [false];
 
@@ -1185,11 +1176,6 @@ impl PairPass<1> for DensityPass<'_> {
 
     fn lanes(&self, s: usize) -> PairLanes {
         self.src.lanes(s)
-    }
-
-    #[inline(always)]
-    fn splat(&self, partners: &PairLanes, k: usize) -> PairLanes {
-        partners.lane(k)
     }
 
     #[inline(always)]
