@@ -11,8 +11,9 @@
 //! ```
 //!
 //! The sound speed is `c^2 = dP/drho|_u + (P/rho^2) dP/du|_rho` from the analytic
-//! derivatives of each branch, evaluated on the raw branch pressure (no floor), mixed
-//! with the same weights as `P` in the hybrid region, then floored at `c2_min`
+//! derivatives of each branch, evaluated on the raw pressure (no floor); in the hybrid
+//! region the derivatives of the blend `P_c + w (P_e - P_c)`, whose `dP/du` includes
+//! the weight's own `dw/du = 1/(Ecv - Eiv)`; then floored at `c2_min`
 //! (default `A/rho0`, as in SWIFT). Note `dP_c/drho` contains `(A + 2 B mu)/rho0`,
 //! not `/rho`: a known slip in some published implementations.
 //!
@@ -138,9 +139,13 @@ impl Tillotson {
             return (c.p, c.c2(rho).max(self.c2_min));
         }
         let e = self.expanded_branch(rho, u);
-        let p = we * e.p + (1.0 - we) * c.p;
-        let c2 = we * e.c2(rho) + (1.0 - we) * c.c2(rho);
-        (p, c2.max(self.c2_min))
+        let dwe = if we < 1.0 { 1.0 / (self.e_cv - self.e_iv) } else { 0.0 };
+        let blend = Branch {
+            p: c.p + we * (e.p - c.p),
+            dp_drho: c.dp_drho + we * (e.dp_drho - c.dp_drho),
+            dp_du: c.dp_du + we * (e.dp_du - c.dp_du) + dwe * (e.p - c.p),
+        };
+        (blend.p, blend.c2(rho).max(self.c2_min))
     }
 
     /// SIMD twin of [`Tillotson::pressure_and_c2`], returning `(P, c)` in `f32` lanes.
@@ -185,10 +190,14 @@ impl Tillotson {
         let pe = a * rho_u + inner * ea;
         let dpe_drho = a * u + d_inner * ea + inner * ea * (-two * s(self.alpha) * z * dz);
         let dpe_du = a * rho + b * rho * (inv_omega - w1) * ea;
-        let c2e = dpe_drho + pe * inv_rho2 * dpe_du;
 
+        // The blend of the branches, with the weight's own `dwe/du` in `dP/du`.
+        let hybrid = we.simd_gt(Vf::ZERO) & we.simd_lt(Vf::ONE);
+        let dwe = hybrid.select(s(1.0 / (self.e_cv - self.e_iv)), Vf::ZERO);
         let p = pc + we * (pe - pc);
-        let c2 = (c2c + we * (c2e - c2c)).max(s(self.c2_min));
+        let dp_drho = dpc_drho + we * (dpe_drho - dpc_drho);
+        let dp_du = dpc_du + we * (dpe_du - dpc_du) + dwe * (pe - pc);
+        let c2 = (dp_drho + p * inv_rho2 * dp_du).max(s(self.c2_min));
         (p, c2.sqrt())
     }
 }
@@ -339,6 +348,12 @@ pub(crate) mod tests {
                 assert!(rel_diff(dpdr, an_r, c2_scale) < 1e-3, "region {ri} dP/drho rho={rho} u={u}");
                 assert!(rel_diff(dpdu, an_u, t.rho0) < 1e-3, "region {ri} dP/du rho={rho} u={u}");
                 assert!(rel_diff(c2_fd, c2_an, c2_scale) < 1e-3, "region {ri} c2 rho={rho} u={u}");
+                // The code's own c^2 (floored) against the differences of its own P.
+                let (_, c2_code) = t.pressure_and_c2(rho, u);
+                assert!(
+                    rel_diff(c2_fd.max(t.c2_min), c2_code, c2_scale) < 1e-3,
+                    "region {ri} code c2 {c2_code} against {c2_fd} rho={rho} u={u}"
+                );
             }
         }
     }
