@@ -74,6 +74,8 @@ fn pair(c: &mut Criterion) {
         rho: 1200.0 + k as f32,
         p_rho2: 1e9 / (1200.0f32 * 1200.0),
         c: 3000.0,
+        u: 1e5,
+        balsara: 1.0,
     };
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
@@ -117,7 +119,7 @@ fn pair(c: &mut Criterion) {
             for (n, jv) in &jvs {
                 for k in 0..*n {
                     let mut acc_j = PairSums::default();
-                    accumulate_pair_simd::<true>(&iv, &jv.lane(k), tail_mask(LANES), visc, &mut acc, &mut acc_j);
+                    accumulate_pair_simd::<true, false>(&iv, &jv.lane(k), tail_mask(LANES), visc, &mut acc, &mut acc_j);
                     s += acc_j.rates_of_one(jv.rho.as_array()[k], jv.p_rho2.as_array()[k], visc).ax;
                 }
             }

@@ -134,12 +134,13 @@ enum Command {
     },
     /// Verification cases: a Markdown report with figures (docs/validation/ by default).
     Validate {
-        /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), sedov
-        /// (Sedov-Taylor blast), noh (Noh implosion), resolution (finished runs of one
-        /// impact compared, needs --runs LOW,HIGH), findings (the paper's findings on
-        /// finished runs, needs --runs OBLIQUE,VERTICAL), or all (the cases that run
-        /// their own simulations: planar, sedov, noh).
-        #[arg(default_value = "all", value_parser = ["planar", "sedov", "noh", "resolution", "findings", "all"])]
+        /// The case: planar (planar impacts at 1-5 km/s against the Hugoniot), contact
+        /// (planar flyers that close a gap before they strike), sedov (Sedov-Taylor
+        /// blast), noh (Noh implosion), resolution (finished runs of one impact
+        /// compared, needs --runs LOW,HIGH), findings (the paper's findings on finished
+        /// runs, needs --runs OBLIQUE,VERTICAL), or all (the cases that run their own
+        /// simulations: planar, contact, sedov, noh).
+        #[arg(default_value = "all", value_parser = ["planar", "contact", "sedov", "noh", "resolution", "findings", "all"])]
         case: String,
         /// For resolution and findings: run directories (see the case).
         #[arg(long, value_delimiter = ',')]
@@ -324,6 +325,11 @@ enum Analyze {
         #[arg(long, default_value = "xz", value_parser = ["xz", "xy"])]
         view: String,
     },
+    /// Highest pressure, its 99.9th percentile and the highest peak pressure per snapshot.
+    Pressure {
+        /// The run directory.
+        run: PathBuf,
+    },
     /// Ejection velocity against peak pressure with the Hugoniot lines.
     PeakPressure {
         /// The run directory.
@@ -439,6 +445,7 @@ fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Result
             };
             vec![report::slice(&Run::open(&run, lib)?, t_us, &field, zoom, view == "xy")?]
         }
+        Analyze::Pressure { run } => report::pressure(&Run::open(&run, lib)?)?,
         Analyze::PeakPressure { run, v_min } => report::peak_pressure(&Run::open(&run, lib)?, v_min * 1e3)?,
     };
     for f in &files {
@@ -607,6 +614,30 @@ fn run(cli: Cli) -> Result<()> {
                         r.hugoniot.p / 1e9,
                         r.us / 1e3,
                         r.hugoniot.us / 1e3,
+                        r.wall_s
+                    )?;
+                }
+                eprintln!("wrote {}", path.display());
+            }
+            if all || case == "contact" {
+                let (path, results) =
+                    crate::validate::contact::contact_report(&dir, quick).map_err(anyhow::Error::msg)?;
+                writeln!(
+                    out,
+                    "contact_v_n_km_s,v_t_km_s,p_hugoniot_gpa,p_first_gpa,p_surface_gpa,p_deep_gpa,p_early_gpa,u_first_over_u_h,wall_s"
+                )?;
+                for r in &results {
+                    writeln!(
+                        out,
+                        "{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1}",
+                        r.case.v_n / 1e3,
+                        r.case.v_t / 1e3,
+                        r.hugoniot.p / 1e9,
+                        r.p_first / 1e9,
+                        r.p_surface / 1e9,
+                        r.p_deep / 1e9,
+                        r.p_early / 1e9,
+                        r.u_first / r.u_hugoniot(),
                         r.wall_s
                     )?;
                 }

@@ -113,6 +113,23 @@ pub enum ContinuityForm {
     Standard,
 }
 
+/// Where a continuity density starts.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialDensity {
+    /// Each particle's kernel sum as a share of the fullest sum among the particles of
+    /// its kind (material, mass, `h0` and body density), times the body density, with
+    /// `h` scaled as `rho^(-1/3)` (`solver::Solver::from_particles`): a free-surface
+    /// particle starts at the density its neighbours give it, so that a contact that
+    /// closes from a gap reaches full density when the bodies touch, not before.
+    #[default]
+    KernelSum,
+    /// The body density everywhere: a free-surface particle starts as full as an
+    /// interior one, and the kernel overlap of a body that arrives later counts as
+    /// compression.
+    Uniform,
+}
+
 /// How a pair's work is split in the energy equation (both conserve energy exactly).
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -161,6 +178,12 @@ pub struct SphSection {
     pub energy_equation: EnergyEquation,
     /// `"volume"` (default) or `"standard"`.
     pub continuity: ContinuityForm,
+    /// `"kernel_sum"` (default) or `"uniform"`: where a continuity density starts.
+    pub initial_density: InitialDensity,
+    /// Artificial conductivity coefficient `alpha_u` (Price 2008); 0 (default) is off.
+    pub conductivity: f64,
+    /// The Balsara (1995) switch on the viscosity (default off).
+    pub balsara: bool,
 }
 
 impl Default for SphSection {
@@ -181,6 +204,9 @@ impl Default for SphSection {
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,
             continuity: ContinuityForm::Volume,
+            initial_density: InitialDensity::KernelSum,
+            conductivity: 0.0,
+            balsara: false,
         }
     }
 }
@@ -387,7 +413,12 @@ impl Config {
         if s.h_min_factor > 1.0 || s.h_max_factor < 1.0 {
             return Err(invalid("sph.h_min_factor", "the clamp [h_min_factor, h_max_factor] must contain 1"));
         }
-        for (k, v) in [("sph.alpha", s.alpha), ("sph.beta", s.beta), ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s)] {
+        for (k, v) in [
+            ("sph.alpha", s.alpha),
+            ("sph.beta", s.beta),
+            ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s),
+            ("sph.conductivity", s.conductivity),
+        ] {
             if finite(k, v)? < 0.0 {
                 return Err(invalid(k, format!("must be >= 0, got {v}")));
             }

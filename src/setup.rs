@@ -11,6 +11,7 @@
 use crate::config::{Config, Shape};
 use crate::materials::{Material, MaterialLibrary};
 use crate::particles::Particles;
+use ejecta_kernels::kernel::{SUPPORT, w};
 use glam::DVec3;
 
 /// A body ready to fill: SI units, material resolved.
@@ -93,6 +94,28 @@ impl Body {
             }
         }
     }
+}
+
+/// The kernel sum `sum_j m W(r_j, h)` (self included) at a site of an unbounded FCC
+/// lattice of particles of mass `m` at density `rho` (cube side `(4 m / rho)^(1/3)`,
+/// the lattice [`Setup::build`] fills bodies with): the kernel sum of an interior
+/// particle, against which the `kernel_sum` start of a continuity density measures a
+/// free-surface particle's deficit (`solver::Solver::from_particles`).
+pub fn fcc_kernel_sum(m: f64, rho: f64, h: f64) -> f64 {
+    let half = 0.5 * (4.0 * m / rho).cbrt();
+    let reach = (SUPPORT as f64 * h / half).ceil() as i64;
+    let mut sum = 0.0;
+    for k in -reach..=reach {
+        for j in -reach..=reach {
+            for i in -reach..=reach {
+                if (i + j + k).rem_euclid(2) == 0 {
+                    let r = half * ((i * i + j * j + k * k) as f64).sqrt();
+                    sum += w(r as f32, h as f32) as f64;
+                }
+            }
+        }
+    }
+    m * sum
 }
 
 fn mm(v: [f64; 3]) -> DVec3 {

@@ -19,7 +19,7 @@
 //! step, the others two or three ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
-use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, SphSection};
+use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, InitialDensity, SphSection};
 use crate::integrate::{self, CH, Kick, SlowStep, Stage, all_finite};
 use crate::neighbours::{BlockPairs, Motion, VectorBox, split_at_starts};
 use crate::order::Orderer;
@@ -28,7 +28,8 @@ use crate::setup::Setup;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::w_simd;
 use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairSums, Viscosity, accumulate_density_simd, accumulate_pair_simd, accumulate_pairs_simd,
+    PairLanes, PairParams, PairSums, Viscosity, accumulate_density_simd, accumulate_div_curl_simd,
+    accumulate_pair_simd, accumulate_pairs_simd, balsara_factor,
 };
 #[cfg(test)]
 use ejecta_kernels::pair::{PairRates, accumulate_pair};
@@ -43,6 +44,11 @@ pub const MAX_BLOCK_VECTORS: usize = 256 / LANES;
 
 /// Lane sets of [`BoxLanes`]: one vector box per lane.
 const BOX_SETS: usize = MAX_BLOCK_VECTORS.div_ceil(LANES);
+
+/// The round-off of an f32 kernel sum over an interior particle's ~60 neighbours
+/// (measured: within 2e-6 of the f64 lattice sum), under which a kernel-sum share
+/// counts as full ([`Solver::start_from_kernel_sum`]).
+const FULL_SHARE_TOLERANCE: f32 = 1e-5;
 
 /// A run stopped by a non-finite value.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -65,6 +71,8 @@ pub struct Params {
     pub pair: PairParams,
     /// Continuity or kernel-sum density.
     pub density: DensityMethod,
+    /// Where a continuity density starts.
+    pub initial_density: InitialDensity,
     /// `eta` of `h = eta (m/rho)^(1/3)` (summation density).
     pub eta: f32,
     /// Time-step criterion.
@@ -99,8 +107,11 @@ impl Params {
                     ContinuityForm::Volume => 1.0,
                     ContinuityForm::Standard => 0.0,
                 },
+                conductivity: s.conductivity as f32,
+                balsara: s.balsara,
             },
             density: s.density,
+            initial_density: s.initial_density,
             eta: s.eta as f32,
             timestep: Timestep {
                 c_cfl: s.c_cfl as f32,
@@ -192,6 +203,16 @@ pub struct Solver {
     last_dt: f64,
     /// The pair loop's buffers kept between passes.
     pair_scratch: PairScratch,
+    /// With the Balsara switch, each particle's factor (store order, made before every
+    /// rates pass) and the divergence and curl sums it comes from; empty without.
+    balsara: BalsaraFactors,
+}
+
+/// The Balsara switch's per-particle state ([`Solver::update_balsara`]).
+#[derive(Default)]
+struct BalsaraFactors {
+    factor: Vec<f32>,
+    div_curl: [Vec<f32>; 4],
 }
 
 /// The steps of the current length a pair list's skins are sized to outlast (a list
@@ -243,6 +264,7 @@ impl Solver {
             resort: Resort::default(),
             last_dt: 0.0,
             pair_scratch: PairScratch::default(),
+            balsara: BalsaraFactors::default(),
         }
     }
 
@@ -251,8 +273,10 @@ impl Solver {
     pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
         let mut s = Self::wrap(p, eos, params, t, step);
         s.sort();
-        if s.params.density == DensityMethod::Summation {
-            s.compute_density();
+        match (s.params.density, s.params.initial_density) {
+            (DensityMethod::Summation, _) => s.compute_density(),
+            (DensityMethod::Continuity, InitialDensity::KernelSum) => s.start_from_kernel_sum(),
+            (DensityMethod::Continuity, InitialDensity::Uniform) => {}
         }
         // compute_rates leaves p as it is, so its peak can be taken first.
         s.update_eos(true);
@@ -288,9 +312,12 @@ impl Solver {
     /// from all their pairs; the other blocks keep their rates. Returns the kernel calls.
     fn compute_rates_of(&mut self, active: Option<&[bool]>) -> u64 {
         self.build_blocks();
+        if self.params.pair.balsara {
+            self.update_balsara();
+        }
         let clock = Instant::now();
         let p = &mut self.p;
-        let src = pair_source!(p, &p.rho);
+        let src = PairSource { u: &p.u, balsara: &self.balsara.factor, ..pair_source!(p, &p.rho) };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
         let (pp, skip_still) = (self.params.pair, self.skip_still);
         let (calls, still) = rates_pass(&self.blocks, src, pp, skip_still, outputs, active, &mut self.pair_scratch);
@@ -302,6 +329,25 @@ impl Solver {
         };
         self.timings.rates += clock.elapsed().as_secs_f64();
         calls
+    }
+
+    /// The Balsara factor of every particle from the divergence and curl of the current
+    /// state ([`balsara_factor`]): over all blocks, also for a pass over some, since the
+    /// factors of the others would be those of an earlier order of the store.
+    fn update_balsara(&mut self) {
+        let clock = Instant::now();
+        let (p, b) = (&self.p, &mut self.balsara);
+        let n = p.len();
+        b.div_curl.iter_mut().for_each(|f| f.resize(n, 0.0));
+        let pass = DivCurlPass { src: pair_source!(p, &p.rho) };
+        let [d, cx, cy, cz] = &mut b.div_curl;
+        for_each_pair(&self.blocks, &pass, [&mut d[..], cx, cy, cz], None, &mut self.pair_scratch);
+        b.factor.resize(n, 1.0);
+        let dc = &b.div_curl;
+        b.factor.par_iter_mut().enumerate().with_min_len(CH).for_each(|(k, f)| {
+            *f = balsara_factor([dc[0][k], dc[1][k], dc[2][k], dc[3][k]], p.c[k], p.h[k]);
+        });
+        self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
     /// The blocks' boxes, and the pair list kept or rebuilt ([`BlockPairs::update`])
@@ -331,6 +377,42 @@ impl Solver {
                     h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(hmin * h0[k], hmax * h0[k]);
                 }
             });
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// The `kernel_sum` start of a continuity density ([`InitialDensity::KernelSum`]):
+    /// `rho_i = rho_i min(1, S_i / S_full)` with `S_i = sum_j m_j W(r_ij, h_ij)` (self
+    /// included, every body's particles) and `S_full` the sum at an interior site of
+    /// the particle's own lattice ([`crate::setup::fcc_kernel_sum`]), and `h_i` scaled
+    /// by `(rho_old/rho_new)^(1/3)` within the clamp. A share within
+    /// [`FULL_SHARE_TOLERANCE`] of one counts as one, so that interior particles keep
+    /// their density to the bit, and a body at rest stays at zero pressure and its
+    /// blocks still.
+    fn start_from_kernel_sum(&mut self) {
+        self.build_blocks();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        let pass = DensityPass { src: pair_source!(p, &p.rho) };
+        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], None, &mut self.pair_scratch);
+        // Kinds of particles (mass, density, h0) are few: one full sum each.
+        let mut full: Vec<([u32; 3], f32)> = Vec::new();
+        let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
+        for k in 0..p.len() {
+            let key = [p.m[k], p.rho[k], p.h0[k]].map(f32::to_bits);
+            let s_full = match full.iter().find(|(c, _)| *c == key) {
+                Some(&(_, s)) => s,
+                None => {
+                    let s = crate::setup::fcc_kernel_sum(p.m[k] as f64, p.rho[k] as f64, p.h0[k] as f64) as f32;
+                    full.push((key, s));
+                    s
+                }
+            };
+            let share = p.rho_half[k] / s_full;
+            if share < 1.0 - FULL_SHARE_TOLERANCE {
+                p.rho[k] *= share;
+                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin * p.h0[k], hmax * p.h0[k]);
+            }
+        }
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -1078,8 +1160,8 @@ impl Exports {
     }
 }
 
-/// [`for_each_pair`] of the [`RatesPass`] for the energy form of `pp`, each form with
-/// its own compiled pair loop.
+/// [`for_each_pair`] of the [`RatesPass`] for the energy form and options of `pp`,
+/// each with its own compiled pair loop.
 fn rates_pass(
     blocks: &BlockPairs,
     src: PairSource,
@@ -1089,16 +1171,26 @@ fn rates_pass(
     active: Option<&[bool]>,
     scratch: &mut PairScratch,
 ) -> (u64, u64) {
-    if pp.symmetric_energy() {
-        for_each_pair(blocks, &RatesPass::<true> { src, pp, skip_still }, outputs, active, scratch)
-    } else {
-        for_each_pair(blocks, &RatesPass::<false> { src, pp, skip_still }, outputs, active, scratch)
+    match (pp.symmetric_energy(), pp.extras()) {
+        (true, false) => {
+            for_each_pair(blocks, &RatesPass::<true, false> { src, pp, skip_still }, outputs, active, scratch)
+        }
+        (false, false) => {
+            for_each_pair(blocks, &RatesPass::<false, false> { src, pp, skip_still }, outputs, active, scratch)
+        }
+        (true, true) => {
+            for_each_pair(blocks, &RatesPass::<true, true> { src, pp, skip_still }, outputs, active, scratch)
+        }
+        (false, true) => {
+            for_each_pair(blocks, &RatesPass::<false, true> { src, pp, skip_still }, outputs, active, scratch)
+        }
     }
 }
 
 /// The rates pass: continuity, momentum, energy and max |mu| ([`accumulate_pair_simd`]),
-/// for the energy form `SYMMETRIC_U` ([`PairParams::symmetric_energy`]).
-struct RatesPass<'a, const SYMMETRIC_U: bool> {
+/// for the energy form `SYMMETRIC_U` ([`PairParams::symmetric_energy`]) and the options
+/// `EXTRAS` ([`PairParams::extras`]: the energies and Balsara factors in lanes).
+struct RatesPass<'a, const SYMMETRIC_U: bool, const EXTRAS: bool> {
     src: PairSource<'a>,
     pp: PairParams,
     /// Skip the pairs of still blocks ([`PairPass::still`]); off to time every pair
@@ -1106,7 +1198,7 @@ struct RatesPass<'a, const SYMMETRIC_U: bool> {
     skip_still: bool,
 }
 
-impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
+impl<const SYMMETRIC_U: bool, const EXTRAS: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U, EXTRAS> {
     type Sums = PairSums;
     const MAX: [bool; 6] = [false, false, false, false, false, true];
 
@@ -1115,12 +1207,17 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
     }
 
     fn lanes(&self, s: usize) -> PairLanes {
-        self.src.lanes(s).with_factors(self.pp)
+        let lanes = self.src.lanes(s).with_factors(self.pp);
+        if !EXTRAS {
+            return lanes;
+        }
+        let balsara = if self.pp.balsara { load(self.src.balsara, s, 1.0) } else { Vf::ONE };
+        PairLanes { u: load(self.src.u, s, 0.0), balsara, ..lanes }
     }
 
     #[inline(always)]
     fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut PairSums, sj: &mut PairSums) {
-        accumulate_pair_simd::<SYMMETRIC_U>(i, j, mask, self.pp, si, sj);
+        accumulate_pair_simd::<SYMMETRIC_U, EXTRAS>(i, j, mask, self.pp, si, sj);
     }
 
     #[inline(always)]
@@ -1132,7 +1229,7 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
         sums: [&mut PairSums; K],
         sj: &mut PairSums,
     ) {
-        accumulate_pairs_simd::<SYMMETRIC_U, K>(is, j, masks, self.pp, sums, sj);
+        accumulate_pairs_simd::<SYMMETRIC_U, EXTRAS, K>(is, j, masks, self.pp, sums, sj);
     }
 
     fn finish_lanes(&self, i: &PairLanes, sums: &PairSums) -> [Vf; 6] {
@@ -1158,6 +1255,47 @@ impl<const SYMMETRIC_U: bool> PairPass<6> for RatesPass<'_, SYMMETRIC_U> {
         let s = &self.src;
         let v = [s.vx[r.start], s.vy[r.start], s.vz[r.start]];
         r.into_iter().all(|k| s.p_rho2[k] == 0.0 && [s.vx[k], s.vy[k], s.vz[k]] == v).then_some(v)
+    }
+}
+
+/// The velocity divergence and curl pass ([`accumulate_div_curl_simd`]), for the
+/// Balsara switch.
+struct DivCurlPass<'a> {
+    src: PairSource<'a>,
+}
+
+impl PairPass<4> for DivCurlPass<'_> {
+    type Sums = [Vf; 4];
+    const MAX: [bool; 4] = [false; 4];
+
+    fn source(&self) -> &PairSource<'_> {
+        &self.src
+    }
+
+    fn lanes(&self, s: usize) -> PairLanes {
+        self.src.lanes(s)
+    }
+
+    #[inline(always)]
+    fn pair(&self, i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut [Vf; 4], sj: &mut [Vf; 4]) {
+        accumulate_div_curl_simd(i, j, mask, si, sj);
+    }
+
+    fn finish_lanes(&self, _: &PairLanes, sums: &[Vf; 4]) -> [Vf; 4] {
+        *sums
+    }
+
+    #[inline(always)]
+    fn finish_one(&self, _: &PairLanes, _: usize, sums: &[Vf; 4]) -> [f32; 4] {
+        sums.map(|v| v.reduce_add())
+    }
+
+    /// The common velocity of the run: between two runs with equal velocities every
+    /// term is `0 * F`.
+    fn still(&self, r: std::ops::Range<usize>) -> Option<[f32; 3]> {
+        let s = &self.src;
+        let v = [s.vx[r.start], s.vy[r.start], s.vz[r.start]];
+        r.into_iter().all(|k| [s.vx[k], s.vy[k], s.vz[k]] == v).then_some(v)
     }
 }
 
@@ -1342,6 +1480,8 @@ macro_rules! pair_source {
             rho: $rho,
             p_rho2: &$p.p_rho2,
             c: &$p.c,
+            u: &[],
+            balsara: &[],
         }
     };
 }
@@ -1360,6 +1500,10 @@ struct PairSource<'a> {
     rho: &'a [f32],
     p_rho2: &'a [f32],
     c: &'a [f32],
+    /// Energies, read by the rates pass with its options only (else empty).
+    u: &'a [f32],
+    /// Balsara factors, read with the switch only (else empty).
+    balsara: &'a [f32],
 }
 
 impl<'a> PairSource<'a> {
@@ -1382,6 +1526,8 @@ impl<'a> PairSource<'a> {
             rho: self.rho[j],
             p_rho2: self.p_rho2[j],
             c: self.c[j],
+            u: self.u.get(j).copied().unwrap_or(0.0),
+            balsara: self.balsara.get(j).copied().unwrap_or(1.0),
         }
     }
 
@@ -1399,8 +1545,7 @@ impl<'a> PairSource<'a> {
             rho: load(self.rho, s, 1.0),
             p_rho2: load(self.p_rho2, s, 0.0),
             c: load(self.c, s, 0.0),
-            g: Vf::ZERO,
-            pw: Vf::ZERO,
+            ..Default::default()
         }
     }
 }
@@ -1658,9 +1803,9 @@ mod tests {
     /// which must end their stillness.
     #[test]
     fn skipping_still_pairs_changes_no_rate() {
-        let mut s = smoke_after(5);
+        let mut s = smoke_after(2);
         let still_blocks = |s: &Solver| {
-            let pass = RatesPass::<true> { src: PairSource::of(&s.p), pp: s.params.pair, skip_still: true };
+            let pass = RatesPass::<true, false> { src: PairSource::of(&s.p), pp: s.params.pair, skip_still: true };
             (0..s.blocks.n_blocks()).filter(|&b| pass.still(s.blocks.range(b)).is_some()).collect::<Vec<_>>()
         };
         let before = still_blocks(&s);

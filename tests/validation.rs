@@ -23,6 +23,28 @@ fn quick_planar_validation_writes_its_report_and_agrees_with_the_hugoniot() {
     assert!(dir.join("planar.png").metadata().unwrap().len() > 0);
 }
 
+/// `validate contact --quick` (a = 0.15 mm): flyers that close a gap of 3a. With the
+/// default (kernel-sum) start, the first two target planes peak within 10% of the
+/// material 0.3-0.5 mm deep and nothing reaches 0.1 GPa across the gap, head-on and
+/// sliding, at 2, 2.52 and 4.18 km/s (the report's criteria). The depth's peak
+/// pressure is left to the report: with the paper's viscosity (alpha = 1) the shock
+/// front overshoots the Hugoniot by 10-13% at any resolution (docs/validation/contact.md).
+#[test]
+fn quick_contact_validation_closes_gaps_without_a_pressure_spike() {
+    let dir = scratch("validate_contact");
+    let out = ejecta_ok(&["validate", "contact", "--quick", "--out", dir.to_str().unwrap()]);
+    let rows = csv_rows(&out, "contact_v_n_km_s");
+    assert_eq!(rows.len(), 6);
+    for row in rows {
+        let (vn, vt, surface, deep, early) = (row[0], row[1], row[4], row[5], row[6]);
+        assert!((surface / deep - 1.0).abs() < 0.10, "{vn}/{vt} km/s: surface {surface} against depth {deep} GPa");
+        assert!(early < 0.1, "{vn}/{vt} km/s: {early} GPa across the gap");
+    }
+    let md = std::fs::read_to_string(dir.join("contact.md")).unwrap();
+    assert!(md.contains("surface within 10% of depth"));
+    assert!(dir.join("contact_profile.png").metadata().unwrap().len() > 0);
+}
+
 fn csv_rows(out: &str, header_start: &str) -> Vec<Vec<f64>> {
     let mut lines = out.lines().skip_while(|l| !l.starts_with(header_start));
     assert!(lines.next().is_some(), "no {header_start} block in:\n{out}");

@@ -25,6 +25,18 @@
 //! its force); the asymmetric one never cools a cold particle next to a hot one, which
 //! the symmetric one does (it drives `u < 0` at the edge of a point blast).
 //!
+//! Two options, off in the paper's configs: the Balsara (1995) switch multiplies `Pi_ij`
+//! by `(f_i + f_j)/2`, `f = |div v| / (|div v| + |curl v| + 1e-4 c/h)` (each particle's
+//! factor from [`accumulate_div_curl`]), so that shear alone is not damped; artificial
+//! conductivity (Price 2008) adds
+//!
+//! ```text
+//! du_i/dt += m_j alpha_u v_sig (u_i - u_j) (dW/dr)_ij / rhobar_ij,   v_sig = sqrt(|P_i - P_j| / rhobar_ij)
+//! ```
+//!
+//! which moves heat down its gradient where the pressure jumps (a wall-heated layer, a
+//! contact) and conserves energy pair by pair.
+//!
 //! The pressures entering here are already floored by the caller (no tension).
 
 use crate::kernel::{SHAPE_SCALE, SUPPORT, grad_factor, grad_shape_of_q_simd, w, w_simd};
@@ -61,11 +73,15 @@ pub struct PairParams {
     /// Exponent `k` of `(rho_i/rho_j)^k` in the continuity term: 0 standard, 1 the
     /// volume form (default).
     pub drho_volume: f32,
+    /// Conductivity coefficient `alpha_u` (0: off).
+    pub conductivity: f32,
+    /// Whether the viscosity takes the particles' Balsara factors.
+    pub balsara: bool,
 }
 
 impl Default for PairParams {
     fn default() -> Self {
-        Self { visc: Viscosity::default(), u_self_weight: 0.5, drho_volume: 1.0 }
+        Self { visc: Viscosity::default(), u_self_weight: 0.5, drho_volume: 1.0, conductivity: 0.0, balsara: false }
     }
 }
 
@@ -76,6 +92,13 @@ impl PairParams {
     #[inline]
     pub fn symmetric_energy(&self) -> bool {
         self.u_self_weight == 0.5
+    }
+
+    /// Whether the conductivity or the Balsara switch is on ([`accumulate_pair_simd`]'s
+    /// `EXTRAS`).
+    #[inline]
+    pub fn extras(&self) -> bool {
+        self.conductivity != 0.0 || self.balsara
     }
 }
 
@@ -104,6 +127,10 @@ pub struct PairParticle {
     pub p_rho2: f32,
     /// Sound speed (m/s).
     pub c: f32,
+    /// Specific internal energy (J/kg), for the conductivity.
+    pub u: f32,
+    /// Balsara factor `f` (with [`PairParams::balsara`]).
+    pub balsara: f32,
 }
 
 /// Accumulated rates of one particle.
@@ -139,7 +166,10 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     let mu = if vr < 0.0 { h * vr / (r2 + visc.eps * h * h) } else { 0.0 };
     let cbar = 0.5 * (i.c + j.c);
     let rhobar = 0.5 * (i.rho + j.rho);
-    let pi = (-visc.alpha * cbar * mu + visc.beta * mu * mu) / rhobar;
+    let mut pi = (-visc.alpha * cbar * mu + visc.beta * mu * mu) / rhobar;
+    if pp.balsara {
+        pi *= 0.5 * (i.balsara + j.balsara);
+    }
     let v_dot_grad = f * vr;
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
     let w = pp.u_self_weight;
@@ -149,6 +179,11 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
     acc.du += j.m * (w * i.p_rho2 + (1.0 - w) * j.p_rho2 + 0.5 * pi) * v_dot_grad;
+    if pp.conductivity != 0.0 {
+        let (p_i, p_j) = (i.p_rho2 * i.rho * i.rho, j.p_rho2 * j.rho * j.rho);
+        let v_sig = ((p_i - p_j).abs() / rhobar).sqrt();
+        acc.du += j.m * pp.conductivity * v_sig * (i.u - j.u) * f * r2.sqrt() / rhobar;
+    }
     acc.mu_max = acc.mu_max.max(mu.abs());
 }
 
@@ -183,6 +218,10 @@ pub struct PairLanes {
     /// `(1 - w) P/rho^2`: the share of its pressure this particle gives its partners'
     /// energy equations.
     pub pw: Vf,
+    /// Specific internal energy (the conductivity's; zero where it is off).
+    pub u: Vf,
+    /// Balsara factor (read with [`PairParams::balsara`] only).
+    pub balsara: Vf,
 }
 
 impl PairLanes {
@@ -203,6 +242,8 @@ impl PairLanes {
             c: Vf::splat(p.c),
             g: Vf::ZERO,
             pw: Vf::ZERO,
+            u: Vf::splat(p.u),
+            balsara: Vf::splat(p.balsara),
         }
     }
 
@@ -227,6 +268,8 @@ impl PairLanes {
             c: at(&self.c),
             g: at(&self.g),
             pw: at(&self.pw),
+            u: at(&self.u),
+            balsara: at(&self.balsara),
         }
     }
 
@@ -337,10 +380,11 @@ impl PairSums {
 /// ([`PairSums`]; `i` and `j` need their [`PairLanes::with_factors`]). Lanes whose
 /// `mask` is false, or outside `2 h_ij`, add nothing, provided they hold finite values
 /// (the drivers pad batches with finite particles). Either side may be a broadcast.
-/// `SYMMETRIC_U` must be [`PairParams::symmetric_energy`] (a constant, so that the pair
-/// loop compiles once per energy form).
+/// `SYMMETRIC_U` must be [`PairParams::symmetric_energy`] and `EXTRAS`
+/// [`PairParams::extras`] (constants, so that the pair loop compiles once per energy
+/// form, and the paper's configs run without the options' work).
 #[inline]
-pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
+pub fn accumulate_pair_simd<const SYMMETRIC_U: bool, const EXTRAS: bool>(
     i: &PairLanes,
     j: &PairLanes,
     mask: Vf,
@@ -352,7 +396,7 @@ pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
     // No lane in the support: every term below would be zero. A quarter of the calls
     // of the pair loop at n_imp = 1e4 (the box tests are conservative) end here.
     if s.any() {
-        pair_terms::<SYMMETRIC_U>(i, j, &s, pp, si, sj);
+        pair_terms::<SYMMETRIC_U, EXTRAS>(i, j, &s, pp, si, sj);
     }
 }
 
@@ -364,7 +408,7 @@ pub fn accumulate_pair_simd<const SYMMETRIC_U: bool>(
 /// are selected to zero, so every term is a zero added to a sum that is never `-0`
 /// (the sums start at `+0`) and `mu_max` takes the max with `+0`.
 #[inline]
-pub fn accumulate_pairs_simd<const SYMMETRIC_U: bool, const K: usize>(
+pub fn accumulate_pairs_simd<const SYMMETRIC_U: bool, const EXTRAS: bool, const K: usize>(
     is: [&PairLanes; K],
     j: &PairLanes,
     masks: [Vf; K],
@@ -375,7 +419,7 @@ pub fn accumulate_pairs_simd<const SYMMETRIC_U: bool, const K: usize>(
     let supports: [Support; K] = std::array::from_fn(|k| Support::of(is[k], j, masks[k]));
     if supports.iter().any(Support::any) {
         for ((i, s), si) in is.into_iter().zip(&supports).zip(sums) {
-            pair_terms::<SYMMETRIC_U>(i, j, s, pp, si, sj);
+            pair_terms::<SYMMETRIC_U, EXTRAS>(i, j, s, pp, si, sj);
         }
     }
 }
@@ -412,7 +456,7 @@ impl Support {
 
 /// The terms of [`accumulate_pair_simd`] for the pairs `s` describes.
 #[inline(always)]
-fn pair_terms<const SYMMETRIC_U: bool>(
+fn pair_terms<const SYMMETRIC_U: bool, const EXTRAS: bool>(
     i: &PairLanes,
     j: &PairLanes,
     s: &Support,
@@ -421,6 +465,7 @@ fn pair_terms<const SYMMETRIC_U: bool>(
     sj: &mut PairSums,
 ) {
     debug_assert_eq!(SYMMETRIC_U, pp.symmetric_energy(), "the energy form of the sums");
+    debug_assert_eq!(EXTRAS, pp.extras(), "the options of the sums");
     let visc = pp.visc;
     let half = Vf::splat(0.5);
     let Support { dx, dy, dz, r2, h_sum, h_sum2, inside } = *s;
@@ -462,7 +507,18 @@ fn pair_terms<const SYMMETRIC_U: bool>(
     let mu = mu_rho2 * rho_sum;
     let c_sum = i.c + j.c;
     let pi = Vf::splat(2.0 * visc.beta).mul_add(mu, Vf::splat(visc.alpha) * c_sum) * mu_rho2;
+    let pi = if EXTRAS && pp.balsara { pi * (half * (i.balsara + j.balsara)) } else { pi };
     let fvr = f * vr;
+    if EXTRAS {
+        // Conductivity: m_j alpha_u v_sig (u_i - u_j) F r / rhobar into the energy sums,
+        // scaled as they are (twice for the symmetric form's half).
+        let (p_i, p_j) = (i.p_rho2 * i.rho * i.rho, j.p_rho2 * j.rho * j.rho);
+        let v_sig = (Vf::splat(2.0) * (p_i - p_j).abs() / rho_sum).sqrt();
+        let scale = if SYMMETRIC_U { 4.0 } else { 2.0 } * pp.conductivity;
+        let k = Vf::splat(scale) * v_sig * (i.u - j.u) * f * r / rho_sum;
+        si.u = j.m.mul_add(k, si.u);
+        sj.u = i.m.mul_neg_add(k, sj.u);
+    }
     let q = (i.p_rho2 + j.p_rho2 + pi) * f;
     let (qi, qj) = (j.m * q, i.m * q);
     if SYMMETRIC_U {
@@ -486,6 +542,61 @@ fn pair_terms<const SYMMETRIC_U: bool>(
     sj.ay = qj.mul_add(dy, sj.ay);
     sj.az = qj.mul_add(dz, sj.az);
     sj.mu_max = sj.mu_max.fast_max(mu);
+}
+
+/// Velocity divergence and curl terms of neighbour `j` (zero outside `2 h_ij`), the SPH
+/// estimates with volume weights:
+///
+/// ```text
+/// div v_i  = -sum_j (m_j/rho_j) v_ij . grad_i W_ij
+/// curl v_i =  sum_j (m_j/rho_j) v_ij x grad_i W_ij
+/// ```
+///
+/// into `acc = [div, curl_x, curl_y, curl_z]`: the Balsara switch's inputs.
+#[inline]
+pub fn accumulate_div_curl(i: &PairParticle, j: &PairParticle, acc: &mut [f32; 4]) {
+    let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let h = 0.5 * (i.h + j.h);
+    if r2 >= (SUPPORT * h) * (SUPPORT * h) || r2 == 0.0 {
+        return;
+    }
+    let wf = -j.m / j.rho * grad_factor(r2.sqrt(), h);
+    let (vx, vy, vz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
+    acc[0] += wf * (vx * dx + vy * dy + vz * dz);
+    acc[1] -= wf * (vy * dz - vz * dy);
+    acc[2] -= wf * (vz * dx - vx * dz);
+    acc[3] -= wf * (vx * dy - vy * dx);
+}
+
+/// SIMD twin of [`accumulate_div_curl`], symmetric: the pair's terms are the same seen
+/// from both sides (`v_ji` and `grad_j W_ji` both change sign), weighted by the other's
+/// volume; lanes whose `mask` is false add nothing.
+#[inline]
+pub fn accumulate_div_curl_simd(i: &PairLanes, j: &PairLanes, mask: Vf, si: &mut [Vf; 4], sj: &mut [Vf; 4]) {
+    let (dx, dy, dz) = (i.x - j.x, i.y - j.y, i.z - j.z);
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let h = Vf::splat(0.5) * (i.h + j.h);
+    let reach = Vf::splat(SUPPORT) * h;
+    let inside = mask & r2.simd_lt(reach * reach) & r2.simd_gt(Vf::ZERO);
+    let f = inside.select(-crate::kernel::grad_factor_simd(r2.sqrt(), h), Vf::ZERO);
+    let (vx, vy, vz) = (i.vx - j.vx, i.vy - j.vy, i.vz - j.vz);
+    let terms = [vx * dx + vy * dy + vz * dz, vz * dy - vy * dz, vx * dz - vz * dx, vy * dx - vx * dy];
+    let (wi, wj) = (f * j.m / j.rho, f * i.m / i.rho);
+    for k in 0..4 {
+        si[k] = wi.mul_add(terms[k], si[k]);
+        sj[k] = wj.mul_add(terms[k], sj[k]);
+    }
+}
+
+/// The Balsara (1995) factor `|div v| / (|div v| + |curl v| + 1e-4 c/h)` from the sums
+/// of [`accumulate_div_curl`]; one where all three vanish (no flow to judge).
+#[inline]
+pub fn balsara_factor(div_curl: [f32; 4], c: f32, h: f32) -> f32 {
+    let div = div_curl[0].abs();
+    let curl = (div_curl[1] * div_curl[1] + div_curl[2] * div_curl[2] + div_curl[3] * div_curl[3]).sqrt();
+    let den = div + curl + 1e-4 * c / h;
+    if den > 0.0 { div / den } else { 1.0 }
 }
 
 /// Kernel-sum density term: adds `m_j W(r_ij, h_ij)` to `rho` (zero outside `2 h_ij`;
@@ -536,6 +647,20 @@ mod tests {
             rho,
             p_rho2: p / (rho * rho),
             c: rng.uniform(2e3, 6e3) as f32,
+            u: rng.uniform(0.0, 5e6) as f32,
+            balsara: rng.uniform(0.0, 1.0) as f32,
+        }
+    }
+
+    /// The parameters of a trial: both energy forms, both continuity forms, and the
+    /// options (conductivity, the Balsara switch) off, each alone, and both.
+    fn trial_params(trial: usize) -> PairParams {
+        PairParams {
+            u_self_weight: if trial.is_multiple_of(2) { 0.5 } else { 1.0 },
+            drho_volume: if trial.is_multiple_of(3) { 0.0 } else { 1.0 },
+            conductivity: if trial % 5 >= 3 { 1.0 } else { 0.0 },
+            balsara: trial % 5 == 2 || trial % 5 == 4,
+            ..Default::default()
         }
     }
 
@@ -546,11 +671,7 @@ mod tests {
         let mut rng = Rng::new(3);
         let mut tested = 0;
         for trial in 0..5000 {
-            let visc = PairParams {
-                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
-                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
-                ..Default::default()
-            };
+            let visc = trial_params(trial);
             let (pi, pj) = (random_particle(&mut rng), random_particle(&mut rng));
             let (mut ri, mut rj) = (PairRates::default(), PairRates::default());
             accumulate_pair(&pi, &pj, visc, &mut ri);
@@ -615,6 +736,76 @@ mod tests {
         }
     }
 
+    /// On a lattice in the linear flow `v = G r`, the SPH divergence and curl of an
+    /// interior particle are those of `G` (trace, and the antisymmetric part) to 2% (the
+    /// kernel-gradient sum's error on a cubic lattice at h = 1.2 a); the SIMD twin gives
+    /// the same sums to 1e-5 of their scale; the factor is near one for compression and
+    /// near zero for rotation.
+    #[test]
+    fn div_curl_of_a_linear_flow() {
+        let g = [[-3.0f32, 1.0, 0.5], [-1.0, -2.0, 2.0], [0.5, -2.0, 1.0]];
+        let a = 1e-4f32;
+        let mut ps = Vec::new();
+        for i in -3i32..=3 {
+            for j in -3i32..=3 {
+                for k in -3i32..=3 {
+                    let r = [i as f32 * a, j as f32 * a, k as f32 * a];
+                    let v: [f32; 3] = std::array::from_fn(|d| (0..3).map(|e| g[d][e] * r[e]).sum::<f32>() * 1e7);
+                    ps.push(PairParticle {
+                        x: r[0],
+                        y: r[1],
+                        z: r[2],
+                        vx: v[0],
+                        vy: v[1],
+                        vz: v[2],
+                        h: 1.2 * a,
+                        m: 1e-9,
+                        rho: 1e-9 / (a * a * a),
+                        ..Default::default()
+                    });
+                }
+            }
+        }
+        let centre = ps[ps.len() / 2];
+        let mut acc = [0.0f32; 4];
+        for p in &ps {
+            accumulate_div_curl(&centre, p, &mut acc);
+        }
+        let div = (g[0][0] + g[1][1] + g[2][2]) * 1e7;
+        let curl = [g[2][1] - g[1][2], g[0][2] - g[2][0], g[1][0] - g[0][1]].map(|c| c * 1e7);
+        let scale = 8e7f64;
+        assert!(((acc[0] - div) as f64).abs() < 0.02 * scale, "div {} vs {div}", acc[0]);
+        for k in 0..3 {
+            assert!(((acc[k + 1] - curl[k]) as f64).abs() < 0.02 * scale, "curl {k}: {} vs {}", acc[k + 1], curl[k]);
+        }
+        // SIMD, both sides, against the scalar sums of the same pairs.
+        let mut si = [Vf::ZERO; 4];
+        let mut want_j = vec![[0.0f32; 4]; ps.len()];
+        let c = PairLanes::splat(&centre);
+        for (n, chunk) in ps.chunks(LANES).enumerate() {
+            let mut l = PairLanes::default();
+            macro_rules! fill { ($($f:ident),*) => {$( l.$f = Vf::new(std::array::from_fn(|k| chunk.get(k).map_or(1.0, |p| p.$f))); )*}; }
+            fill!(x, y, z, vx, vy, vz, h, m, rho);
+            let mut sj = [Vf::ZERO; 4];
+            accumulate_div_curl_simd(&c, &l, tail_mask(chunk.len()), &mut si, &mut sj);
+            for (k, p) in chunk.iter().enumerate() {
+                accumulate_div_curl(p, &centre, &mut want_j[n * LANES + k]);
+                for f in 0..4 {
+                    let got = sj[f].to_array()[k];
+                    assert!(((got - want_j[n * LANES + k][f]) as f64).abs() < 1e-5 * scale, "j side {f}");
+                }
+            }
+        }
+        for f in 0..4 {
+            let got: f32 = si[f].to_array().iter().sum();
+            assert!(((got - acc[f]) as f64).abs() < 1e-5 * scale, "i side {f}: {got} vs {}", acc[f]);
+        }
+        let (c, h) = (3e3, 1.2 * a);
+        assert!(balsara_factor([-1e8, 0.0, 0.0, 0.0], c, h) > 0.99);
+        assert!(balsara_factor([0.0, 1e8, 0.0, 0.0], c, h) < 0.01);
+        assert_eq!(balsara_factor([0.0; 4], 0.0, h), 1.0);
+    }
+
     /// The asymmetric form heats i only through its own pressure and the viscosity:
     /// a cold particle (P_i = 0) receding from a hot one gains no energy and loses none.
     #[test]
@@ -630,17 +821,22 @@ mod tests {
         }
     }
 
-    /// Magnitudes of the five summed rate terms of `one` (the pair `a`, `b`) as if the
+    /// Magnitudes of the five summed rate terms of the pair `a`, `b` under `pp` as if the
     /// pair sat at the peak of the kernel gradient: each term is proportional to
     /// `grad_factor`, whose f32 error is a few ulps of its peak `3/(pi h^5)` (the
-    /// cancellation in `(2 - q)^2` near the edge).
-    fn lifted(a: &PairParticle, b: &PairParticle, one: &PairRates) -> [f64; 5] {
+    /// cancellation in `(2 - q)^2` near the edge). The energy's magnitude adds the
+    /// conductivity's share to the rest, since the two can cancel.
+    fn lifted(a: &PairParticle, b: &PairParticle, pp: PairParams) -> [f64; 5] {
+        let (mut one, mut plain) = (PairRates::default(), PairRates::default());
+        accumulate_pair(a, b, pp, &mut one);
+        accumulate_pair(a, b, PairParams { conductivity: 0.0, ..pp }, &mut plain);
         let h = 0.5 * (a.h + b.h);
         let r = ((a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2)).sqrt();
         let f = grad_factor(r, h) as f64;
         let f_peak = 3.0 / (std::f64::consts::PI * (h as f64).powi(5));
         let lift = if f != 0.0 { f_peak / f.abs() } else { 0.0 };
-        [one.drho, one.ax, one.ay, one.az, one.du].map(|v| v.abs() as f64 * lift)
+        let du = plain.du.abs() as f64 + (one.du as f64 - plain.du as f64).abs();
+        [one.drho.abs() as f64, one.ax.abs() as f64, one.ay.abs() as f64, one.az.abs() as f64, du].map(|v| v * lift)
     }
 
     fn assert_rates_close(got: [f32; 6], want: &PairRates, scale: [f64; 5], what: &str) {
@@ -670,11 +866,7 @@ mod tests {
     fn simd_matches_scalar_both_ways() {
         let mut rng = Rng::new(5);
         for trial in 0..3000 {
-            let pp = PairParams {
-                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
-                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
-                ..Default::default()
-            };
+            let pp = trial_params(trial);
             let j: PairParticle = random_particle(&mut rng);
             let is: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
             let n_valid = trial % (LANES + 1);
@@ -689,7 +881,7 @@ mod tests {
                     lanes.$f = Vf::new(a);
                 )*};
             }
-            fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c);
+            fill!(x, y, z, vx, vy, vz, h, m, rho, p_rho2, c, u, balsara);
             let il = lanes.with_factors(pp);
             let jl = if trial % 2 == 0 {
                 PairLanes::splat(&j).with_factors(pp)
@@ -701,10 +893,12 @@ mod tests {
                 lanes_of(&ps, 0.0, pp).lane(k)
             };
             let (mut si, mut sj) = (PairSums::default(), PairSums::default());
-            if pp.symmetric_energy() {
-                accumulate_pair_simd::<true>(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
-            } else {
-                accumulate_pair_simd::<false>(&il, &jl, tail_mask(n_valid), pp, &mut si, &mut sj);
+            let mask = tail_mask(n_valid);
+            match (pp.symmetric_energy(), pp.extras()) {
+                (true, false) => accumulate_pair_simd::<true, false>(&il, &jl, mask, pp, &mut si, &mut sj),
+                (false, false) => accumulate_pair_simd::<false, false>(&il, &jl, mask, pp, &mut si, &mut sj),
+                (true, true) => accumulate_pair_simd::<true, true>(&il, &jl, mask, pp, &mut si, &mut sj),
+                (false, true) => accumulate_pair_simd::<false, true>(&il, &jl, mask, pp, &mut si, &mut sj),
             }
             let ri = si.rates(&il, pp);
             let lanes_of = |v: Vf| v.to_array();
@@ -715,13 +909,11 @@ mod tests {
                 let mut want_i = PairRates::default();
                 if k < n_valid {
                     accumulate_pair(i, &j, pp, &mut want_i);
-                    let mut one = PairRates::default();
-                    accumulate_pair(&j, i, pp, &mut one);
-                    scale_j.iter_mut().zip(lifted(&j, i, &one)).for_each(|(s, v)| *s += v);
+                    scale_j.iter_mut().zip(lifted(&j, i, pp)).for_each(|(s, v)| *s += v);
                     accumulate_pair(&j, i, pp, &mut want_j);
                 }
                 let got = std::array::from_fn(|f| ri[f][k]);
-                assert_rates_close(got, &want_i, lifted(i, &j, &want_i), &format!("trial {trial} lane {k} (i side)"));
+                assert_rates_close(got, &want_i, lifted(i, &j, pp), &format!("trial {trial} lane {k} (i side)"));
             }
             let rj = sj.rates_of_one(j.rho, j.p_rho2, pp);
             let got = [rj.drho, rj.ax, rj.ay, rj.az, rj.du, rj.mu_max];
@@ -750,6 +942,8 @@ mod tests {
             rho: f(|p| p.rho),
             p_rho2: f(|p| p.p_rho2),
             c: f(|p| p.c),
+            u: f(|p| p.u),
+            balsara: f(|p| p.balsara),
             ..Default::default()
         }
         .with_factors(pp)
@@ -760,17 +954,13 @@ mod tests {
     #[test]
     fn a_lane_of_partners_is_the_broadcast_partner() {
         fn bits(l: &PairLanes) -> Vec<[u32; LANES]> {
-            [l.x, l.y, l.z, l.vx, l.vy, l.vz, l.h, l.m, l.rho, l.p_rho2, l.c, l.g, l.pw]
+            [l.x, l.y, l.z, l.vx, l.vy, l.vz, l.h, l.m, l.rho, l.p_rho2, l.c, l.g, l.pw, l.u, l.balsara]
                 .map(|v| v.to_array().map(f32::to_bits))
                 .to_vec()
         }
         let mut rng = Rng::new(8);
         for trial in 0..200 {
-            let pp = PairParams {
-                u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 },
-                drho_volume: if trial % 3 == 0 { 0.0 } else { 1.0 },
-                ..Default::default()
-            };
+            let pp = trial_params(trial);
             let ps: Vec<PairParticle> = (0..LANES).map(|_| random_particle(&mut rng)).collect();
             let partners = lanes_of(&ps, 0.0, pp);
             for (k, p) in ps.iter().enumerate() {
@@ -787,7 +977,12 @@ mod tests {
         fn bits(s: &PairSums) -> [[u32; LANES]; 7] {
             [s.g, s.m, s.u, s.ax, s.ay, s.az, s.mu_max].map(|v| v.to_array().map(f32::to_bits))
         }
-        fn check<const S: bool>(rng: &mut Rng, pp: PairParams, far: [f32; 2], masks: [Vf; 2]) -> [bool; 2] {
+        fn check<const S: bool, const E: bool>(
+            rng: &mut Rng,
+            pp: PairParams,
+            far: [f32; 2],
+            masks: [Vf; 2],
+        ) -> [bool; 2] {
             let j = random_lanes(rng, pp, 0.0).lane(0);
             let i = far.map(|dx| random_lanes(rng, pp, dx));
             // Sums holding one pair already, from another partner.
@@ -796,20 +991,20 @@ mod tests {
             let [s1, s2, sj] = &mut start;
             for (k, s) in [s1, s2].into_iter().enumerate() {
                 let near = PairLanes { x: i[k].x - Vf::splat(far[k]), ..i[k] };
-                accumulate_pair_simd::<S>(&near, &other, tail_mask(LANES), pp, s, sj);
+                accumulate_pair_simd::<S, E>(&near, &other, tail_mask(LANES), pp, s, sj);
             }
             let [mut a1, mut a2, mut aj] = start;
-            accumulate_pair_simd::<S>(&i[0], &j, masks[0], pp, &mut a1, &mut aj);
-            accumulate_pair_simd::<S>(&i[1], &j, masks[1], pp, &mut a2, &mut aj);
+            accumulate_pair_simd::<S, E>(&i[0], &j, masks[0], pp, &mut a1, &mut aj);
+            accumulate_pair_simd::<S, E>(&i[1], &j, masks[1], pp, &mut a2, &mut aj);
             let [mut b1, mut b2, mut bj] = start;
-            accumulate_pairs_simd::<S, 2>([&i[0], &i[1]], &j, masks, pp, [&mut b1, &mut b2], &mut bj);
+            accumulate_pairs_simd::<S, E, 2>([&i[0], &i[1]], &j, masks, pp, [&mut b1, &mut b2], &mut bj);
             assert_eq!((bits(&a1), bits(&a2), bits(&aj)), (bits(&b1), bits(&b2), bits(&bj)));
             std::array::from_fn(|k| Support::of(&i[k], &j, masks[k]).any())
         }
         let mut rng = Rng::new(21);
         let mut one_empty = 0;
         for trial in 0..3000 {
-            let pp = PairParams { u_self_weight: if trial % 2 == 0 { 0.5 } else { 1.0 }, ..Default::default() };
+            let pp = trial_params(trial);
             // One vector or neither 1 mm away (outside every support).
             let far = match trial % 3 {
                 0 => [1e-3, 0.0],
@@ -817,10 +1012,11 @@ mod tests {
                 _ => [0.0, 0.0],
             };
             let masks = [tail_mask(trial % (LANES + 1)), tail_mask(LANES - trial % 4)];
-            let inside = if pp.symmetric_energy() {
-                check::<true>(&mut rng, pp, far, masks)
-            } else {
-                check::<false>(&mut rng, pp, far, masks)
+            let inside = match (pp.symmetric_energy(), pp.extras()) {
+                (true, false) => check::<true, false>(&mut rng, pp, far, masks),
+                (false, false) => check::<false, false>(&mut rng, pp, far, masks),
+                (true, true) => check::<true, true>(&mut rng, pp, far, masks),
+                (false, true) => check::<false, true>(&mut rng, pp, far, masks),
             };
             one_empty += (inside[0] != inside[1]) as usize;
         }

@@ -358,6 +358,24 @@ pub fn cumulative(run: &Run, v_min: f64) -> Result<Vec<PathBuf>, AnalysisError> 
     Ok(files)
 }
 
+/// `analyze pressure`: `pressure.csv`: per snapshot, the highest EOS pressure, its 99.9th percentile over
+/// the particles and the highest peak pressure so far: the contact pressure of a run
+/// against time.
+pub fn pressure(run: &Run) -> Result<Vec<PathBuf>, AnalysisError> {
+    let mut csv = String::from("t_us,p_max_gpa,p_999_gpa,p_peak_max_gpa\n");
+    for (_, path, t) in &run.snapshots {
+        let s = Snapshot::open(path)?;
+        let mut p: Vec<f32> = s.f32("p")?.to_vec();
+        let peak = s.f32("p_peak")?.iter().copied().fold(f32::MIN, f32::max);
+        p.sort_unstable_by(f32::total_cmp);
+        let at = |q: f64| p[((q * (p.len() - 1) as f64).round() as usize).min(p.len() - 1)] as f64 / 1e9;
+        let _ = writeln!(csv, "{:.4},{:.5},{:.5},{:.5}", t * 1e6, at(1.0), at(0.999), peak as f64 / 1e9);
+    }
+    let path = run.out_dir()?.join("pressure.csv");
+    write_text(&path, &csv)?;
+    Ok(vec![path])
+}
+
 /// `analyze peak-pressure`: ejection velocity against peak pressure of the ejecta at the
 /// end, with `v_i`, `sqrt(2) u_pH(P)` and `2 u_pH(P)` from the Hugoniot (Fig. 14).
 pub fn peak_pressure(run: &Run, v_min: f64) -> Result<Vec<PathBuf>, AnalysisError> {

@@ -7,6 +7,8 @@
 //! (pass: within 3%) and with the measured polycarbonate Hugoniot
 //! `U_s = 2.33 + 1.57 u_p` km/s (LASL data), whose difference is stated.
 
+pub mod contact;
+
 use crate::analysis::plot::{self, Series, Style};
 use crate::config::Config;
 use crate::hugoniot;
