@@ -238,7 +238,7 @@ fn chunks(p: &mut Particles) -> Vec<Chunk<'_>> {
 }
 
 impl Chunk<'_> {
-    /// `v, u, rho, h = half-step value + rate pred` (`u` floored at zero), with `dh/dt = -(h/(3 rho)) drho/dt`
+    /// `v, u, rho, h = half-step value + rate pred`, with `dh/dt = -(h/(3 rho)) drho/dt`
     /// at the current `h, rho`: the prediction (old rates) and the closing kick (new
     /// rates). Without continuity `rho` and `h` stay. With `keep_rates`, `drho` is
     /// re-expressed at the new `rho` (same log rate).
@@ -248,15 +248,8 @@ impl Chunk<'_> {
             let (v, vh, a) = (&mut *self.v[axis], &*self.v_half[axis], self.a[axis]);
             v.iter_mut().zip(vh).zip(a).for_each(|((v, &vh), &a)| *v = vh + a * kdt);
         }
-        // u >= 0 keeps the Tillotson omega = 1 + u/(E0 eta^2) >= 1, away from its pole
-        // at u = -E0 eta^2 (the symmetric energy equation can cool a cold particle
-        // next to a hot one below zero).
         let (u, uh, du) = (&mut *self.u, &*self.u_half, self.du);
-        // (Not `max`, which would turn a NaN into 0 and hide it from the finite check.)
-        u.iter_mut().zip(uh).zip(du).for_each(|((u, &uh), &du)| {
-            let v = uh + du * kdt;
-            *u = if v < 0.0 { 0.0 } else { v };
-        });
+        u.iter_mut().zip(uh).zip(du).for_each(|((u, &uh), &du)| *u = uh + du * kdt);
         if k.continuity {
             for s in (0..self.rho.len()).step_by(LANES) {
                 // The log rate belongs to the state the rates were computed at (rho, h).
@@ -522,15 +515,13 @@ mod tests {
 
     /// The two passes against the leapfrog written out particle by particle (f32, the
     /// same operations): kick, drift, predict, close, EOS of two materials
-    /// mixed within one SIMD vector, peak pressure, the energy floor. Bit-identical, since every lane does
+    /// mixed within one SIMD vector, peak pressure. Bit-identical, since every lane does
     /// the scalar operations in the same order; over 2.5 chunks, so that chunk edges
     /// and a tail are crossed.
     #[test]
     fn passes_match_the_scalar_leapfrog() {
         let n = 2 * CH + CH / 2 + 3;
-        let mut p = sample(n);
-        // Cold particles, some of whose energy rates would take them below zero.
-        p.u.iter_mut().step_by(11).for_each(|u| *u = 0.0);
+        let p = sample(n);
         let eos = two_materials();
         let k = Kick { floor: -1e8, ..test_kick(&eos) }.step(1e-9);
         let mut q = p.clone();
@@ -542,7 +533,6 @@ mod tests {
             let (r, h) = log_density_step_simd(Vf::splat(rho), Vf::splat(h), Vf::splat(drho), Vf::splat(dt));
             (r.to_array()[0], h.to_array()[0])
         };
-        let mut floored = 0;
         for i in 0..n {
             let r = &p;
             let (mut x, mut v) = ([0.0f32; 3], [0.0f32; 3]);
@@ -562,8 +552,7 @@ mod tests {
                 let (rn, hn) = log_density_step(rh, hh, r.drho[i] * rh / rho, k.hdt);
                 (rho, h) = (rn, clamp(hn, r.h0[i]));
             }
-            let u = if uh + r.du[i] * k.hdt < 0.0 { 0.0 } else { uh + r.du[i] * k.hdt };
-            floored += (uh + r.du[i] * k.hdt < 0.0) as usize;
+            let u = uh + r.du[i] * k.hdt;
             let (pv, cv) = eos[r.mat[i] as usize].pressure_and_sound_speed_simd(Vf::splat(rho), Vf::splat(u));
             let (pv, cv) = (pv.to_array()[0], cv.to_array()[0]);
             let got = [q.x[i], q.y[i], q.z[i], q.vx[i], q.vy[i], q.vz[i], q.u[i], q.rho[i], q.h[i], q.p[i], q.c[i]];
@@ -573,7 +562,6 @@ mod tests {
             assert_eq!(q.p_peak[i], p.p_peak[i].max(pv), "particle {i}");
             assert_eq!((q.rho_half[i], q.h_half[i], q.u_half[i]), (rh, hh, uh), "particle {i}");
         }
-        assert!(floored > 0, "no particle's energy reaches the floor: the sample does not test it");
     }
 
     /// A non-finite value anywhere in an evolved field is reported by the closing pass.
