@@ -92,7 +92,7 @@ fn default_t_start() -> f64 {
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum DensityMethod {
-    /// Integrated `drho/dt` (PHYSICS.md section 1): free surfaces start at full density.
+    /// Integrated `drho/dt` (docs/physics.md section 1), from the start `initial_density`.
     #[default]
     Continuity,
     /// `rho_i = sum_j m_j W(r_ij, h_i)` each step, with `h_i = eta (m_i/rho_i)^(1/3)`:
@@ -108,7 +108,7 @@ pub enum ContinuityForm {
     /// particle's density decays, never reaches zero.
     #[default]
     Volume,
-    /// `drho_i/dt = sum_j m_j v_ij . grad W` (PHYSICS.md): runs the density of sparse
+    /// `drho_i/dt = sum_j m_j v_ij . grad W` (docs/physics.md): runs the density of sparse
     /// vapour to zero at n_imp = 1e5 once `h` sits at its clamp.
     Standard,
 }

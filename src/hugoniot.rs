@@ -1,4 +1,4 @@
-//! Rankine-Hugoniot jump from rest for any equation of state (PHYSICS.md section 2).
+//! Rankine-Hugoniot jump from rest for any equation of state (docs/physics.md section 2).
 //!
 //! From `(rho0, u0 = 0, P0 = 0)` and particle velocity `u_p`, the shocked state obeys
 //! (mass, momentum, energy):

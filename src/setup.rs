@@ -1,4 +1,4 @@
-//! Initial conditions (PHYSICS.md section 4; paper section 2.2, Table 2).
+//! Initial conditions (docs/physics.md section 4; paper section 2.2, Table 2).
 //!
 //! Equal-mass particles on a face-centred cubic lattice of cube side `a` (sites at
 //! `origin + (a/2)(i, j, k)` with `i + j + k` even: four per cube), `m = rho a^3 / 4`,

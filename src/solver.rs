@@ -1,5 +1,5 @@
 //! The SPH solver: rates, kick-drift-kick integrator, time step, diagnostics
-//! (PHYSICS.md sections 1 and 3).
+//! (docs/physics.md sections 1 and 3).
 //!
 //! One step, global `dt`:
 //!
@@ -508,7 +508,7 @@ impl Solver {
     /// where the fast particles then allow less, its half-step values and its drift so
     /// far are corrected at the last fine step. The cycle's end is a full step for
     /// everybody. Otherwise (no threshold that saves work), one global step as in
-    /// PHYSICS.md.
+    /// docs/physics.md.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
         if self.resort.due(self.params.sort_interval) {
             self.sort();
@@ -1669,11 +1669,50 @@ mod tests {
     /// of that sum; one missed or doubled neighbour shifts the rate by ~1/50 of it.
     #[test]
     fn simd_rates_match_the_scalar_kernel_over_all_pairs() {
+        rates_match_the_scalar_kernel(&mut smoke_after(20));
+    }
+
+    /// [`simd_rates_match_the_scalar_kernel_over_all_pairs`] with conductivity and the
+    /// Balsara switch (the pair loop's `EXTRAS` variant), and the divergence and curl
+    /// behind the Balsara factors against the scalar sums over all pairs (the same
+    /// tolerance).
+    #[test]
+    fn simd_rates_with_the_options_match_the_scalar_kernel_over_all_pairs() {
         let mut s = smoke_after(20);
+        (s.params.pair.conductivity, s.params.pair.balsara) = (1.0, true);
+        rates_match_the_scalar_kernel(&mut s);
+        let src = PairSource::of(&s.p);
+        let n = s.p.len();
+        let dc = &s.balsara.div_curl;
+        let mut tested = 0;
+        for i in 0..n {
+            let (mut want, mut mag) = ([0.0f32; 4], [0.0f32; 4]);
+            for j in (0..n).filter(|&j| j != i) {
+                let mut one = [0.0f32; 4];
+                ejecta_kernels::pair::accumulate_div_curl(&src.particle(i), &src.particle(j), &mut one);
+                (0..4).for_each(|k| (want[k], mag[k]) = (want[k] + one[k], mag[k] + one[k].abs()));
+            }
+            for k in 0..4 {
+                assert!(
+                    (dc[k][i] - want[k]).abs() <= 1e-4 * mag[k],
+                    "div/curl {k} of {i}: {} vs {}",
+                    dc[k][i],
+                    want[k]
+                );
+            }
+            tested += (mag[0] > 0.0) as usize;
+        }
+        assert!(tested > n / 4, "only {tested} particles with a velocity gradient");
+        let f = &s.balsara.factor;
+        assert!(f.iter().any(|&v| v < 0.5) && f.iter().any(|&v| v > 0.5), "the factors do not vary");
+    }
+
+    /// The rates of `s`'s pass against the scalar kernel summed over all pairs.
+    fn rates_match_the_scalar_kernel(s: &mut Solver) {
         // The stored rates belong to the state before the closing kick: recompute them
         // from the state both paths now read.
         s.compute_rates();
-        let src = PairSource::of(&s.p);
+        let src = PairSource { u: &s.p.u, balsara: &s.balsara.factor, ..PairSource::of(&s.p) };
         let visc = s.params.pair;
         let n = s.p.len();
         // Per particle: the rates and the sums of the magnitudes of their pair terms.

@@ -42,9 +42,23 @@ fn run_to_end(s: &mut Solver, t_end: f64) {
 /// the scheme conserves it to the integrator's truncation error (bound 1%).
 #[test]
 fn smoke_run_conserves_momentum_and_energy() {
+    let (s, setup) = global_solver_for("configs/smoke.toml");
+    run_conserves_momentum_and_energy(s, setup.t_end);
+}
+
+/// The same with conductivity and the Balsara switch: the conduction term is
+/// antisymmetric in each pair and the switch scales a symmetric viscosity, so the same
+/// bounds hold.
+#[test]
+fn smoke_run_with_conductivity_and_balsara_conserves_momentum_and_energy() {
     let (mut s, setup) = global_solver_for("configs/smoke.toml");
+    (s.params.pair.conductivity, s.params.pair.balsara) = (1.0, true);
+    run_conserves_momentum_and_energy(s, setup.t_end);
+}
+
+fn run_conserves_momentum_and_energy(mut s: Solver, t_end: f64) {
     let d0 = s.diagnostics();
-    run_to_end(&mut s, setup.t_end);
+    run_to_end(&mut s, t_end);
     let d1 = s.diagnostics();
     let (dp, de) = conservation(&d0, &d1);
     assert!(dp < 1e-4, "momentum change {dp:e} of |p0|");

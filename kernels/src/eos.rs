@@ -1,7 +1,7 @@
 //! Equations of state: Tillotson (1962) and the ideal gas.
 //!
 //! Tillotson, with `eta = rho/rho0`, `mu = eta - 1`, `omega = 1 + u/(E0 eta^2)`,
-//! `z = 1/eta - 1` (Melosh 1989, Eqs. AII.3-AII.5; PHYSICS.md section 2):
+//! `z = 1/eta - 1` (Melosh 1989, Eqs. AII.3-AII.5; docs/physics.md section 2):
 //!
 //! ```text
 //! compressed or cold:  P_c = (a + b/omega) rho u + A mu + B mu^2
@@ -16,6 +16,11 @@
 //! the weight's own `dw/du = 1/(Ecv - Eiv)`; then floored at `c2_min`
 //! (default `A/rho0`, as in SWIFT). Note `dP_c/drho` contains `(A + 2 B mu)/rho0`,
 //! not `/rho`: a known slip in some published implementations.
+//!
+//! A specific energy below zero (which the symmetric energy equation can give a cold
+//! particle next to a hot one) enters the Tillotson forms as zero, the cold curve: the
+//! evolved energy is left as it is (energy stays conserved), and the forms never come
+//! near their pole at `omega = 0`, `u = -E0 eta^2`.
 //!
 //! The scalar functions work in `f64` and are the reference (the Hugoniot solver needs
 //! their precision); the `_simd` twins work in `f32` lanes for the particle loop.
@@ -131,8 +136,10 @@ impl Tillotson {
         self.pressure_and_c2(rho, u).0
     }
 
-    /// Pressure (Pa, no floor) and squared sound speed (m^2/s^2, floored at `c2_min`).
+    /// Pressure (Pa, no floor) and squared sound speed (m^2/s^2, floored at `c2_min`),
+    /// of `u` raised to zero ([`Tillotson`]'s cold floor).
     pub fn pressure_and_c2(&self, rho: f64, u: f64) -> (f64, f64) {
+        let u = u.max(0.0);
         let we = self.expanded_weight(rho, u);
         let c = self.compressed_branch(rho, u);
         if we == 0.0 {
@@ -151,6 +158,7 @@ impl Tillotson {
     /// SIMD twin of [`Tillotson::pressure_and_c2`], returning `(P, c)` in `f32` lanes.
     #[inline]
     pub fn pressure_and_sound_speed_simd(&self, rho: Vf, u: Vf) -> (Vf, Vf) {
+        let u = u.max(Vf::ZERO);
         let s = |x: f64| Vf::splat(x as f32);
         let (rho0, a, b) = (s(self.rho0), s(self.a), s(self.b));
         let (big_a, big_b, e0) = (s(self.big_a), s(self.big_b), s(self.e0));
@@ -354,6 +362,22 @@ pub(crate) mod tests {
                     rel_diff(c2_fd.max(t.c2_min), c2_code, c2_scale) < 1e-3,
                     "region {ri} code c2 {c2_code} against {c2_fd} rho={rho} u={u}"
                 );
+            }
+        }
+    }
+
+    /// A negative energy is the cold curve's, in both twins, however far below the pole.
+    #[test]
+    fn negative_energy_is_the_cold_curve() {
+        let t = polycarbonate();
+        for &eta in &[0.5, 1.0, 1.7] {
+            let rho = eta * t.rho0;
+            let cold = t.pressure_and_c2(rho, 0.0);
+            for &u in &[-1e3, -0.5 * t.e0 * eta * eta, -3.0 * t.e0 * eta * eta] {
+                assert_eq!(t.pressure_and_c2(rho, u), cold, "eta {eta} u {u}");
+                let (p, c) = t.pressure_and_sound_speed_simd(Vf::splat(rho as f32), Vf::splat(u as f32));
+                let (p0, c0) = t.pressure_and_sound_speed_simd(Vf::splat(rho as f32), Vf::ZERO);
+                assert_eq!((p.to_array(), c.to_array()), (p0.to_array(), c0.to_array()), "eta {eta} u {u}");
             }
         }
     }

@@ -1,5 +1,5 @@
 //! One SPH pair: continuity, momentum and energy rates with artificial viscosity
-//! (Monaghan 1992, Eqs. 2.8, 3.2, 4.1; PHYSICS.md section 1).
+//! (Monaghan 1992, Eqs. 2.8, 3.2, 4.1; docs/physics.md section 1).
 //!
 //! For particle `i` and neighbour `j`, with `h_ij = (h_i + h_j)/2`,
 //! `grad_i W_ij = F(r_ij, h_ij) r_ij` ([`crate::kernel::grad_factor`]):
@@ -12,14 +12,14 @@
 //! Pi_ij  = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij
 //! ```
 //!
-//! `k = 0` is the standard continuity equation (PHYSICS.md); `k = 1` the volume form
+//! `k = 0` is the standard continuity equation (docs/physics.md); `k = 1` the volume form
 //! `drho_i/dt = -rho_i (div v)_i` with the SPH divergence `sum_j (m_j/rho_j) v_ji . grad W`
 //! (Monaghan 1992, section 2.4): its relative rate does not grow as `rho_i` falls, so an
 //! expanding particle cannot run its density to zero in a finite time, which the
 //! standard form does once `h` sits at its clamp (n_imp = 1e5 at 1.26 us: a vapour
 //! particle went from 11 to 0 kg/m^3 in ten steps at a constant `drho/dt`).
 //!
-//! `w = 1/2` is the symmetric energy equation of the paper's code family (PHYSICS.md);
+//! `w = 1/2` is the symmetric energy equation of the paper's code family (docs/physics.md);
 //! `w = 1` the asymmetric form `du_i/dt = (P_i/rho_i^2) drho_i/dt + viscous heating`.
 //! Both conserve energy pair by pair (the two halves of a pair add up to the work of
 //! its force); the asymmetric one never cools a cold particle next to a hot one, which

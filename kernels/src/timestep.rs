@@ -1,4 +1,4 @@
-//! Global time-step criteria (PHYSICS.md section 3; Monaghan 1992, section 10):
+//! Global time-step criteria (docs/physics.md section 3; Monaghan 1992, section 10):
 //!
 //! ```text
 //! dt_i = min( C_cfl h_i / (c_i + 1.2 (alpha c_i + beta max_j |mu_ij|)),

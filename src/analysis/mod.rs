@@ -1,4 +1,4 @@
-//! The paper's analysis (PHYSICS.md section 5; Okamoto et al. 2020 sections 2.3, 3-4
+//! The paper's analysis (docs/physics.md section 5; Okamoto et al. 2020 sections 2.3, 3-4
 //! and Texts S2-S6) on a run's memory-mapped snapshots: projected images and apparent
 //! edges ([`image`]), survey-line edge velocities ([`edges`]), ejection velocities,
 //! angles, cumulative masses and peak pressures ([`velocities`]); figures in [`plot`].

@@ -360,17 +360,17 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
              - **The closing contact.** With the uniform start a free-surface particle starts at the body density \
              while its own body's kernel sum gives it only 0.5-0.75 of it; when the flyer comes within 2h the \
              continuity equation integrates the new cross-body overlap as compression, so pressure appears across \
-             the gap and the first planes end 20-30% above the depth. The kernel-sum start gives the free surface its \
+             the gap and the first planes end 17-29% above the depth. The kernel-sum start gives the free surface its \
              deficit (zero pressure under the tension floor), which the overlap fills as the bodies meet: no early \
              pressure, and the surface peaks with the depth. Summation density does the same for the surface, but its \
              interior kernel sum on the lattice is 3.8% above rho0, a uniform 0.35 GPa before anything moves.\n\
              - **The depth against the Hugoniot.** In every formulation the peak pressure 0.3-0.5 mm deep overshoots \
-             the Hugoniot by 10-17% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
+             the Hugoniot by 9-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
              1.11 u_p) and the running maximum keeps the first swing; the swings settle about the Hugoniot, as \
              `validate planar` measures on the plateau. The ringing does not shrink with the lattice (a = 0.15 and \
              0.1 mm) or the time step (C_cfl 0.1), and alpha = 2, beta = 4 removes most of it.\n\
              - **The first plane's energy** is 2.2-2.4 times the Hugoniot energy head-on (wall heating, the start-up \
-             error of a shock at a wall) and 3.9-4.1 times with sliding (shear heating by the viscosity, which acts on \
+             error of a shock at a wall) and 3.8-4.1 times with sliding (shear heating by the viscosity, which acts on \
              any approaching pair), in every density formulation. Conductivity (alpha_u = 1, Price 2008's \
              v_sig = sqrt(|P_i - P_j| / rhobar)) spreads the wall heat into the planes below; the Balsara switch \
              takes the viscosity off the shear; together they bring the first plane to within about 1.3-1.6 times \
