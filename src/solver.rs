@@ -1692,13 +1692,8 @@ mod tests {
                 ejecta_kernels::pair::accumulate_div_curl(&src.particle(i), &src.particle(j), &mut one);
                 (0..4).for_each(|k| (want[k], mag[k]) = (want[k] + one[k], mag[k] + one[k].abs()));
             }
-            for k in 0..4 {
-                assert!(
-                    (dc[k][i] - want[k]).abs() <= 1e-4 * mag[k],
-                    "div/curl {k} of {i}: {} vs {}",
-                    dc[k][i],
-                    want[k]
-                );
+            for (k, got) in dc.iter().map(|f| f[i]).enumerate() {
+                assert!((got - want[k]).abs() <= 1e-4 * mag[k], "div/curl {k} of {i}: {got} vs {}", want[k]);
             }
             tested += (mag[0] > 0.0) as usize;
         }
