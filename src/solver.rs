@@ -360,15 +360,26 @@ impl Solver {
         self.timings.neighbours += clock.elapsed().as_secs_f64();
     }
 
-    /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
-    /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
-    fn compute_density(&mut self) {
+    /// The kernel sums `S_i = sum_j m_j W(r_ij, h_ij)` (self included) of the current
+    /// positions, into `rho_half`.
+    fn kernel_sums(&mut self) {
         self.build_blocks();
         let clock = Instant::now();
         let p = &mut self.p;
-        // The density term does not read `rho` (it is the output): any slice will do.
-        let pass = DensityPass { src: pair_source!(p, &p.rho_half) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho[..]], None, &mut self.pair_scratch);
+        // The density term does not read `rho`.
+        let pass = DensityPass { src: pair_source!(p, &p.rho) };
+        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], None, &mut self.pair_scratch);
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
+    /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
+    fn compute_density(&mut self) {
+        self.kernel_sums();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        // `rho_half` is the integrator's, and a kernel-sum density does not read it.
+        std::mem::swap(&mut p.rho, &mut p.rho_half);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
             .into_par_iter()
@@ -389,11 +400,9 @@ impl Solver {
     /// their density to the bit, and a body at rest stays at zero pressure and its
     /// blocks still.
     fn start_from_kernel_sum(&mut self) {
-        self.build_blocks();
+        self.kernel_sums();
         let clock = Instant::now();
         let p = &mut self.p;
-        let pass = DensityPass { src: pair_source!(p, &p.rho) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], None, &mut self.pair_scratch);
         // Kinds of particles (mass, density, h0) are few: one full sum each.
         let mut full: Vec<([u32; 3], f32)> = Vec::new();
         let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
