@@ -39,17 +39,21 @@ pub struct ContactGeometry {
     pub depth: f64,
     /// Flyer thickness (m).
     pub thickness: f64,
+    /// Height of the flyer's lowest lattice plane above the target's top plane, in
+    /// lattice spacings: 3 in the report (more than the support 2h0 = 1.51a), 0.5 for
+    /// bodies that start in registered contact.
+    pub gap: f64,
 }
 
 impl ContactGeometry {
     /// The report's size: a = 0.1 mm on a 3.2 mm face.
     pub fn full() -> Self {
-        Self { spacing: 0.1e-3, lateral: 3.2e-3, column: 0.5e-3, depth: 1.6e-3, thickness: 0.8e-3 }
+        Self { spacing: 0.1e-3, lateral: 3.2e-3, column: 0.5e-3, depth: 1.6e-3, thickness: 0.8e-3, gap: 3.0 }
     }
 
     /// The CI size: a = 0.15 mm on a 2.4 mm face.
     pub fn quick() -> Self {
-        Self { spacing: 0.15e-3, lateral: 2.4e-3, column: 0.4e-3, depth: 1.2e-3, thickness: 0.6e-3 }
+        Self { spacing: 0.15e-3, lateral: 2.4e-3, column: 0.4e-3, depth: 1.2e-3, thickness: 0.6e-3, gap: 3.0 }
     }
 }
 
@@ -95,13 +99,13 @@ impl ContactResult {
 }
 
 /// The config of one case (the `[sph]` section is set by the caller): target below
-/// `z = 0` with its top plane at `-a/4`, the flyer's lowest plane `3a` above it, long
+/// `z = 0` with its top plane at `-a/4`, the flyer's lowest plane `gap a` above it, long
 /// enough in x that its sideways travel keeps the target covered until `t_end`.
-pub fn contact_config(case: ContactCase, g: ContactGeometry, t_end: f64) -> String {
+fn contact_config(case: ContactCase, g: ContactGeometry, t_end: f64) -> String {
     let mm = |x: f64| x * 1e3;
     let (a, l) = (g.spacing, 0.5 * g.lateral);
     let top = -0.25 * a;
-    let bottom = top + 3.0 * a;
+    let bottom = top + g.gap * a;
     let trail = case.v_t * t_end;
     // The flyer's origin sits half a cube off in x so that it lands in FCC registry.
     format!(
@@ -146,7 +150,7 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
     let rho0 = m.rho0().expect("solid");
     let hug = hugoniot::planar_impact(&m.eos, rho0, case.v_n).map_err(|e| e.to_string())?;
     let a = g.spacing;
-    let t_contact = 2.5 * a / case.v_n;
+    let t_contact = (g.gap - 0.5) * a / case.v_n;
     let t_end = t_contact + 0.75e-3 / hug.us;
     let text = contact_config(case, g, t_end);
     let (mut cfg, lib) = Config::parse(&text, Path::new("contact.toml"), &lib).map_err(|e| e.to_string())?;
@@ -287,7 +291,7 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
     let _ = writeln!(
         md,
         "A polycarbonate flyer ({t} mm thick) strikes a polycarbonate target ({d} mm deep, {l} mm square) after \
-         closing a gap: its lowest lattice plane starts 3a above the target's top plane (a = {a} mm; the kernel \
+         closing a gap: its lowest lattice plane starts {gap}a above the target's top plane (a = {a} mm; the kernel \
          support 2h0 is 1.51a, so no pair crosses the gap at the start). Sliding cases add a sideways speed equal \
          to the normal one; inviscid theory gives them the same normal state. Measured in the target's central \
          column (|x|, |y| < {c} mm of the initial positions), once the shock is 0.75 mm deep: the median peak \
@@ -300,6 +304,7 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         l = g.lateral * 1e3,
         a = g.spacing * 1e3,
         c = g.column * 1e3,
+        gap = g.gap,
         q = if quick { " --quick" } else { "" },
     );
     let _ = writeln!(md, "## {}\n", runs[0].label);
