@@ -10,11 +10,11 @@
 //! planar-impact estimate for the normal velocity component; the cumulative mass curves
 //! overlaid; and mass, momentum and energy conservation from each run's log.
 
-use crate::analysis::Run;
 use crate::analysis::image::Fov;
 use crate::analysis::plot::{self, Series, Style};
 use crate::analysis::report::{ncc_of, snapshot_edge, survey};
 use crate::analysis::velocities::{cumulative_mass, direction_deg};
+use crate::analysis::{Run, top_and_quantile};
 use crate::materials::MaterialLibrary;
 use ::image::{GrayImage, Luma};
 use std::fmt::Write as _;
@@ -314,15 +314,6 @@ fn contact_peak(run: &Run) -> Result<(f64, f64), String> {
     let s = crate::snapshot::Snapshot::open(nearest_snapshot(run, 0.4e-6)).map_err(err)?;
     let peaks: Vec<f32> = s.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
     Ok(top_and_quantile(peaks, 0.999))
-}
-
-/// Largest value and the `q`-quantile of `v`.
-fn top_and_quantile(mut v: Vec<f32>, q: f64) -> (f64, f64) {
-    v.sort_by(f32::total_cmp);
-    match v.last() {
-        Some(&top) => (top as f64, v[((v.len() - 1) as f64 * q) as usize] as f64),
-        None => (0.0, 0.0),
-    }
 }
 
 /// `(a, b, c)` figures of one run, as in [`Findings::contact`] and [`Findings::root`].

@@ -108,6 +108,15 @@ impl Run {
     }
 }
 
+/// Largest value and the `q`-quantile of `v` (zeros when empty).
+pub fn top_and_quantile(mut v: Vec<f32>, q: f64) -> (f64, f64) {
+    v.sort_by(f32::total_cmp);
+    match v.last() {
+        Some(&top) => (top as f64, v[((v.len() - 1) as f64 * q) as usize] as f64),
+        None => (0.0, 0.0),
+    }
+}
+
 /// Writes a text file, naming it on failure.
 pub fn write_text(path: &Path, text: &str) -> Result<(), AnalysisError> {
     std::fs::write(path, text).map_err(|e| AnalysisError::Output { path: path.to_owned(), message: e.to_string() })

@@ -365,11 +365,9 @@ pub fn pressure(run: &Run) -> Result<Vec<PathBuf>, AnalysisError> {
     let mut csv = String::from("t_us,p_max_gpa,p_999_gpa,p_peak_max_gpa\n");
     for (_, path, t) in &run.snapshots {
         let s = Snapshot::open(path)?;
-        let mut p: Vec<f32> = s.f32("p")?.to_vec();
+        let (p_max, p_999) = super::top_and_quantile(s.f32("p")?.to_vec(), 0.999);
         let peak = s.f32("p_peak")?.iter().copied().fold(f32::MIN, f32::max);
-        p.sort_unstable_by(f32::total_cmp);
-        let at = |q: f64| p[((q * (p.len() - 1) as f64).round() as usize).min(p.len() - 1)] as f64 / 1e9;
-        let _ = writeln!(csv, "{:.4},{:.5},{:.5},{:.5}", t * 1e6, at(1.0), at(0.999), peak as f64 / 1e9);
+        let _ = writeln!(csv, "{:.4},{:.5},{:.5},{:.5}", t * 1e6, p_max / 1e9, p_999 / 1e9, peak as f64 / 1e9);
     }
     let path = run.out_dir()?.join("pressure.csv");
     write_text(&path, &csv)?;
