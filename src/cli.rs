@@ -75,7 +75,8 @@ enum Command {
         /// The run directory.
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
-        /// Replace an existing run directory.
+        /// Replace an existing run directory (only one ejecta wrote, or an empty one;
+        /// files a run does not write are kept).
         #[arg(long)]
         force: bool,
         /// Stop at this simulated time (us).

@@ -2,7 +2,9 @@
 //! that drives the solver with progress reports.
 //!
 //! `RUN/config.toml` is the resolved config (every default written out), `RUN/log.csv`
-//! one row per step. An existing run directory is never overwritten unless asked.
+//! one row per step. An existing run directory is never overwritten unless asked, and
+//! then only one this program wrote (`RUN/.ejecta-run`); a run holds the directory's
+//! lock (`RUN/.ejecta-lock`, with its pid) while it writes.
 
 use crate::config::Config;
 use crate::history::{self, History, HistoryWriter};
@@ -24,6 +26,20 @@ pub enum RunError {
     /// The output directory exists.
     #[error("output directory {0} already exists (pass --force to replace it)")]
     Exists(PathBuf),
+    /// `--force` on a directory this program did not write as a run.
+    #[error(
+        "{0} is not a run directory written by ejecta (no {RUN_MARKER} in it, and not empty): --force replaces \
+         only those; choose another --out"
+    )]
+    NotARun(PathBuf),
+    /// Another run holds the directory's lock.
+    #[error("{dir} is in use by another ejecta run (pid {pid}); wait for it to end or choose another --out")]
+    Locked {
+        /// The run directory.
+        dir: PathBuf,
+        /// The holder's process id, as it wrote it.
+        pid: String,
+    },
     /// File system trouble.
     #[error("{path}")]
     Io {
@@ -155,19 +171,95 @@ impl Log {
     }
 }
 
-/// Creates the run directory (refusing an existing one unless `force`) and writes the
-/// resolved config.
-pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
-    if opts.out.exists() {
-        if !opts.force {
-            return Err(RunError::Exists(opts.out.clone()));
+/// The file that marks a directory as a run written by this program: `--force`
+/// replaces only such directories (or empty ones).
+pub const RUN_MARKER: &str = ".ejecta-run";
+
+/// The run directory's lock file: an advisory lock held while a run writes, with the
+/// holder's process id in it.
+pub const RUN_LOCK: &str = ".ejecta-lock";
+
+/// The files a run writes at the top of its directory (the snapshots aside): what
+/// `--force` removes.
+const RUN_FILES: &[&str] = &["config.toml", "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
+
+/// The lock of a run directory, held until dropped.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+}
+
+/// Takes the lock of the run directory `dir` (which must exist), or names its holder.
+pub fn lock_run_dir(dir: &Path) -> Result<RunLock, RunError> {
+    let path = dir.join(RUN_LOCK);
+    let mut file =
+        OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io(&path))?;
+    match file.try_lock() {
+        Ok(()) => {
+            file.set_len(0).map_err(io(&path))?;
+            write!(file, "{}", std::process::id()).map_err(io(&path))?;
+            Ok(RunLock { _file: file })
         }
-        std::fs::remove_dir_all(&opts.out).map_err(io(&opts.out))?;
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let pid = std::fs::read_to_string(&path).unwrap_or_default().trim().to_string();
+            Err(RunError::Locked { dir: dir.to_owned(), pid: if pid.is_empty() { "unknown".into() } else { pid } })
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(RunError::Io { path, source: e }),
     }
-    let snaps = opts.out.join("snapshots");
+}
+
+/// Removes what a run writes in `dir` ([`RUN_FILES`] and the snapshot files), leaving
+/// anything else where it is.
+fn remove_run_files(dir: &Path) -> Result<(), RunError> {
+    let gone = |path: PathBuf| match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(RunError::Io { path, source: e }),
+        _ => Ok(()),
+    };
+    for f in RUN_FILES {
+        gone(dir.join(f))?;
+    }
+    let snaps = dir.join("snapshots");
+    if snaps.is_dir() {
+        for entry in std::fs::read_dir(&snaps).map_err(io(&snaps))? {
+            let path = entry.map_err(io(&snaps))?.path();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.starts_with("snap_") && (name.ends_with(".ejs") || name.ends_with(".tmp")) {
+                gone(path)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Creates the run directory, refusing an existing one unless `force`, and then only a
+/// run directory ([`RUN_MARKER`]) or an empty one, of which it removes only what a run
+/// writes; takes its lock, marks it and writes the resolved config.
+pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<RunLock, RunError> {
+    let out = &opts.out;
+    let lock = if out.exists() {
+        if !opts.force {
+            return Err(RunError::Exists(out.clone()));
+        }
+        let marked = out.join(RUN_MARKER).is_file();
+        let empty = out.is_dir() && std::fs::read_dir(out).map_err(io(out))?.next().is_none();
+        if !marked && !empty {
+            return Err(RunError::NotARun(out.clone()));
+        }
+        let lock = lock_run_dir(out)?;
+        remove_run_files(out)?;
+        lock
+    } else {
+        std::fs::create_dir_all(out).map_err(io(out))?;
+        lock_run_dir(out)?
+    };
+    let snaps = out.join("snapshots");
     std::fs::create_dir_all(&snaps).map_err(io(&snaps))?;
-    let path = opts.out.join("config.toml");
-    std::fs::write(&path, cfg.to_toml()).map_err(io(&path))
+    let marker = out.join(RUN_MARKER);
+    std::fs::write(&marker, "a run directory written by ejecta: `ejecta run --force` may replace it\n")
+        .map_err(io(&marker))?;
+    let path = out.join("config.toml");
+    std::fs::write(&path, cfg.to_toml()).map_err(io(&path))?;
+    Ok(lock)
 }
 
 /// Checks that `opts.out` is a run of `cfg` and returns its last complete snapshot.
@@ -233,8 +325,9 @@ pub fn run(
     let every = cfg.output.history.every_steps;
     // The last snapshot written, until it is complete on disk.
     let mut pending = None;
-    let (mut solver, mut next_out, mut log, mut history) = if opts.resume {
+    let (_lock, mut solver, mut next_out, mut log, mut history) = if opts.resume {
         let (k, snap) = resume_point(cfg, lib, opts)?;
+        let lock = lock_run_dir(&opts.out)?;
         reporter.start(&setup, &setup.count());
         let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
         let solver = Solver::resume(&setup, &cfg.sph, p, snap.header.time_s, snap.header.step);
@@ -254,14 +347,14 @@ pub fn run(
         } else {
             None
         };
-        (solver, next, Log { w: BufWriter::new(file), path: log_path }, history)
+        (lock, solver, next, Log { w: BufWriter::new(file), path: log_path }, history)
     } else {
         // Checked before the output directory is touched, so a bad id loses nothing.
         let count: usize = setup.count().iter().sum();
         if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
             return Err(RunError::HistoryId { id, count });
         }
-        prepare_dir(cfg, opts)?;
+        let lock = prepare_dir(cfg, opts)?;
         reporter.start(&setup, &setup.count());
         let p0 = setup.build(cfg.sph.eta);
         let history = if every > 0 {
@@ -278,7 +371,7 @@ pub fn run(
         writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
         log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
         write_snapshot(&opts.out, 0, &solver, &mut pending)?;
-        (solver, 1, log, history)
+        (lock, solver, 1, log, history)
     };
     // A frame each time the step count reaches or passes a multiple of `every` since
     // `prev` (a two-level cycle advances it by 2 or 3); the first frame always.

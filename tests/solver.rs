@@ -160,6 +160,51 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert!(forced.status.success());
 }
 
+/// `--force` replaces only a run directory this program wrote (or an empty one), and of
+/// it only what a run writes; a directory another run holds is refused, naming its pid.
+#[test]
+fn force_replaces_only_runs_and_a_held_run_is_refused() {
+    let dir = scratch("force_and_lock");
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["run", "configs/smoke.toml", "--out", out.to_str().unwrap(), "--until-us", "-0.15"];
+        args.extend_from_slice(extra);
+        ejecta(&args)
+    };
+    // A user's directory: refused, and nothing in it touched.
+    let thesis = dir.join("thesis");
+    std::fs::create_dir_all(&thesis).unwrap();
+    std::fs::write(thesis.join("thesis.tex"), "chapter 1").unwrap();
+    let r = run(&thesis, &["--force"]);
+    assert_one_line_error(&r, &["not a run directory", ".ejecta-run", "--force replaces"]);
+    assert_eq!(std::fs::read_to_string(thesis.join("thesis.tex")).unwrap(), "chapter 1");
+    assert_eq!(std::fs::read_dir(&thesis).unwrap().count(), 1, "nothing added to a refused directory");
+    // An empty directory is taken.
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert!(run(&empty, &["--force"]).status.success());
+    // A run directory: its run files replaced, a foreign file beside them kept.
+    let out = dir.join("run");
+    assert!(run(&out, &[]).status.success());
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    std::fs::write(out.join("snapshots").join("snap_00099.ejs"), "stale").unwrap();
+    assert!(run(&out, &["--force"]).status.success());
+    assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
+    assert!(!out.join("snapshots").join("snap_00099.ejs").exists(), "a stale snapshot of the old run stays");
+    assert!(out.join("log.csv").exists() && out.join(".ejecta-run").exists());
+    // Held by another run (here this test, as pid 4242): replace and resume refused.
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    let mut held = std::fs::OpenOptions::new().write(true).open(out.join(".ejecta-lock")).unwrap();
+    held.try_lock().unwrap();
+    held.set_len(0).unwrap();
+    std::io::Write::write_all(&mut held, b"4242").unwrap();
+    for extra in [&["--force"][..], &["--resume"][..]] {
+        assert_one_line_error(&run(&out, extra), &["in use by another ejecta run", "(pid 4242)"]);
+    }
+    assert_eq!(std::fs::read_to_string(out.join("log.csv")).unwrap(), log, "the held run's log is kept");
+    drop(held);
+    assert!(run(&out, &["--force"]).status.success(), "the lock goes with its holder");
+}
+
 #[test]
 fn bad_configs_give_one_line_errors() {
     let dir = scratch("bad_configs");
