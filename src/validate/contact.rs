@@ -89,12 +89,14 @@ impl ContactResult {
         0.5 * self.hugoniot.up * self.hugoniot.up
     }
 
-    /// The checks of the report: surface against depth within 10%, depth against the
-    /// Hugoniot within 5%, and no pressure above 0.1 GPa across the gap.
-    pub fn passes(&self) -> bool {
-        (self.p_surface / self.p_deep - 1.0).abs() < 0.10
-            && (self.p_deep / self.hugoniot.p - 1.0).abs() < 0.05
-            && self.p_early < 0.1e9
+    /// The checks of the report, each pass or fail: surface against depth within 10%,
+    /// depth against the Hugoniot within 5%, and no pressure above 0.1 GPa across the gap.
+    pub fn checks(&self) -> [bool; 3] {
+        [
+            (self.p_surface / self.p_deep - 1.0).abs() < 0.10,
+            (self.p_deep / self.hugoniot.p - 1.0).abs() < 0.05,
+            self.p_early < 0.1e9,
+        ]
     }
 }
 
@@ -326,11 +328,11 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
             r.p_surface / 1e9,
             r.p_deep / 1e9,
             pct(r.p_surface, r.p_deep),
-            verdict((r.p_surface / r.p_deep - 1.0).abs() < 0.10),
+            verdict(r.checks()[0]),
             pct(r.p_deep, r.hugoniot.p),
-            verdict((r.p_deep / r.hugoniot.p - 1.0).abs() < 0.05),
+            verdict(r.checks()[1]),
             r.p_early / 1e9,
-            verdict(r.p_early < 0.1e9),
+            verdict(r.checks()[2]),
             r.u_first / r.u_hugoniot(),
             r.wall_s,
         );
