@@ -427,7 +427,7 @@ impl Config {
         positive("sph.c_acc", s.c_acc)?;
         finite("sph.pressure_floor_gpa", s.pressure_floor_gpa)?;
         let lanes = ejecta_kernels::simd::LANES;
-        let most = lanes * crate::solver::MAX_BLOCK_VECTORS;
+        let most = lanes * crate::neighbours::MAX_BLOCK_VECTORS;
         if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) || s.block_size > most {
             return Err(invalid(
                 "sph.block_size",

@@ -18,6 +18,10 @@
 use ejecta_kernels::simd::{LANES, Vf, load, max_lane, min_lane, tail_mask};
 use rayon::prelude::*;
 
+/// Largest supported block, in SIMD vectors of i-particles: 256 particles at either
+/// lane width.
+pub const MAX_BLOCK_VECTORS: usize = 256 / LANES;
+
 /// A box of the block tree: a block's, or the merged boxes under a node. Its `hmax` is
 /// the largest `h` under it (in the tree, plus the block's skin).
 type Node = VectorBox;

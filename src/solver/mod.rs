@@ -1,0 +1,589 @@
+//! The SPH solver: rates, kick-drift-kick integrator, time step, diagnostics
+//! (docs/physics.md sections 1 and 3).
+//!
+//! One step, global `dt`:
+//!
+//! ```text
+//! v, u, rho, h  += rates dt/2            (kick to the half step, kept in *_half)
+//! x             += v_half dt             (drift)
+//! v, u, rho, h   = half + old rates dt/2 (prediction at the full step)
+//! P, c           = EOS(rho, u)           (on the predicted state)
+//! rates          = forces(x, predicted state)
+//! v, u, rho, h   = half + new rates dt/2 (kick)
+//! ```
+//!
+//! (the element-wise parts in two passes over the particles, [`crate::integrate`]),
+//! with `dh/dt = -(h / (3 rho)) drho/dt` and `h` clamped to `[h_min, h_max]` times each
+//! particle's `h0`. Where blocks of particles allow two or three times the smallest
+//! step, a two-level cycle replaces two or three such steps: those blocks take one
+//! step, the others two or three ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
+//! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
+
+mod diagnostics;
+mod pairs;
+mod passes;
+mod reach;
+mod schedule;
+
+use crate::config::{ContinuityForm, DensityMethod, EnergyEquation, InitialDensity, SphSection};
+use crate::integrate::{self, CH};
+use crate::neighbours::{BlockPairs, Motion};
+use crate::order::Orderer;
+use crate::particles::Particles;
+use crate::setup::Setup;
+pub use diagnostics::Diagnostics;
+use ejecta_kernels::eos::Eos;
+use ejecta_kernels::pair::{PairParams, Viscosity, balsara_factor};
+use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
+use ejecta_kernels::timestep::Timestep;
+use pairs::{PairScratch, PairSource, for_each_pair, pair_source};
+use passes::{DensityPass, DivCurlPass, rates_pass};
+use rayon::prelude::*;
+use schedule::{Resort, smallest};
+use std::time::Instant;
+
+/// Above the round-off of an f32 kernel sum over an interior particle's ~60 neighbours
+/// (1.2e-6 of the f64 lattice sum on the planar case, tested), below which a kernel-sum
+/// share counts as full ([`Solver::start_from_kernel_sum`]).
+const FULL_SHARE_TOLERANCE: f32 = 1e-5;
+
+/// A run stopped by a non-finite value.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("non-finite {field} of particle id {id} at step {step} (t = {t_us:.4} us)")]
+pub struct NonFinite {
+    /// Step at which it appeared.
+    pub step: u64,
+    /// Simulated time (us).
+    pub t_us: f64,
+    /// Particle id.
+    pub id: u32,
+    /// Field name.
+    pub field: &'static str,
+}
+
+/// Numerical parameters, SI.
+#[derive(Clone, Copy, Debug)]
+pub struct Params {
+    /// Viscosity and energy-equation form.
+    pub pair: PairParams,
+    /// Continuity or kernel-sum density.
+    pub density: DensityMethod,
+    /// Where a continuity density starts.
+    pub initial_density: InitialDensity,
+    /// `eta` of `h = eta (m/rho)^(1/3)` (summation density).
+    pub eta: f32,
+    /// Time-step criterion.
+    pub timestep: Timestep,
+    /// `h` clamp relative to `h0`.
+    pub h_min_factor: f32,
+    /// `h` clamp relative to `h0`.
+    pub h_max_factor: f32,
+    /// Tension floor (Pa).
+    pub pressure_floor: f32,
+    /// Ejecta speed threshold (m/s).
+    pub ejecta_speed: f64,
+    /// Particles per block.
+    pub block_size: usize,
+    /// Most steps between re-sorts ([`Resort`] decides sooner ones).
+    pub sort_interval: u64,
+    /// Whether particles whose blocks allow it take cycles of fine steps ([`Solver::advance`]).
+    pub two_level: bool,
+}
+
+impl Params {
+    /// From the `[sph]` section.
+    pub fn from_config(s: &SphSection) -> Self {
+        Params {
+            pair: PairParams {
+                visc: Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 },
+                u_self_weight: match s.energy_equation {
+                    EnergyEquation::Symmetric => 0.5,
+                    EnergyEquation::Asymmetric => 1.0,
+                },
+                drho_volume: match s.continuity {
+                    ContinuityForm::Volume => 1.0,
+                    ContinuityForm::Standard => 0.0,
+                },
+                conductivity: s.conductivity as f32,
+                balsara: s.balsara,
+            },
+            density: s.density,
+            initial_density: s.initial_density,
+            eta: s.eta as f32,
+            timestep: Timestep {
+                c_cfl: s.c_cfl as f32,
+                c_acc: s.c_acc as f32,
+                alpha: s.alpha as f32,
+                beta: s.beta as f32,
+            },
+            h_min_factor: s.h_min_factor as f32,
+            h_max_factor: s.h_max_factor as f32,
+            pressure_floor: (s.pressure_floor_gpa * 1e9) as f32,
+            ejecta_speed: s.ejecta_speed_km_s * 1e3,
+            block_size: s.block_size,
+            sort_interval: s.sort_interval as u64,
+            two_level: s.two_level_steps,
+        }
+    }
+}
+
+/// Wall time spent in each part of the step (s), accumulated since the solver started.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimings {
+    /// Morton re-sorts.
+    pub sort: f64,
+    /// Block and pair-list builds.
+    pub neighbours: f64,
+    /// The pair loop.
+    pub rates: f64,
+    /// EOS evaluations.
+    pub eos: f64,
+    /// Kicks, drift, time step, checks.
+    pub integrate: f64,
+}
+
+/// A running simulation.
+pub struct Solver {
+    /// The particles, in Morton order.
+    pub p: Particles,
+    /// Equation of state per material index.
+    pub eos: Vec<Eos>,
+    /// Parameters.
+    pub params: Params,
+    /// Simulated time (s).
+    pub t: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Neighbour blocks and lists of the last force evaluation.
+    pub blocks: BlockPairs,
+    /// Where the time went.
+    pub timings: StepTimings,
+    /// Force evaluations so far: particles whose rates a pass computed.
+    pub particle_updates: u64,
+    /// Kernel calls of the rate passes so far, those skipped as still included.
+    pub kernel_calls: u64,
+    /// Kernel calls skipped as still ([`PairPass::still`]).
+    pub still_calls: u64,
+    /// Leave out the pairs of still blocks (default). Their terms are exactly zero, so
+    /// the results are the same bits either way: off only to time every pair.
+    pub skip_still: bool,
+    orderer: Orderer,
+    resort: Resort,
+    /// The current (fine) step (s), 0 before the first: what the pair list's skins are
+    /// sized by.
+    last_dt: f64,
+    /// The pair loop's buffers kept between passes.
+    pair_scratch: PairScratch,
+    /// With the Balsara switch, each particle's factor (store order, made before every
+    /// rates pass) and the divergence and curl sums it comes from; empty without.
+    balsara: BalsaraFactors,
+}
+
+/// The Balsara switch's per-particle state ([`Solver::update_balsara`]).
+#[derive(Default)]
+struct BalsaraFactors {
+    factor: Vec<f32>,
+    div_curl: [Vec<f32>; 4],
+}
+
+/// The steps of the current length a pair list's skins are sized to outlast (a list
+/// is rebuilt when a block outgrows its skin, whatever this says). Rebuilding the
+/// list is most of the neighbour search (at n_imp = 1e5 late in the run, 0.09-0.15 s
+/// of the descent against 0.006 s for the boxes).
+const LIST_STEPS: f64 = 4.0;
+
+impl Solver {
+    /// Builds the particles of `setup`, sorts them and evaluates the initial rates.
+    pub fn new(setup: &Setup, sph: &SphSection) -> Self {
+        let p = setup.build(sph.eta);
+        Self::from_particles(
+            p,
+            setup.materials.iter().map(|m| m.eos).collect(),
+            Params::from_config(sph),
+            setup.t_start,
+            0,
+        )
+    }
+
+    /// Wraps a particle state of `setup` read back from a snapshot at time `t` and step
+    /// `step`, keeping its stored rates (they are the ones the uninterrupted run would
+    /// use for its next kick), so that a resumed run continues the same trajectory.
+    pub fn resume(setup: &Setup, sph: &SphSection, p: Particles, t: f64, step: u64) -> Self {
+        let eos = setup.materials.iter().map(|m| m.eos).collect();
+        let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
+        s.sort();
+        // The pair list weighs a first two-level cycle, as in the uninterrupted run.
+        s.build_blocks();
+        s.update_eos(false);
+        s
+    }
+
+    fn wrap(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+        Solver {
+            p,
+            eos,
+            params,
+            t,
+            step,
+            blocks: BlockPairs::default(),
+            timings: StepTimings::default(),
+            particle_updates: 0,
+            kernel_calls: 0,
+            still_calls: 0,
+            skip_still: true,
+            orderer: Orderer::default(),
+            resort: Resort::default(),
+            last_dt: 0.0,
+            pair_scratch: PairScratch::default(),
+            balsara: BalsaraFactors::default(),
+        }
+    }
+
+    /// Wraps an initial particle state at time `t` and step `step`, and evaluates the
+    /// rates (after the kernel-sum density, with that method).
+    pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+        let mut s = Self::wrap(p, eos, params, t, step);
+        s.sort();
+        match (s.params.density, s.params.initial_density) {
+            (DensityMethod::Summation, _) => s.compute_density(),
+            (DensityMethod::Continuity, InitialDensity::KernelSum) => s.start_from_kernel_sum(),
+            (DensityMethod::Continuity, InitialDensity::Uniform) => {}
+        }
+        // compute_rates leaves p as it is, so its peak can be taken first.
+        s.update_eos(true);
+        s.compute_rates();
+        s
+    }
+
+    /// Pressure, sound speed and the floored `P/rho^2` of every particle, and with
+    /// `peak` the peak pressure ([`integrate::eos`]).
+    fn update_eos(&mut self, peak: bool) {
+        let clock = Instant::now();
+        integrate::eos(&mut self.p, &self.eos, self.params.pressure_floor, peak);
+        self.timings.eos += clock.elapsed().as_secs_f64();
+    }
+
+    /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
+    fn sort(&mut self) {
+        let clock = Instant::now();
+        self.resort = Resort::default();
+        self.orderer.sort_in_blocks(&mut self.p, &mut self.blocks, self.params.block_size);
+        self.timings.sort += clock.elapsed().as_secs_f64();
+    }
+
+    /// Updates the block boxes and pair list ([`Solver::build_blocks`]) and evaluates
+    /// drho/dt, dv/dt, du/dt and max |mu| (symmetric pair loop, SIMD lanes, rayon over
+    /// tiles).
+    fn compute_rates(&mut self) {
+        let calls = self.compute_rates_of(None);
+        self.resort.after_pass(calls);
+    }
+
+    /// [`Solver::compute_rates`] for the blocks flagged in `active` only (all without),
+    /// from all their pairs; the other blocks keep their rates. Returns the kernel calls.
+    fn compute_rates_of(&mut self, active: Option<&[bool]>) -> u64 {
+        self.build_blocks();
+        if self.params.pair.balsara {
+            self.update_balsara();
+        }
+        let clock = Instant::now();
+        let p = &mut self.p;
+        let src = PairSource { u: &p.u, balsara: &self.balsara.factor, ..pair_source!(p, &p.rho) };
+        let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
+        let (pp, skip_still) = (self.params.pair, self.skip_still);
+        let (calls, still) = rates_pass(&self.blocks, src, pp, skip_still, outputs, active, &mut self.pair_scratch);
+        self.kernel_calls += calls;
+        self.still_calls += still;
+        self.particle_updates += match active {
+            None => p.len() as u64,
+            Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
+        };
+        self.timings.rates += clock.elapsed().as_secs_f64();
+        calls
+    }
+
+    /// The Balsara factor of every particle from the divergence and curl of the current
+    /// state ([`balsara_factor`]): over all blocks, also for a pass over some, since the
+    /// factors of the others would be those of an earlier order of the store.
+    fn update_balsara(&mut self) {
+        let clock = Instant::now();
+        let (p, b) = (&self.p, &mut self.balsara);
+        let n = p.len();
+        b.div_curl.iter_mut().for_each(|f| f.resize(n, 0.0));
+        let pass = DivCurlPass { src: pair_source!(p, &p.rho) };
+        let [d, cx, cy, cz] = &mut b.div_curl;
+        for_each_pair(&self.blocks, &pass, [&mut d[..], cx, cy, cz], None, &mut self.pair_scratch);
+        b.factor.resize(n, 1.0);
+        let dc = &b.div_curl;
+        b.factor.par_iter_mut().enumerate().with_min_len(CH).for_each(|(k, f)| {
+            *f = balsara_factor([dc[0][k], dc[1][k], dc[2][k], dc[3][k]], p.c[k], p.h[k]);
+        });
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// The blocks' boxes, and the pair list kept or rebuilt ([`BlockPairs::update`])
+    /// to outlast about [`LIST_STEPS`] steps of the last length.
+    fn build_blocks(&mut self) {
+        let clock = Instant::now();
+        let p = &self.p;
+        let motion = Motion { v: [&p.vx, &p.vy, &p.vz], horizon: (LIST_STEPS * self.last_dt) as f32 };
+        self.blocks.update(&p.x, &p.y, &p.z, &p.h, motion);
+        self.timings.neighbours += clock.elapsed().as_secs_f64();
+    }
+
+    /// The kernel sums `S_i = sum_j m_j W(r_ij, h_ij)` (self included) of the current
+    /// positions, into `rho_half`.
+    fn kernel_sums(&mut self) {
+        self.build_blocks();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        // The density term does not read `rho`.
+        let pass = DensityPass { src: pair_source!(p, &p.rho) };
+        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], None, &mut self.pair_scratch);
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
+    /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
+    fn compute_density(&mut self) {
+        self.kernel_sums();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        // `rho_half` is the integrator's, and a kernel-sum density does not read it.
+        std::mem::swap(&mut p.rho, &mut p.rho_half);
+        let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
+        (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
+            .into_par_iter()
+            .for_each(|(h, rho, m, h0)| {
+                for k in 0..h.len() {
+                    h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(hmin * h0[k], hmax * h0[k]);
+                }
+            });
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// The `kernel_sum` start of a continuity density ([`InitialDensity::KernelSum`]):
+    /// `rho_i = rho_i min(1, S_i / S_full)` with `S_i = sum_j m_j W(r_ij, h_ij)` (self
+    /// included, every body's particles) and `S_full` the sum at an interior site of
+    /// the particle's own lattice ([`crate::setup::fcc_kernel_sum`]), and `h_i` scaled
+    /// by `(rho_old/rho_new)^(1/3)` within the clamp. A share within
+    /// [`FULL_SHARE_TOLERANCE`] of one counts as one, so that interior particles keep
+    /// their density to the bit, and a body at rest stays at zero pressure and its
+    /// blocks still.
+    fn start_from_kernel_sum(&mut self) {
+        self.kernel_sums();
+        let clock = Instant::now();
+        let p = &mut self.p;
+        // Kinds of particles (mass, density, h0) are few: one full sum each.
+        let mut full: Vec<([u32; 3], f32)> = Vec::new();
+        let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
+        for k in 0..p.len() {
+            let key = [p.m[k], p.rho[k], p.h0[k]].map(f32::to_bits);
+            let s_full = match full.iter().find(|(c, _)| *c == key) {
+                Some(&(_, s)) => s,
+                None => {
+                    let s = crate::setup::fcc_kernel_sum(p.m[k] as f64, p.rho[k] as f64, p.h0[k] as f64) as f32;
+                    full.push((key, s));
+                    s
+                }
+            };
+            let share = p.rho_half[k] / s_full;
+            if share < 1.0 - FULL_SHARE_TOLERANCE {
+                p.rho[k] *= share;
+                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin * p.h0[k], hmax * p.h0[k]);
+            }
+        }
+        self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// Bytes held between passes by the pair loop: its rows of partner sums and the
+    /// blocks' stillness.
+    pub fn pair_loop_bytes(&self) -> usize {
+        self.pair_scratch.bytes()
+    }
+
+    /// The time step allowed by every particle (s): CFL and acceleration criteria.
+    pub fn timestep(&self) -> f64 {
+        smallest(&self.block_timesteps(None))
+    }
+
+    /// The smallest step allowed within each block (s); `+inf` for blocks not flagged
+    /// in `only`.
+    fn block_timesteps(&self, only: Option<&[bool]>) -> Vec<f32> {
+        let p = &self.p;
+        let ts = self.params.timestep;
+        (0..self.blocks.n_blocks())
+            .into_par_iter()
+            .map(|b| {
+                let mut best = Vf::splat(f32::INFINITY);
+                let r = self.blocks.range(b);
+                if only.is_none_or(|f| f[b]) {
+                    for s in r.clone().step_by(LANES) {
+                        let (ax, ay, az) = (load(&p.ax, s, 0.0), load(&p.ay, s, 0.0), load(&p.az, s, 0.0));
+                        let a = (ax * ax + ay * ay + az * az).sqrt();
+                        let dt = ts.particle_dt_simd(
+                            load(&p.h, s, 1.0),
+                            load(&p.c, s, 1.0),
+                            load(&p.mu_max, s, 0.0),
+                            a,
+                            tail_mask(r.end - s),
+                        );
+                        best = best.min(dt);
+                    }
+                }
+                best.to_array().iter().fold(f32::INFINITY, |a, &b| a.min(b))
+            })
+            .collect()
+    }
+}
+
+/// The smoke impact after `steps` steps.
+#[cfg(test)]
+fn smoke_after(steps: usize) -> Solver {
+    use crate::config::Config;
+    use crate::materials::MaterialLibrary;
+    let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+    let (cfg, lib) = Config::parse(&text, std::path::Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+    let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+    for _ in 0..steps {
+        s.advance(1.0).unwrap();
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pairs::TILES;
+    use super::*;
+    use crate::config::Config;
+    use crate::materials::MaterialLibrary;
+    use std::path::Path;
+
+    /// The kernel-sum start on the planar case (a flyer slab touching a target slab,
+    /// a = 0.1 mm): particles farther than 2h from every free face keep their density
+    /// and `h` to the bit, with kernel sums within 2e-6 of the f64 lattice sum; the
+    /// flyer's top plane, away from the sides, takes the half-lattice share of the sum
+    /// (the sites at or below its plane over all sites, f64 on the lattice) to f32
+    /// round-off, with `h` scaled by the share's cube root.
+    #[test]
+    fn the_kernel_sum_start_keeps_the_interior_and_gives_a_free_face_its_share() {
+        let text = std::fs::read_to_string("configs/planar-pc-v2.toml").unwrap();
+        let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &MaterialLibrary::builtin()).unwrap();
+        let setup = Setup::from_config(&cfg, &lib);
+        let s = Solver::new(&setup, &cfg.sph);
+        let (a, p) = (setup.spacing, &s.p);
+        let (rho0, h0) = (p.rho.iter().copied().fold(0.0, f32::max), p.h0[0]);
+        let reach = 2.0 * h0 as f64;
+        // The lattice share of a site on a free plane (f64): sites at or below it.
+        let half = 0.5 * a;
+        let n = (reach / half).ceil() as i64;
+        let (mut below, mut all) = (0.0, 0.0);
+        for k in -n..=n {
+            for j in -n..=n {
+                for i in -n..=n {
+                    if (i + j + k).rem_euclid(2) == 0 {
+                        let r = half * ((i * i + j * j + k * k) as f64).sqrt();
+                        let w = ejecta_kernels::kernel::w(r as f32, h0) as f64;
+                        all += w;
+                        below += if k <= 0 { w } else { 0.0 };
+                    }
+                }
+            }
+        }
+        let share = below / all;
+        let full = crate::setup::fcc_kernel_sum(p.m[0] as f64, rho0 as f64, h0 as f64);
+        let (mut interior, mut top, mut worst) = (0, 0, 0.0f64);
+        for k in 0..p.len() {
+            let (x, y, z) = (p.x[k] as f64, p.y[k] as f64, p.z[k] as f64);
+            let side = 1.2e-3 - x.abs().max(y.abs());
+            if side > reach && z > -1.6e-3 + reach && z < 0.8e-3 - reach {
+                assert_eq!((p.rho[k].to_bits(), p.h[k].to_bits()), (rho0.to_bits(), h0.to_bits()), "interior {k}");
+                worst = worst.max((p.rho_half[k] as f64 / full - 1.0).abs());
+                interior += 1;
+            } else if side > reach && z > 0.8e-3 - 0.5 * half {
+                assert!(
+                    (p.rho[k] as f64 / rho0 as f64 - share).abs() < 1e-5,
+                    "top {k}: {} vs {share}",
+                    p.rho[k] / rho0
+                );
+                assert!(((p.h[k] / h0) as f64 - share.powf(-1.0 / 3.0)).abs() < 1e-5, "top {k}: h {}", p.h[k] / h0);
+                top += 1;
+            }
+        }
+        assert!(interior > 1000 && top > 50, "{interior} interior and {top} top particles");
+        assert!(worst < 2e-6, "interior kernel sums {worst:e} from the lattice sum");
+        assert!((0.5..0.8).contains(&share), "a free plane's share {share}");
+    }
+
+    /// `skip_still = false` evaluates the still pairs too, with the same results.
+    #[test]
+    fn steps_with_and_without_the_still_skip_are_the_same_bits() {
+        let run = |skip: bool| {
+            let mut s = smoke_after(0);
+            s.skip_still = skip;
+            let (still0, calls0) = (s.still_calls, s.kernel_calls);
+            for _ in 0..5 {
+                s.advance(1.0).unwrap();
+            }
+            let bits = [&s.p.x, &s.p.vz, &s.p.u, &s.p.rho].map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            (bits, s.still_calls - still0, s.kernel_calls - calls0)
+        };
+        let (skipped, all) = (run(true), run(false));
+        assert!(skipped.1 > 0 && all.1 == 0, "still calls {} and {}", skipped.1, all.1);
+        assert_eq!(skipped.2, all.2, "the same calls counted");
+        assert!(skipped.0 == all.0, "the states differ");
+    }
+
+    /// The symmetric loop's sums are made in a fixed order (tiles, then exports in tile
+    /// order): one thread and three give the same bits.
+    #[test]
+    fn rates_do_not_depend_on_the_thread_count() {
+        let mut s = smoke_after(5);
+        // Blocks small enough for the smoke case to span every tile.
+        s.params.block_size = 64;
+        s.sort();
+        assert!(s.blocks.n_blocks() > TILES, "the case must span every tile");
+        let rates = |threads: usize, s: &mut Solver| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| s.compute_rates());
+            [&s.p.drho, &s.p.ax, &s.p.ay, &s.p.az, &s.p.du, &s.p.mu_max]
+                .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        let one = rates(1, &mut s);
+        assert_eq!(rates(3, &mut s), one);
+    }
+
+    /// A pass over some blocks only (a cycle's partial pass) gives those blocks the rates of
+    /// the full pass, bit for bit: their pairs are the same and are summed in the same
+    /// order; the other blocks keep what they had.
+    #[test]
+    fn a_pass_over_some_blocks_gives_them_the_full_pass_rates() {
+        let mut s = smoke_after(5);
+        s.params.block_size = 64;
+        s.sort();
+        s.compute_rates();
+        let bits = |s: &Solver| {
+            [&s.p.drho, &s.p.ax, &s.p.ay, &s.p.az, &s.p.du, &s.p.mu_max]
+                .map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+        };
+        let full = bits(&s);
+        let active: Vec<bool> = (0..s.blocks.n_blocks()).map(|b| b % 3 == 1).collect();
+        for f in [&mut s.p.drho, &mut s.p.ax, &mut s.p.ay, &mut s.p.az, &mut s.p.du, &mut s.p.mu_max] {
+            f.fill(7.0);
+        }
+        let updates = s.particle_updates;
+        s.compute_rates_of(Some(&active));
+        let part = bits(&s);
+        let mut in_active = 0;
+        for (b, &on) in active.iter().enumerate() {
+            for i in s.blocks.range(b) {
+                for (f, (got, want)) in part.iter().zip(&full).enumerate() {
+                    let want = if on { want[i] } else { 7.0f32.to_bits() };
+                    assert_eq!(got[i], want, "field {f} of particle {i} in block {b} (active {on})");
+                }
+                in_active += on as u64;
+            }
+        }
+        assert_eq!(s.particle_updates - updates, in_active);
+    }
+}
