@@ -3,14 +3,12 @@
 //! share of it). Run: `cargo bench --bench kernels`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ejecta::materials::MaterialLibrary;
 use ejecta::order::radix_sort;
+use ejecta::physics::materials::MaterialLibrary;
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::kernel::{grad_factor, grad_factor_simd};
 use ejecta_kernels::morton::{MAX_COORD, keys_from_positions};
-use ejecta_kernels::pair::{
-    PairLanes, PairParams, PairParticle, PairRates, PairSums, accumulate_pair, accumulate_pair_simd,
-};
+use ejecta_kernels::pair::{PairLanes, PairParticle, PairRates, PairSums, accumulate_pair, accumulate_pair_simd};
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use std::hint::black_box;
 
@@ -79,7 +77,7 @@ fn pair(c: &mut Criterion) {
     };
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
-    let visc = PairParams::default();
+    let visc = ejecta::solver::Params::from_config(&ejecta::config::SphSection::default()).pair;
     // Both sides of each of the LANES x 128 pairs: the scalar reference evaluates every
     // pair twice (i from j, j from i), the symmetric SIMD kernel once, with the partner
     // sums of each j reduced once per j (as the pair loop does).

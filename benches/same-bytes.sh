@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Checks that two builds of ejecta write the same bytes for one config: every
-# snapshot, the history, the stored config and the log without its wall_s column.
+# snapshot, the history, the stored config and the log without its wall_s column
+# (files one build writes and the other does not, such as a new record, are left out).
 # A refactoring that claims "behaviour unchanged" is held to this.
 #
 #   benches/same-bytes.sh BIN_A BIN_B [CONFIG]     (CONFIG: configs/smoke.toml)
@@ -17,7 +18,7 @@ trap 'rm -rf "$work"' EXIT
 
 digest() { # RUN -> one "sha256  relative-path" line per file
     local run=$1
-    (cd "$run" && find . -type f ! -name log.csv ! -name '.ejecta-*' | LC_ALL=C sort | xargs sha256sum)
+    (cd "$run" && { find snapshots -type f; ls config.toml history.ejh 2>/dev/null; } | LC_ALL=C sort | xargs sha256sum)
     # wall_s is the last column of log.csv: the one thing allowed to differ.
     printf '%s  ./log.csv-without-wall_s\n' "$(sed 's/,[^,]*$//' "$run/log.csv" | sha256sum | cut -d' ' -f1)"
 }

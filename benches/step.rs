@@ -4,8 +4,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ejecta::config::Config;
-use ejecta::materials::MaterialLibrary;
 use ejecta::neighbours::Motion;
+use ejecta::physics::materials::MaterialLibrary;
 use ejecta::setup::Setup;
 use ejecta::solver::Solver;
 use std::path::Path;

@@ -6,11 +6,11 @@
 //! peak resident set size.
 
 use crate::config::Config;
-use crate::materials::MaterialLibrary;
 use crate::order::Orderer;
 use crate::particles::Particles;
+use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
-use crate::solver::{Solver, StepTimings};
+use crate::solver::{Solver, Start, StartError, StepTimings};
 use std::time::Instant;
 
 /// The figures of one benchmark.
@@ -94,27 +94,12 @@ pub fn bench(
     steps: u64,
     start: Option<(Particles, f64, u64)>,
     all_pairs: bool,
-) -> Result<BenchReport, String> {
+) -> Result<BenchReport, StartError> {
     let setup = Setup::from_config(cfg, lib);
     let clock = Instant::now();
     let mut s = match start {
         None => Solver::new(&setup, &cfg.sph),
-        Some((p, t, step)) => {
-            let want: usize = setup.count().iter().sum();
-            if p.len() != want {
-                return Err(format!(
-                    "the snapshot has {} particles and the config's setup {want}: not a run of this config",
-                    p.len()
-                ));
-            }
-            if let Some(bad) = p.mat.iter().find(|&&m| m as usize >= setup.materials.len()) {
-                return Err(format!(
-                    "the snapshot has material index {bad} and the config {} materials",
-                    setup.materials.len()
-                ));
-            }
-            Solver::resume(&setup, &cfg.sph, p, t, step)
-        }
+        Some((p, t, step)) => Solver::from_setup(&setup, &cfg.sph, Start::Resume { p, t, step })?,
     };
     let setup_s = clock.elapsed().as_secs_f64();
     s.skip_still = !all_pairs;
@@ -138,7 +123,7 @@ pub fn bench(
     let store = Particles::bytes_per_particle() + Orderer::bytes_per_particle();
     let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
-    crate::snapshot::write(&snap, &s.p, s.step, s.t).expect("temp dir is writable");
+    crate::io::snapshot::write(&snap, &s.p, s.step, s.t).expect("temp dir is writable");
     let snapshot_write_s = clock.elapsed().as_secs_f64();
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);

@@ -7,7 +7,7 @@
 //! cases), or both. Materials are named from the built-in library, a `--materials` file,
 //! or inline `[[material]]` tables.
 
-use crate::materials::{MaterialLibrary, MaterialSpec};
+use crate::physics::materials::{MaterialLibrary, MaterialSpec};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -40,7 +40,7 @@ pub enum ConfigError {
     },
     /// A material problem.
     #[error(transparent)]
-    Material(#[from] crate::materials::MaterialError),
+    Material(#[from] crate::physics::materials::MaterialError),
 }
 
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {

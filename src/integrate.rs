@@ -410,7 +410,7 @@ mod tests {
 
     /// Polycarbonate (Tillotson) and an ideal gas.
     fn two_materials() -> [Eos; 2] {
-        let pc = crate::materials::MaterialLibrary::builtin().get("polycarbonate").unwrap().eos;
+        let pc = crate::physics::materials::MaterialLibrary::builtin().get("polycarbonate").unwrap().eos;
         [pc, Eos::IdealGas(IdealGas { gamma: 5.0 / 3.0 })]
     }
 

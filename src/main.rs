@@ -1,3 +1,7 @@
+//! The `ejecta` binary: the command line over the `ejecta` library.
+
+mod cli;
+
 fn main() -> std::process::ExitCode {
-    ejecta::cli::main()
+    cli::main()
 }

@@ -85,7 +85,18 @@ macro_rules! particle_fields {
             $( FieldInfo { name: stringify!($name), dtype: <$ty as FieldType>::DTYPE, unit: $unit, in_snapshot: $snap }, )*
         ];
 
-        impl Particles {
+        /// The speed (m/s) of a particle at height `z` (m) with velocity `v` (m/s) if it is
+/// ejecta, `None` otherwise: above the pre-impact surface `z = 0`, moving up
+/// (`v_z > 0`, so that the incoming projectile is not counted) and faster than `v_min`
+/// (m/s). The one definition behind the log's `n_ejecta` and every analysis.
+#[inline]
+pub fn ejecta_speed(z: f32, v: [f32; 3], v_min: f64) -> Option<f64> {
+    let [vx, vy, vz] = v.map(|c| c as f64);
+    let v2 = vx * vx + vy * vy + vz * vz;
+    (z > 0.0 && vz > 0.0 && v2 > v_min * v_min).then(|| v2.sqrt())
+}
+
+impl Particles {
             /// `n` particles with every field zero.
             pub fn zeroed(n: usize) -> Self {
                 Self { $( $name: vec![<$ty>::default(); n], )* }

@@ -1,17 +1,18 @@
 //! A run on disk: the output directory, the resolved config, the step log, and the loop
 //! that drives the solver with progress reports.
 //!
-//! `RUN/config.toml` is the resolved config (every default written out), `RUN/log.csv`
+//! `RUN/config.toml` is the resolved config (every default written out),
+//! `RUN/bodies.toml` the bodies with their materials and particle id ranges, `RUN/log.csv`
 //! one row per step. An existing run directory is never overwritten unless asked, and
 //! then only one this program wrote (`RUN/.ejecta-run`); a run holds the directory's
 //! lock (`RUN/.ejecta-lock`, with its pid) while it writes.
 
 use crate::config::Config;
-use crate::history::{self, History, HistoryWriter};
-use crate::materials::MaterialLibrary;
+use crate::io::history::{self, History, HistoryWriter};
+use crate::io::snapshot::{self, Snapshot};
+use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
-use crate::snapshot::{self, Snapshot};
-use crate::solver::{Diagnostics, NonFinite, Solver};
+use crate::solver::{Diagnostics, NonFinite, Solver, Start};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -181,7 +182,71 @@ pub const RUN_LOCK: &str = ".ejecta-lock";
 
 /// The files a run writes at the top of its directory (the snapshots aside): what
 /// `--force` removes.
-const RUN_FILES: &[&str] = &["config.toml", "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
+const RUN_FILES: &[&str] = &["config.toml", BODIES_FILE, "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
+
+/// The run's bodies, in id order: what a reader needs to tell them apart without
+/// building the set-up again.
+pub const BODIES_FILE: &str = "bodies.toml";
+
+/// One body of a run (`RUN/bodies.toml`): its particles have the ids
+/// `first_id .. first_id + count`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyRecord {
+    /// The body's name (`projectile` and `target` for an `[impact]`).
+    pub name: String,
+    /// Its material.
+    pub material: String,
+    /// Its first particle id.
+    pub first_id: u64,
+    /// Its particle count.
+    pub count: u64,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BodiesFile {
+    body: Vec<BodyRecord>,
+}
+
+/// The records of `setup`'s bodies with `counts` particles each.
+pub fn body_records(setup: &Setup, counts: &[usize]) -> Vec<BodyRecord> {
+    let mut first = 0;
+    setup
+        .bodies
+        .iter()
+        .zip(counts)
+        .map(|(b, &n)| {
+            let r = BodyRecord {
+                name: b.name.clone(),
+                material: setup.materials[b.mat as usize].name.clone(),
+                first_id: first,
+                count: n as u64,
+            };
+            first += n as u64;
+            r
+        })
+        .collect()
+}
+
+/// Writes `RUN/bodies.toml`.
+fn write_bodies(dir: &Path, bodies: Vec<BodyRecord>) -> Result<(), RunError> {
+    let path = dir.join(BODIES_FILE);
+    let text = toml::to_string(&BodiesFile { body: bodies }).expect("bodies serialize");
+    std::fs::write(&path, format!("# The bodies of this run, in particle id order.\n{text}")).map_err(io(&path))
+}
+
+/// The bodies recorded in `RUN/bodies.toml`; `None` where the run has no such file.
+pub fn read_bodies(dir: &Path) -> Result<Option<Vec<BodyRecord>>, String> {
+    let path = dir.join(BODIES_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    let f: BodiesFile = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(Some(f.body))
+}
 
 /// The lock of a run directory, held until dropped.
 #[derive(Debug)]
@@ -330,7 +395,10 @@ pub fn run(
         let lock = lock_run_dir(&opts.out)?;
         reporter.start(&setup, &setup.count());
         let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
-        let solver = Solver::resume(&setup, &cfg.sph, p, snap.header.time_s, snap.header.step);
+        let (t, step) = (snap.header.time_s, snap.header.step);
+        let solver = Solver::from_setup(&setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
+            RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
+        })?;
         truncate_log(&log_path, solver.step)?;
         let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
         // The next output time after the snapshot (a stop between output times
@@ -355,7 +423,9 @@ pub fn run(
             return Err(RunError::HistoryId { id, count });
         }
         let lock = prepare_dir(cfg, opts)?;
-        reporter.start(&setup, &setup.count());
+        let counts = setup.count();
+        write_bodies(&opts.out, body_records(&setup, &counts))?;
+        reporter.start(&setup, &counts);
         let p0 = setup.build(cfg.sph.eta);
         let history = if every > 0 {
             let ids = history::select(&cfg.output.history, &setup, &p0);
@@ -363,9 +433,7 @@ pub fn run(
         } else {
             None
         };
-        let eos = setup.materials.iter().map(|m| m.eos).collect();
-        let params = crate::solver::Params::from_config(&cfg.sph);
-        let solver = Solver::from_particles(p0, eos, params, setup.t_start, 0);
+        let solver = Solver::from_setup(&setup, &cfg.sph, Start::Initial(p0)).expect("the set-up's own particles");
         let file = File::create(&log_path).map_err(io(&log_path))?;
         let mut log = Log { w: BufWriter::new(file), path: log_path };
         writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;

@@ -9,8 +9,8 @@
 //! top lattice plane lies `a/4` below `z = 0` with a site under the impact point.
 
 use crate::config::{Config, Shape};
-use crate::materials::{Material, MaterialLibrary};
 use crate::particles::Particles;
+use crate::physics::materials::{Material, MaterialLibrary};
 use ejecta_kernels::kernel::{SUPPORT, w};
 use glam::DVec3;
 

@@ -93,7 +93,7 @@ fn histories_slices_and_laboratory_frames() {
     let run = smoke_run("analysis_more");
     let r = run.to_str().unwrap();
     let ok = ejecta_ok;
-    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    let h = ejecta::io::history::History::open(&run.join("history.ejh")).unwrap();
     let ids = format!("{},{}", h.ids()[0], h.ids()[h.ids().len() / 2]);
     let out = ok(&["analyze", "histories", r, "--ids", &ids, "--eq1", "1,2.6,1200,0.504"]);
     // Eq. 2 of the paper: 1 GPa for 1.9 t_s (2.57 us) over 0.21 r_p at 1200 kg/m^3: 4.2 km/s.

@@ -2,8 +2,8 @@
 
 mod common;
 use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
+use ejecta::io::snapshot::{self, Snapshot};
 use ejecta::particles::Particles;
-use ejecta::snapshot::{self, Snapshot};
 use std::path::{Path, PathBuf};
 
 fn run_smoke(out: &Path, extra: &[&str]) {
@@ -60,7 +60,7 @@ fn resumed_run_matches_uninterrupted() {
         );
     }
     // The history continues too: one frame per log row, none repeated.
-    let h = ejecta::history::History::open(&b.join("history.ejh")).unwrap();
+    let h = ejecta::io::history::History::open(&b.join("history.ejh")).unwrap();
     let frames: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0).collect();
     assert_eq!(frames, rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>());
 }
@@ -184,7 +184,7 @@ fn history_frames_agree_with_snapshots() {
     let dir = scratch("history");
     let run = dir.join("run");
     run_smoke(&run, &["--until-us", "1.0"]);
-    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    let h = ejecta::io::history::History::open(&run.join("history.ejh")).unwrap();
     assert!(h.ids().len() > 100, "default selection: the y = 0 plane near the surface");
     let mut checked = 0;
     for (_, path) in snapshot::list_snapshots(&run).unwrap() {
@@ -222,7 +222,7 @@ fn history_takes_a_frame_in_every_run_of_every_steps() {
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
     let steps: Vec<u64> = log.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert!(steps.windows(2).any(|w| w[1] - w[0] == 2), "no two-level cycle was taken");
-    let h = ejecta::history::History::open(&run.join("history.ejh")).unwrap();
+    let h = ejecta::io::history::History::open(&run.join("history.ejh")).unwrap();
     let runs: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0 / 4).collect();
     assert_eq!(runs, (0..=steps.last().unwrap() / 4).collect::<Vec<_>>());
 }
@@ -283,5 +283,57 @@ fn bench_starts_from_a_snapshot_of_the_same_setup_only() {
     let out = ejecta_ok(&["bench", "configs/smoke.toml", "--steps", "1", "--warmup", "0", "--from", s]);
     assert!(out.lines().any(|l| l == format!("particles={n}")), "{out}");
     let bad = ejecta(&["bench", "configs/planar-pc-v2.toml", "--steps", "1", "--from", s]);
-    assert_one_line_error(&bad, &["--from", "snap_", &format!("{n} particles"), "not a run of this config"]);
+    assert_one_line_error(&bad, &["--from", "snap_", &format!("{n} particles"), "not a state of this config"]);
+}
+
+/// A resume from a snapshot whose ids or materials are not the set-up's (a damaged or
+/// foreign file: the data columns carry no checksum) stops with one line naming the
+/// snapshot, the particle and the value, instead of indexing out of bounds.
+#[test]
+fn resume_refuses_a_snapshot_with_bad_ids_or_materials() {
+    let dir = scratch("resume-bad-state");
+    for (case, (field, bytes, needles)) in [
+        ("id", 4_000_000_000u32.to_le_bytes().to_vec(), vec!["id 4000000000", "each once"]),
+        ("id", 0u32.to_le_bytes().to_vec(), vec!["id 0", "each once"]),
+        ("mat", vec![200u8], vec!["material index 200", "indices are 0..1"]),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let run = dir.join(format!("case-{case}"));
+        run_smoke(&run, &["--until-us", "-0.1"]);
+        let snap = last_snapshot(&run);
+        let col = Snapshot::open(&snap).unwrap().column(field).unwrap().clone();
+        let mut data = std::fs::read(&snap).unwrap();
+        // The last particle's value: a duplicate of particle 0's id, or out of range.
+        let at = (col.offset + col.len_bytes) as usize - bytes.len();
+        data[at..at + bytes.len()].copy_from_slice(&bytes);
+        std::fs::write(&snap, data).unwrap();
+        let out = ejecta(&["run", "configs/smoke.toml", "--out", run.to_str().unwrap(), "--resume"]);
+        let mut want = vec!["cannot resume", "snap_00001.ejs"];
+        want.extend(needles);
+        assert_one_line_error(&out, &want);
+    }
+}
+
+/// A run records its bodies (names, materials, id ranges) in `RUN/bodies.toml`, so
+/// that readers need not rebuild the set-up: they cover the snapshot's ids in order,
+/// and the projectile's range holds exactly the particles of its material index.
+#[test]
+fn a_run_records_its_bodies_and_their_id_ranges() {
+    let dir = scratch("bodies");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "-0.1"]);
+    let bodies = ejecta::run::read_bodies(&run).unwrap().expect("bodies.toml");
+    let names: Vec<&str> = bodies.iter().map(|b| b.name.as_str()).collect();
+    assert_eq!(names, ["projectile", "target"]);
+    assert!(bodies.iter().all(|b| b.material == "polycarbonate"));
+    let snap = Snapshot::open(&snapshot::list_snapshots(&run).unwrap()[0].1).unwrap();
+    assert_eq!(bodies[0].first_id, 0);
+    assert_eq!(bodies[1].first_id, bodies[0].count);
+    assert_eq!(bodies[0].count + bodies[1].count, snap.header.n_particles);
+    // The projectile's ids are the particles that start moving (the target at rest).
+    let (id, vz) = (snap.u32("id").unwrap(), snap.f32("vz").unwrap());
+    let moving = id.iter().zip(vz).filter(|&(_, &v)| v != 0.0).map(|(&i, _)| i as u64);
+    assert!(moving.clone().count() as u64 == bodies[0].count && moving.max().unwrap() < bodies[0].count);
 }

@@ -4,8 +4,8 @@
 mod common;
 use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 use ejecta::config::Config;
-use ejecta::hugoniot;
-use ejecta::materials::MaterialLibrary;
+use ejecta::physics::hugoniot;
+use ejecta::physics::materials::MaterialLibrary;
 use ejecta::setup::Setup;
 use ejecta::solver::{Diagnostics, Solver};
 use ejecta::validate::measure_planar_shock;

@@ -56,12 +56,6 @@ pub struct Viscosity {
     pub eps: f32,
 }
 
-impl Default for Viscosity {
-    fn default() -> Self {
-        Self { alpha: 1.0, beta: 2.0, eps: 0.01 }
-    }
-}
-
 /// Pair-interaction parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairParams {
@@ -77,12 +71,6 @@ pub struct PairParams {
     pub conductivity: f32,
     /// Whether the viscosity takes the particles' Balsara factors.
     pub balsara: bool,
-}
-
-impl Default for PairParams {
-    fn default() -> Self {
-        Self { visc: Viscosity::default(), u_self_weight: 0.5, drho_volume: 1.0, conductivity: 0.0, balsara: false }
-    }
 }
 
 impl PairParams {
@@ -628,7 +616,7 @@ pub fn accumulate_density_simd(i: &PairLanes, j: &PairLanes, mask: Vf, rho_i: &m
 mod tests {
     use super::*;
     use crate::simd::{LANES, tail_mask};
-    use crate::testutil::{Rng, rel_diff};
+    use crate::testutil::{Rng, paper_params, rel_diff};
 
     /// A random particle near the origin with shock-like velocities and pressures.
     fn random_particle(rng: &mut Rng) -> PairParticle {
@@ -660,7 +648,7 @@ mod tests {
             drho_volume: if trial.is_multiple_of(3) { 0.0 } else { 1.0 },
             conductivity: if trial % 5 >= 3 { 1.0 } else { 0.0 },
             balsara: trial % 5 == 2 || trial % 5 == 4,
-            ..Default::default()
+            ..paper_params()
         }
     }
 
@@ -814,7 +802,7 @@ mod tests {
         for _ in 0..2000 {
             let (mut pi, pj) = (random_particle(&mut rng), random_particle(&mut rng));
             pi.p_rho2 = 0.0;
-            let pp = PairParams { u_self_weight: 1.0, ..Default::default() };
+            let pp = PairParams { u_self_weight: 1.0, ..paper_params() };
             let mut ri = PairRates::default();
             accumulate_pair(&pi, &pj, pp, &mut ri);
             assert!(ri.du >= 0.0, "cold particle cooled: du = {}", ri.du);

@@ -7,6 +7,7 @@
 //!
 //! with `C_cfl = 0.3`, `C_acc = 0.25`. The step is the minimum over all particles.
 
+use crate::pair::Viscosity;
 use crate::simd::Vf;
 
 /// Coefficients of the criterion.
@@ -16,23 +17,15 @@ pub struct Timestep {
     pub c_cfl: f32,
     /// Acceleration coefficient (0.25).
     pub c_acc: f32,
-    /// Viscosity `alpha`, as in the pair interaction.
-    pub alpha: f32,
-    /// Viscosity `beta`.
-    pub beta: f32,
-}
-
-impl Default for Timestep {
-    fn default() -> Self {
-        Self { c_cfl: 0.3, c_acc: 0.25, alpha: 1.0, beta: 2.0 }
-    }
+    /// The pair interaction's viscosity (its `alpha` and `beta` enter the signal speed).
+    pub visc: Viscosity,
 }
 
 impl Timestep {
     /// Allowed step of one particle (s); `+inf` if it is at rest with zero sound speed.
     #[inline]
     pub fn particle_dt(&self, h: f32, c: f32, mu_max: f32, a_abs: f32) -> f32 {
-        let signal = c + 1.2 * (self.alpha * c + self.beta * mu_max);
+        let signal = c + 1.2 * (self.visc.alpha * c + self.visc.beta * mu_max);
         let dt_cfl = self.c_cfl * h / signal;
         let dt_acc = self.c_acc * (h / a_abs).sqrt();
         dt_cfl.min(dt_acc)
@@ -41,7 +34,7 @@ impl Timestep {
     /// SIMD twin of [`Timestep::particle_dt`]; lanes whose `mask` is false give `+inf`.
     #[inline]
     pub fn particle_dt_simd(&self, h: Vf, c: Vf, mu_max: Vf, a_abs: Vf, mask: Vf) -> Vf {
-        let signal = c + Vf::splat(1.2) * (Vf::splat(self.alpha) * c + Vf::splat(self.beta) * mu_max);
+        let signal = c + Vf::splat(1.2) * (Vf::splat(self.visc.alpha) * c + Vf::splat(self.visc.beta) * mu_max);
         let dt_cfl = Vf::splat(self.c_cfl) * h / signal;
         let dt_acc = Vf::splat(self.c_acc) * (h / a_abs).sqrt();
         mask.select(dt_cfl.min(dt_acc), Vf::splat(f32::INFINITY))
@@ -56,7 +49,7 @@ mod tests {
 
     #[test]
     fn limits_are_the_right_ones() {
-        let t = Timestep::default();
+        let t = Timestep { c_cfl: 0.3, c_acc: 0.25, visc: crate::testutil::paper_params().visc };
         // At rest with no acceleration: CFL only, 0.3 h / (2.2 c).
         let dt = t.particle_dt(1e-4, 3e3, 0.0, 0.0);
         assert!(rel_diff(dt as f64, 0.3e-4 / (2.2 * 3e3), 1.0) < 1e-6);
@@ -67,7 +60,7 @@ mod tests {
 
     #[test]
     fn simd_matches_scalar() {
-        let t = Timestep::default();
+        let t = Timestep { c_cfl: 0.3, c_acc: 0.25, visc: crate::testutil::paper_params().visc };
         let mut rng = Rng::new(9);
         for trial in 0..2000 {
             let draw = |rng: &mut Rng, lo: f64, hi: f64| {

@@ -7,12 +7,14 @@ pub mod edges;
 pub mod image;
 pub mod plot;
 pub mod report;
+pub mod resolution;
 pub mod velocities;
 
 use crate::config::Config;
-use crate::materials::MaterialLibrary;
+use crate::io::snapshot::{self, Snapshot};
+use crate::physics::materials::MaterialLibrary;
+use crate::run::{BodyRecord, body_records, read_bodies};
 use crate::setup::Setup;
-use crate::snapshot::{self, Snapshot};
 use std::path::{Path, PathBuf};
 
 /// What stops an analysis.
@@ -23,7 +25,7 @@ pub enum AnalysisError {
     Run(String),
     /// A snapshot problem.
     #[error(transparent)]
-    Snapshot(#[from] crate::snapshot::SnapshotError),
+    Snapshot(#[from] crate::io::snapshot::SnapshotError),
     /// Nothing to analyse (an empty selection, no ejecta, no edge).
     #[error("{0}")]
     Empty(String),
@@ -43,8 +45,11 @@ pub struct Run {
     pub dir: PathBuf,
     /// Its resolved config.
     pub cfg: Config,
-    /// Its setup (bodies, materials, spacing).
+    /// Its setup (bodies, materials, spacing), resolved from the config; its
+    /// particles are not built.
     pub setup: Setup,
+    /// Its bodies with their id ranges (`RUN/bodies.toml`).
+    pub bodies: Vec<BodyRecord>,
     /// `(index, path, time_s)` of every snapshot.
     pub snapshots: Vec<(usize, PathBuf, f64)>,
 }
@@ -57,6 +62,12 @@ impl Run {
         }
         let (cfg, lib) = Config::load(&dir.join("config.toml"), lib).map_err(|e| AnalysisError::Run(e.to_string()))?;
         let setup = Setup::from_config(&cfg, &lib);
+        // A run directory without the record (written before it existed) has its
+        // bodies counted on the lattice instead.
+        let bodies = match read_bodies(dir).map_err(AnalysisError::Run)? {
+            Some(b) => b,
+            None => body_records(&setup, &setup.count()),
+        };
         let mut snapshots = Vec::new();
         for (k, path) in snapshot::list_snapshots(dir)? {
             let t = Snapshot::open(&path)?.header.time_s;
@@ -65,7 +76,7 @@ impl Run {
         if snapshots.is_empty() {
             return Err(AnalysisError::Run(format!("{}: the run has no snapshots", dir.display())));
         }
-        Ok(Run { dir: dir.to_owned(), cfg, setup, snapshots })
+        Ok(Run { dir: dir.to_owned(), cfg, setup, bodies, snapshots })
     }
 
     /// The snapshot at `t_us` (within 1 ns); the error lists the times that exist.
@@ -97,7 +108,7 @@ impl Run {
 
     /// Number of projectile particles (ids `0..n`) for an impact run.
     pub fn n_projectile(&self) -> usize {
-        if self.setup.impact_speed.is_some() { self.setup.count()[0] } else { 0 }
+        if self.setup.impact_speed.is_some() { self.bodies[0].count as usize } else { 0 }
     }
 
     /// `RUN/analysis/`, created.

@@ -6,7 +6,8 @@ use super::image::{Edge, Fov, binarize, edge_from_binary, ncc, overlay, project}
 use super::plot::{self, Series, Style};
 use super::velocities::{component, cumulative_mass, direction_deg, hugoniot_lines};
 use super::{AnalysisError, Run, write_text};
-use crate::snapshot::Snapshot;
+use crate::io::snapshot::Snapshot;
+use crate::particles::ejecta_speed;
 use ::image::{GrayImage, ImageBuffer, Luma};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -310,8 +311,7 @@ pub fn cumulative(run: &Run, v_min: f64) -> Result<Vec<PathBuf>, AnalysisError> 
     let m_proj: f64 = m[..n_proj].iter().map(|&v| v as f64).sum();
     let (mut target, mut proj, mut both) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..z.len() {
-        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-        if z[k] > 0.0 && v > v_min {
+        if let Some(v) = ejecta_speed(z[k], [vx[k], vy[k], vz[k]], v_min) {
             let e = (v, m[k] as f64);
             both.push(e);
             if k < n_proj { proj.push(e) } else { target.push(e) }
@@ -384,8 +384,9 @@ pub fn peak_pressure(run: &Run, v_min: f64) -> Result<Vec<PathBuf>, AnalysisErro
     let mut csv = String::from("id,material,p_peak_gpa,v_ej_km_s\n");
     let (mut tgt, mut prj) = (Vec::new(), Vec::new());
     for k in 0..z.len() {
-        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-        if z[k] > 0.0 && v > v_min && pk[k] > 0.0 {
+        if let Some(v) = ejecta_speed(z[k], [vx[k], vy[k], vz[k]], v_min)
+            && pk[k] > 0.0
+        {
             let mat = if k < n_proj { "projectile" } else { "target" };
             let _ = writeln!(csv, "{k},{mat},{:.5},{:.5}", pk[k] / 1e9, v / 1e3);
             let pt = ((pk[k] as f64 / 1e9).log10(), v / 1e3);
@@ -509,7 +510,7 @@ pub fn write_compare(out: &Path, exp: &[LineResult], sph: &[LineResult]) -> Resu
 /// `ids` empty selects the `fastest` history particles that end faster than
 /// `2 u_pH(P_peak)` (the post-shock-accelerated ones of Figs. 15 and S16).
 pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>, Vec<u32>), AnalysisError> {
-    let h = crate::history::History::open(&run.dir.join("history.ejh"))?;
+    let h = crate::io::history::History::open(&run.dir.join("history.ejh"))?;
     if h.n_frames() == 0 {
         return Err(AnalysisError::Empty(format!("{}: no complete frame", h.path.display())));
     }
@@ -526,7 +527,7 @@ pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>
             .filter_map(|&id| {
                 let k = id as usize;
                 let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-                let up = crate::hugoniot::state_from_pressure(&target.eos, rho0, pk[k] as f64).ok()?.up;
+                let up = crate::physics::hugoniot::state_from_pressure(&target.eos, rho0, pk[k] as f64).ok()?.up;
                 (z[k] > 0.0 && v > 2.0 * up).then_some((v, id))
             })
             .collect();

@@ -1,11 +1,11 @@
 //! Ejection velocities, directions and masses (paper sections 3.3-4, Figs. 11-14, S15).
 //!
-//! Ejecta: particles above the pre-impact surface (`z > 0`) faster than a threshold
-//! (500 m/s by default). Elevation `theta = atan2(v_z, sqrt(v_x^2 + v_y^2))` from the
+//! Ejecta: particles above the pre-impact surface moving up faster than a threshold
+//! (500 m/s by default; [`crate::particles::ejecta_speed`]). Elevation `theta = atan2(v_z, sqrt(v_x^2 + v_y^2))` from the
 //! surface; azimuth `phi = atan2(v_y, -v_x)`, so `phi = 0` is downstream (`-X`) and
 //! `phi = 90` is `+Y`, in (-180, 180].
 
-use crate::hugoniot;
+use crate::physics::hugoniot;
 use ejecta_kernels::eos::Eos;
 
 /// `(theta, phi)` in degrees of a velocity.
@@ -56,7 +56,7 @@ pub fn hugoniot_lines(eos: &Eos, rho0: f64, pressures: &[f64]) -> Vec<(f64, f64,
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::materials::MaterialLibrary;
+    use crate::physics::materials::MaterialLibrary;
 
     #[test]
     fn angle_conventions() {

@@ -4,6 +4,7 @@
 use super::reach::lanes_after;
 use super::{NonFinite, Solver};
 use crate::integrate::{CH, all_finite};
+use crate::particles::ejecta_speed;
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use rayon::prelude::*;
 
@@ -77,7 +78,7 @@ impl Solver {
     pub fn diagnostics(&self) -> Diagnostics {
         const RUN: usize = 4096;
         let p = &self.p;
-        let v_ej2 = self.params.ejecta_speed * self.params.ejecta_speed;
+        let v_ej = self.params.ejecta_speed;
         let zero = Diagnostics { finite: true, p_max: f64::MIN, ..Default::default() };
         let runs: Vec<Diagnostics> = (0..p.len().div_ceil(RUN))
             .into_par_iter()
@@ -93,9 +94,7 @@ impl Solver {
                     d.momentum[2] += m * vz;
                     d.mass += m;
                     d.p_max = d.p_max.max(p.p[k] as f64);
-                    if p.z[k] > 0.0 && vz > 0.0 && v2 > v_ej2 {
-                        d.n_ejecta += 1;
-                    }
+                    d.n_ejecta += ejecta_speed(p.z[k], [p.vx[k], p.vy[k], p.vz[k]], v_ej).is_some() as u64;
                     d
                 })
             })

@@ -93,9 +93,11 @@ pub struct Params {
 impl Params {
     /// From the `[sph]` section.
     pub fn from_config(s: &SphSection) -> Self {
+        // `eps` keeps `mu` finite for particles at one place (Monaghan 1992).
+        let visc = Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 };
         Params {
             pair: PairParams {
-                visc: Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 },
+                visc,
                 u_self_weight: match s.energy_equation {
                     EnergyEquation::Symmetric => 0.5,
                     EnergyEquation::Asymmetric => 1.0,
@@ -110,12 +112,7 @@ impl Params {
             density: s.density,
             initial_density: s.initial_density,
             eta: s.eta as f32,
-            timestep: Timestep {
-                c_cfl: s.c_cfl as f32,
-                c_acc: s.c_acc as f32,
-                alpha: s.alpha as f32,
-                beta: s.beta as f32,
-            },
+            timestep: Timestep { c_cfl: s.c_cfl as f32, c_acc: s.c_acc as f32, visc },
             h_min_factor: s.h_min_factor as f32,
             h_max_factor: s.h_max_factor as f32,
             pressure_floor: (s.pressure_floor_gpa * 1e9) as f32,
@@ -192,30 +189,85 @@ struct BalsaraFactors {
 /// of the descent against 0.006 s for the boxes).
 const LIST_STEPS: f64 = 4.0;
 
+/// Where a solver starts ([`Solver::from_setup`]).
+pub enum Start {
+    /// The set-up's particles (from [`Setup::build`], possibly edited: an energy
+    /// deposit, velocities) at the set-up's start time and step 0.
+    Initial(Particles),
+    /// A state read back from a snapshot of a run of the same set-up, at time `t` (s)
+    /// and step `step`.
+    Resume {
+        /// The particles, with their stored rates.
+        p: Particles,
+        /// Simulated time (s).
+        t: f64,
+        /// Steps taken.
+        step: u64,
+    },
+}
+
+/// A state that is not one of the set-up's.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum StartError {
+    /// Another particle count.
+    #[error("{got} particles, and the config's set-up has {want}: not a state of this config")]
+    Count {
+        /// In the state.
+        got: usize,
+        /// In the set-up.
+        want: usize,
+    },
+    /// A material index the set-up does not have.
+    #[error("particle at index {at} has material index {index}: the config's material indices are 0..{materials}")]
+    Material {
+        /// Storage index.
+        at: usize,
+        /// Its material index.
+        index: u8,
+        /// Materials of the set-up.
+        materials: usize,
+    },
+    /// An id out of range or repeated.
+    #[error("particle at index {at} has id {id}: ids must be 0..{n}, each once")]
+    Id {
+        /// Storage index.
+        at: usize,
+        /// Its id.
+        id: u32,
+        /// Particles.
+        n: usize,
+    },
+}
+
 impl Solver {
-    /// Builds the particles of `setup`, sorts them and evaluates the initial rates.
+    /// Builds the particles of `setup` and starts from them ([`Solver::from_setup`]).
     pub fn new(setup: &Setup, sph: &SphSection) -> Self {
-        let p = setup.build(sph.eta);
-        Self::from_particles(
-            p,
-            setup.materials.iter().map(|m| m.eos).collect(),
-            Params::from_config(sph),
-            setup.t_start,
-            0,
-        )
+        Self::from_setup(setup, sph, Start::Initial(setup.build(sph.eta))).expect("the set-up's own particles")
     }
 
-    /// Wraps a particle state of `setup` read back from a snapshot at time `t` and step
-    /// `step`, keeping its stored rates (they are the ones the uninterrupted run would
-    /// use for its next kick), so that a resumed run continues the same trajectory.
-    pub fn resume(setup: &Setup, sph: &SphSection, p: Particles, t: f64, step: u64) -> Self {
+    /// The one way a solver is assembled: the EOS of `setup`'s materials, the
+    /// parameters of `sph`, and the particles of `start`, sorted.
+    ///
+    /// An initial state gets its starting density ([`InitialDensity`], or the kernel
+    /// sum with that method), its EOS with the peak pressure, and its rates. A resumed
+    /// state keeps its stored rates (they are the ones the uninterrupted run would use
+    /// for its next kick), so that it continues the same trajectory; it comes from a
+    /// file, so it is checked against the set-up first (count, materials, ids).
+    pub fn from_setup(setup: &Setup, sph: &SphSection, start: Start) -> Result<Self, StartError> {
         let eos = setup.materials.iter().map(|m| m.eos).collect();
-        let mut s = Self::wrap(p, eos, Params::from_config(sph), t, step);
-        s.sort();
-        // The pair list weighs a first two-level cycle, as in the uninterrupted run.
-        s.build_blocks();
-        s.update_eos(false);
-        s
+        let params = Params::from_config(sph);
+        match start {
+            Start::Initial(p) => Ok(Self::start(p, eos, params, setup.t_start)),
+            Start::Resume { p, t, step } => {
+                check_state(&p, setup)?;
+                let mut s = Self::wrap(p, eos, params, t, step);
+                s.sort();
+                // The pair list weighs a first two-level cycle, as in the uninterrupted run.
+                s.build_blocks();
+                s.update_eos(false);
+                Ok(s)
+            }
+        }
     }
 
     fn wrap(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
@@ -239,10 +291,9 @@ impl Solver {
         }
     }
 
-    /// Wraps an initial particle state at time `t` and step `step`, and evaluates the
-    /// rates (after the kernel-sum density, with that method).
-    pub fn from_particles(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
-        let mut s = Self::wrap(p, eos, params, t, step);
+    /// An initial state at time `t`, step 0: its starting density, EOS and rates.
+    fn start(p: Particles, eos: Vec<Eos>, params: Params, t: f64) -> Self {
+        let mut s = Self::wrap(p, eos, params, t, 0);
         s.sort();
         match (s.params.density, s.params.initial_density) {
             (DensityMethod::Summation, _) => s.compute_density(),
@@ -437,11 +488,32 @@ impl Solver {
     }
 }
 
+/// `p` holds the set-up's particles: its count, material indices within the set-up's,
+/// and ids `0..n` each once.
+fn check_state(p: &Particles, setup: &Setup) -> Result<(), StartError> {
+    let want: usize = setup.count().iter().sum();
+    if p.len() != want {
+        return Err(StartError::Count { got: p.len(), want });
+    }
+    let materials = setup.materials.len();
+    if let Some(at) = p.mat.iter().position(|&m| m as usize >= materials) {
+        return Err(StartError::Material { at, index: p.mat[at], materials });
+    }
+    let mut seen = vec![false; p.len()];
+    for (at, &id) in p.id.iter().enumerate() {
+        match seen.get_mut(id as usize) {
+            Some(s) if !*s => *s = true,
+            _ => return Err(StartError::Id { at, id, n: p.len() }),
+        }
+    }
+    Ok(())
+}
+
 /// The smoke impact after `steps` steps.
 #[cfg(test)]
 fn smoke_after(steps: usize) -> Solver {
     use crate::config::Config;
-    use crate::materials::MaterialLibrary;
+    use crate::physics::materials::MaterialLibrary;
     let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
     let (cfg, lib) = Config::parse(&text, std::path::Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
     let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
@@ -456,7 +528,7 @@ mod tests {
     use super::pairs::TILES;
     use super::*;
     use crate::config::Config;
-    use crate::materials::MaterialLibrary;
+    use crate::physics::materials::MaterialLibrary;
     use std::path::Path;
 
     /// The kernel-sum start on the planar case (a flyer slab touching a target slab,

@@ -10,9 +10,10 @@
 //! deep, the median energy of the first plane at the end, and the highest pressure
 //! anywhere while the bodies are still more than one lattice spacing apart.
 
+use super::{ValidateError, io};
 use crate::config::{Config, SphSection};
-use crate::hugoniot::{self, HugoniotState};
-use crate::materials::MaterialLibrary;
+use crate::physics::hugoniot::{self, HugoniotState};
+use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
 use crate::solver::Solver;
 use std::path::Path;
@@ -146,16 +147,16 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Runs one case with the `[sph]` section `sph`, until the shock is 0.75 mm deep.
-pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> Result<ContactResult, String> {
+pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> Result<ContactResult, ValidateError> {
     let lib = MaterialLibrary::builtin();
-    let m = lib.get("polycarbonate").map_err(|e| e.to_string())?.clone();
+    let m = lib.get("polycarbonate")?.clone();
     let rho0 = m.rho0().expect("solid");
-    let hug = hugoniot::planar_impact(&m.eos, rho0, case.v_n).map_err(|e| e.to_string())?;
+    let hug = hugoniot::planar_impact(&m.eos, rho0, case.v_n)?;
     let a = g.spacing;
     let t_contact = (g.gap - 0.5) * a / case.v_n;
     let t_end = t_contact + 0.75e-3 / hug.us;
     let text = contact_config(case, g, t_end);
-    let (mut cfg, lib) = Config::parse(&text, Path::new("contact.toml"), &lib).map_err(|e| e.to_string())?;
+    let (mut cfg, lib) = Config::parse(&text, Path::new("contact.toml"), &lib)?;
     cfg.sph = sph.clone();
     let setup = Setup::from_config(&cfg, &lib);
     let n_target = setup.count()[0];
@@ -181,7 +182,7 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
     let p_max = |s: &Solver| s.p.p.iter().copied().fold(f32::MIN, f32::max) as f64;
     let mut p_early = p_max(&s);
     while s.t < t_end * (1.0 - 1e-12) {
-        s.advance(t_end - s.t).map_err(|e| e.to_string())?;
+        s.advance(t_end - s.t)?;
         if gap(&s) > a {
             p_early = p_early.max(p_max(&s));
         }
@@ -276,17 +277,17 @@ fn verdict(ok: bool) -> &'static str {
 /// Runs the contact cases and writes `contact.md` and `contact_profile.png` into `out`:
 /// the default formulation against the criteria, and (not `quick`) every candidate of
 /// [`formulations`]. Returns the default's results.
-pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Vec<ContactResult>), String> {
+pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Vec<ContactResult>), ValidateError> {
     use crate::analysis::plot::{self, Series, Style};
     use std::fmt::Write as _;
     let g = if quick { ContactGeometry::quick() } else { ContactGeometry::full() };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let all = formulations();
     let runs = if quick { &all[..1] } else { &all[..] };
     let default: Vec<ContactResult> =
         contact_cases().into_iter().map(|c| run_contact(c, g, &runs[0].sph)).collect::<Result<_, _>>()?;
     // A candidate that stops (a non-finite value) is reported as such.
-    let candidates: Vec<Vec<Result<ContactResult, String>>> =
+    let candidates: Vec<Vec<Result<ContactResult, ValidateError>>> =
         runs[1..].iter().map(|f| contact_cases().into_iter().map(|c| run_contact(c, g, &f.sph)).collect()).collect();
     let mut md = String::new();
     let _ = writeln!(md, "# Contacts that close from a gap: planar flyers\n");
@@ -344,7 +345,8 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
             contact_cases().iter().map(|c| format!("{:.2} / {:.2}", c.v_n / 1e3, c.v_t / 1e3)).collect();
         let _ = writeln!(md, "| formulation | {} |", head.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(head.len()));
-        let rows = std::iter::once(default.iter().map(|r| Ok(r.clone())).collect()).chain(candidates.iter().cloned());
+        let rows = std::iter::once(default.iter().map(Ok).collect::<Vec<_>>())
+            .chain(candidates.iter().map(|v| v.iter().map(Result::as_ref).collect()));
         for (f, rs) in runs.iter().zip(rows) {
             let cells: Vec<String> = rs
                 .iter()
@@ -414,11 +416,10 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         "depth below the top plane (mm)",
         "median p_peak (GPa)",
         &series,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
     let path = out.join("contact.md");
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, default))
 }
 

@@ -11,13 +11,49 @@ pub mod contact;
 
 use crate::analysis::plot::{self, Series, Style};
 use crate::config::Config;
-use crate::hugoniot;
-use crate::materials::MaterialLibrary;
 use crate::particles::Particles;
+use crate::physics::hugoniot;
+use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
-use crate::solver::Solver;
+use crate::solver::{Solver, Start};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+
+/// Why a verification case could not run or write its report.
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    /// The case's config.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// A material of the case.
+    #[error(transparent)]
+    Material(#[from] crate::physics::materials::MaterialError),
+    /// The reference Hugoniot state.
+    #[error(transparent)]
+    Hugoniot(#[from] hugoniot::HugoniotError),
+    /// The simulation stopped.
+    #[error(transparent)]
+    NonFinite(#[from] crate::solver::NonFinite),
+    /// A plot of the report.
+    #[error(transparent)]
+    Plot(#[from] crate::analysis::AnalysisError),
+    /// A report file or directory.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The case's state is not what its measurement needs.
+    #[error("{0}")]
+    Case(String),
+}
+
+/// The [`ValidateError::Io`] of `path`.
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ValidateError + '_ {
+    move |source| ValidateError::Io { path: path.to_owned(), source }
+}
 
 /// The shocked state measured in the central column of a planar impact.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,15 +143,15 @@ pub struct PlanarResult {
 }
 
 /// Runs one planar case.
-pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<PlanarResult, String> {
+pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<PlanarResult, ValidateError> {
     let lib = MaterialLibrary::builtin();
-    let m = lib.get("polycarbonate").map_err(|e| e.to_string())?.clone();
+    let m = lib.get("polycarbonate")?.clone();
     let rho0 = m.rho0().expect("solid");
     let v = v_km_s * 1e3;
-    let h = hugoniot::planar_impact(&m.eos, rho0, v).map_err(|e| e.to_string())?;
+    let h = hugoniot::planar_impact(&m.eos, rho0, v)?;
     let t_end = 0.8e-3 / h.us;
     let text = planar_config(v_km_s, spacing_mm, lateral_mm, t_end * 1e6);
-    let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &lib).map_err(|e| e.to_string())?;
+    let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &lib)?;
     let setup = Setup::from_config(&cfg, &lib);
     let target_ids = setup.count()[0] as u32;
     let clock = std::time::Instant::now();
@@ -126,14 +162,16 @@ pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<Plana
     advance_to(&mut s, 0.5 * t_end)?;
     let (mut ts, mut zs) = (Vec::new(), Vec::new());
     while s.t < t_end * (1.0 - 1e-12) {
-        s.advance(t_end - s.t).map_err(|e| e.to_string())?;
+        s.advance(t_end - s.t)?;
         if let Some(z) = front_z(&s.p, &central_column(&s.p, target_ids, half_width), 0.5 * v) {
             ts.push(s.t);
             zs.push(z);
         }
     }
-    let end = measure_planar_shock(&s.p, target_ids, half_width, 0.5 * v).ok_or("no shocked plateau at the end")?;
-    let fit = crate::analysis::edges::weighted_fit(&ts, &zs, &vec![1.0; ts.len()]).ok_or("too few steps to fit U_s")?;
+    let end = measure_planar_shock(&s.p, target_ids, half_width, 0.5 * v)
+        .ok_or_else(|| ValidateError::Case("no shocked plateau at the end".into()))?;
+    let fit = crate::analysis::edges::weighted_fit(&ts, &zs, &vec![1.0; ts.len()])
+        .ok_or_else(|| ValidateError::Case("too few steps to fit U_s".into()))?;
     let us = -fit.slope;
     Ok(PlanarResult { v, hugoniot: h, end, us, particles: s.p.len(), wall_s: clock.elapsed().as_secs_f64() })
 }
@@ -145,10 +183,10 @@ pub fn lasl_us(up: f64) -> f64 {
 
 /// Runs the planar cases and writes `planar.md` and `planar.png` into `out`.
 /// `quick`: 2 and 4 km/s on a 0.15 mm lattice; otherwise 1-5 km/s on 0.1 mm.
-pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResult>), String> {
+pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResult>), ValidateError> {
     let (speeds, spacing, lateral): (&[f64], f64, f64) =
         if quick { (&[2.0, 4.0], 0.15, 2.4) } else { (&[1.0, 2.0, 3.0, 4.0, 5.0], 0.1, 3.2) };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let mut results = Vec::new();
     for &v in speeds {
         results.push(run_planar(v, spacing, lateral)?);
@@ -213,7 +251,7 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
         },
     ];
     let png = out.join("planar.png");
-    plot::xy(&png, "Planar impacts: shocked pressure", "u_p (km/s)", "P (GPa)", &series).map_err(|e| e.to_string())?;
+    plot::xy(&png, "Planar impacts: shocked pressure", "u_p (km/s)", "P (GPa)", &series)?;
     let _ = writeln!(md, "\n![Shocked pressure against particle velocity](planar.png)\n");
     if !quick {
         let _ = writeln!(md, "## Convergence at 3 km/s\n");
@@ -239,7 +277,7 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
         );
     }
     let path = out.join("planar.md");
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, results))
 }
 
@@ -259,21 +297,18 @@ fn gas_config(t_end_s: f64, a_m: f64, rho: f64, shape: &str, sph_extra: &str) ->
 }
 
 /// Builds a gas case; `prepare` edits the initial particles (energy deposit, velocities).
-fn gas_solver(text: &str, prepare: impl FnOnce(&mut Particles)) -> Result<Solver, String> {
-    let (cfg, lib) =
-        Config::parse(text, Path::new("gas.toml"), &MaterialLibrary::builtin()).map_err(|e| e.to_string())?;
+fn gas_solver(text: &str, prepare: impl FnOnce(&mut Particles)) -> Result<Solver, ValidateError> {
+    let (cfg, lib) = Config::parse(text, Path::new("gas.toml"), &MaterialLibrary::builtin())?;
     let setup = Setup::from_config(&cfg, &lib);
     let mut p = setup.build(cfg.sph.eta);
     prepare(&mut p);
-    let eos = setup.materials.iter().map(|m| m.eos).collect();
-    let params = crate::solver::Params::from_config(&cfg.sph);
-    Ok(Solver::from_particles(p, eos, params, 0.0, 0))
+    Ok(Solver::from_setup(&setup, &cfg.sph, Start::Initial(p)).expect("the set-up's own particles"))
 }
 
 /// Advances `s` to exactly `t` (s).
-fn advance_to(s: &mut Solver, t: f64) -> Result<(), String> {
+fn advance_to(s: &mut Solver, t: f64) -> Result<(), ValidateError> {
     while s.t < t * (1.0 - 1e-12) {
-        s.advance(t - s.t).map_err(|e| e.to_string())?;
+        s.advance(t - s.t)?;
     }
     Ok(())
 }
@@ -315,13 +350,17 @@ pub fn shock_radius_steepest(profile: &[[f64; 4]]) -> Option<f64> {
 }
 
 /// Writes a radial profile `[r, rho, v_r, P]` beside the exact state as CSV.
-fn write_profile(path: &Path, profile: &[[f64; 4]], exact: impl Fn(f64) -> (f64, f64, f64)) -> Result<(), String> {
+fn write_profile(
+    path: &Path,
+    profile: &[[f64; 4]],
+    exact: impl Fn(f64) -> (f64, f64, f64),
+) -> Result<(), ValidateError> {
     let mut csv = String::from("r_m,rho_sph,v_r_sph,p_sph,rho_exact,v_r_exact,p_exact\n");
     for b in profile {
         let (rho, v, p) = exact(b[0]);
         let _ = writeln!(csv, "{:.5},{:.5e},{:.5e},{:.5e},{:.5e},{:.5e},{:.5e}", b[0], b[1], b[2], b[3], rho, v, p);
     }
-    std::fs::write(path, csv).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(path, csv).map_err(io(path))
 }
 
 /// One measurement time of the Sedov case.
@@ -358,9 +397,9 @@ pub struct SedovResult {
 /// `u = 1e-6 J/kg`), deposited with kernel weights `W(r, h0)` over the particles within
 /// `2 h0` of the centre; measured when the exact shock is at 0.2, 0.275 and 0.35 m
 /// (inside the cube's half-width 0.5 m).
-pub fn run_sedov(a_m: f64) -> Result<SedovResult, String> {
+pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
     let (e, rho1) = (1.0, 1.0);
-    let sedov = crate::analytic::Sedov::new(5.0 / 3.0);
+    let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let time_at = |r: f64| ((r / sedov.xi0).powi(5) * rho1 / e).sqrt();
     let t_end = time_at(0.35);
     let cube = "shape = \"box\"\nmin_mm = [-500, -500, -500]\nmax_mm = [500, 500, 500]\n";
@@ -374,7 +413,7 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, String> {
             .collect();
         let norm: f64 = (0..p.len()).map(|k| (p.m[k] * w[k]) as f64).sum();
         if norm <= 0.0 {
-            deposited = Err("no particle within 2 h0 of the centre".to_string());
+            deposited = Err(ValidateError::Case("no particle within 2 h0 of the centre".into()));
             return;
         }
         for (k, wk) in w.iter().enumerate() {
@@ -390,7 +429,8 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, String> {
         let t = time_at(r);
         advance_to(&mut s, t)?;
         profile = radial_profile(&s.p, 0.25 * a_m, 0.5);
-        let r_sph = shock_radius_steepest(&profile).ok_or("no shock front in the density profile")?;
+        let r_sph = shock_radius_steepest(&profile)
+            .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
         let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max) / rho1;
         points.push(SedovPoint { t, r_exact: sedov.shock_radius(e, rho1, t), r_sph, peak });
     }
@@ -400,11 +440,11 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, String> {
 
 /// Runs the Sedov case and writes `sedov.md` and its profile plots into `out`.
 /// `quick`: lattice a = 40 mm (62,500 particles), otherwise 20 mm (500,000).
-pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), String> {
+pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), ValidateError> {
     let a = if quick { 0.04 } else { 0.02 };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let r = run_sedov(a)?;
-    let sedov = crate::analytic::Sedov::new(5.0 / 3.0);
+    let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let mut md = String::new();
     let _ = writeln!(md, "# Sedov-Taylor point blast, 3D, gamma = 5/3\n");
     let _ = writeln!(
@@ -464,12 +504,12 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), S
         ];
         let png = out.join(format!("sedov_{name}.png"));
         let title = format!("Sedov blast at t = {:.1} ms: {label}", t * 1e3);
-        plot::xy(&png, &title, "r (m)", label, &series).map_err(|e| e.to_string())?;
+        plot::xy(&png, &title, "r (m)", label, &series)?;
         let _ = writeln!(md, "![{label}](sedov_{name}.png)\n");
     }
     write_profile(&out.join("sedov_profile.csv"), &r.profile, |rr| sedov.state(1.0, 1.0, t, rr))?;
     let path = out.join("sedov.md");
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, r))
 }
 
@@ -513,8 +553,8 @@ pub struct NohResult {
 /// the free outer edge, at `1 - t`, stays far outside it: its low kernel-sum density
 /// would otherwise enter the inflow profile). `h` may shrink
 /// to `h0/5` (the plateau is compressed 64-fold, `h` 4-fold).
-pub fn run_noh(a_m: f64) -> Result<NohResult, String> {
-    let noh = crate::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
+pub fn run_noh(a_m: f64) -> Result<NohResult, ValidateError> {
+    let noh = crate::physics::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
     let ball = "shape = \"sphere\"\ncentre_mm = [0, 0, 0]\nradius_mm = 1000\n";
     let text = gas_config(0.4, a_m, noh.rho0, ball, "h_min_factor = 0.2\n");
     let clock = std::time::Instant::now();
@@ -537,10 +577,11 @@ pub fn run_noh(a_m: f64) -> Result<NohResult, String> {
         let inner: Vec<f64> =
             profile.iter().filter(|b| b[0] > 0.25 * r_exact && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
         if inner.is_empty() {
-            return Err(format!("no particles inside the shock at t = {t} s"));
+            return Err(ValidateError::Case(format!("no particles inside the shock at t = {t} s")));
         }
         let plateau = inner.iter().sum::<f64>() / inner.len() as f64;
-        let r_sph = shock_radius_steepest(&profile).ok_or("no shock front in the density profile")?;
+        let r_sph = shock_radius_steepest(&profile)
+            .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
         let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
         let inflow_error = profile
             .iter()
@@ -557,11 +598,11 @@ pub fn run_noh(a_m: f64) -> Result<NohResult, String> {
 
 /// Runs the Noh case and writes `noh.md` and `noh_rho.png` into `out`.
 /// `quick`: lattice a = 60 mm, otherwise 40 mm.
-pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), String> {
+pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), ValidateError> {
     let a = if quick { 0.06 } else { 0.04 };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let r = run_noh(a)?;
-    let noh = crate::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
+    let noh = crate::physics::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
     let mut md = String::new();
     let _ = writeln!(md, "# Noh implosion, 3D, gamma = 5/3\n");
     let _ = writeln!(
@@ -656,9 +697,9 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), Strin
         },
     ];
     let title = format!("Noh implosion at t = {t:.2} s: density");
-    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series).map_err(|e| e.to_string())?;
+    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
     let _ = writeln!(md, "![density](noh_rho.png)\n");
     let path = out.join("noh.md");
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, r))
 }

@@ -9,9 +9,9 @@
 //! A partial last frame (a crash mid-write) is ignored by the reader.
 
 use crate::config::HistorySection;
+use crate::io::snapshot::{ALIGN, Header, SnapshotError, encode_header, map_file, parse_header_with};
 use crate::particles::{Dtype, Particles};
 use crate::setup::Setup;
-use crate::snapshot::{ALIGN, Header, SnapshotError, encode_header, map_file, parse_header_with};
 use memmap2::Mmap;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -99,7 +99,7 @@ impl HistoryWriter {
             off += 4 * n;
         }
         let len = header.len() - 8;
-        let sum = crate::snapshot::fnv1a(&header[..len]);
+        let sum = crate::io::snapshot::fnv1a(&header[..len]);
         header[len..].copy_from_slice(&sum.to_le_bytes());
         let ids_at = align_up(header.len() as u64);
         let frames_at = align_up(ids_at + 4 * n);

@@ -14,8 +14,9 @@ use crate::analysis::image::Fov;
 use crate::analysis::plot::{self, Series, Style};
 use crate::analysis::report::{ncc_of, snapshot_edge, survey};
 use crate::analysis::velocities::{cumulative_mass, direction_deg};
-use crate::analysis::{Run, top_and_quantile};
-use crate::materials::MaterialLibrary;
+use crate::analysis::{AnalysisError, Run, top_and_quantile};
+use crate::particles::ejecta_speed;
+use crate::physics::materials::MaterialLibrary;
 use ::image::{GrayImage, Luma};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -55,26 +56,27 @@ pub struct RunFigures {
     pub conservation: (f64, f64),
 }
 
-fn err(e: impl std::fmt::Display) -> String {
-    e.to_string()
+/// The [`AnalysisError::Output`] of `path`.
+fn output(path: &Path) -> impl FnOnce(std::io::Error) -> AnalysisError + '_ {
+    move |e| AnalysisError::Output { path: path.to_owned(), message: e.to_string() }
 }
 
 /// Measures one run at `t_us` (images and ejecta) with the paper's image settings.
-fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), String> {
-    let run = Run::open(dir, &MaterialLibrary::builtin()).map_err(err)?;
-    let vi = run.impact_speed().map_err(err)?;
-    let s = run.at(t_us).map_err(err)?;
-    let binary = snapshot_edge(&s, fov, gamma).map_err(err)?.1.processed;
+fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), AnalysisError> {
+    let run = Run::open(dir, &MaterialLibrary::builtin())?;
+    let vi = run.impact_speed()?;
+    let s = run.at(t_us)?;
+    let binary = snapshot_edge(&s, fov, gamma)?.1.processed;
     let e = ejecta_stats(&s, run.n_projectile(), vi, v_min)?;
     if e.cumulative.is_empty() {
-        return Err(format!("{}: no ejecta at t = {t_us} us", dir.display()));
+        return Err(AnalysisError::Empty(format!("{}: no ejecta at t = {t_us} us", dir.display())));
     }
     let v_max = e.cumulative.first().map_or(0.0, |c| c.0);
     let p_peak = contact_peak(&run)?;
     let mut frames = Vec::new();
     for t in [2.0, 2.2, 2.4, 2.6, 2.8, 3.0].into_iter().filter(|&t| t <= t_us + 1e-9) {
-        let sf = run.at(t).map_err(err)?;
-        frames.push((sf.header.time_s, snapshot_edge(&sf, fov, gamma).map_err(err)?.1));
+        let sf = run.at(t)?;
+        frames.push((sf.header.time_s, snapshot_edge(&sf, fov, gamma)?.1));
     }
     let edge_v = survey(&frames, fov, &ANGLES).iter().map(|l| l.fit.map(|f| f.slope)).collect();
     let conservation = log_conservation(&dir.join("log.csv"))?;
@@ -98,17 +100,27 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
 
 /// Energy drift and momentum change (relative to the initial momentum) at the last row
 /// of a run's `log.csv` (columns: step, t_us, dt_ns, e_kin, e_int, e_tot, px, py, pz, ...).
-pub fn log_conservation(path: &Path) -> Result<(f64, f64), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let header: Vec<&str> =
-        text.lines().next().ok_or_else(|| format!("{}: empty", path.display()))?.split(',').collect();
+pub fn log_conservation(path: &Path) -> Result<(f64, f64), AnalysisError> {
+    let text = std::fs::read_to_string(path).map_err(output(path))?;
+    let header: Vec<&str> = text
+        .lines()
+        .next()
+        .ok_or_else(|| AnalysisError::Run(format!("{}: empty", path.display())))?
+        .split(',')
+        .collect();
     let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| AnalysisError::Run(format!("{}: no column {name}", path.display())))
     };
     let (e, px, py, pz) = (col("e_tot_j")?, col("px")?, col("py")?, col("pz")?);
     let rows: Vec<Vec<f64>> =
         text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
-    let (first, last) = (rows.first().ok_or("no rows")?, rows.last().ok_or("no rows")?);
+    let (first, last) = {
+        let none = || AnalysisError::Empty(format!("{}: no rows", path.display()));
+        (rows.first().ok_or_else(none)?, rows.last().ok_or_else(none)?)
+    };
     let p = |r: &Vec<f64>| [r[px], r[py], r[pz]];
     let (p0, p1) = (p(first), p(last));
     let dp = ((p1[0] - p0[0]).powi(2) + (p1[1] - p0[1]).powi(2) + (p1[2] - p0[2]).powi(2)).sqrt();
@@ -135,11 +147,13 @@ fn side_by_side(images: &[GrayImage]) -> GrayImage {
 /// Compares `runs` (lowest resolution first) at `t_us` and writes `resolution.md` with
 /// its figures into `out`. The paper's settings: the default field of view, Gamma = 3,
 /// ejecta faster than 0.5 km/s above the surface.
-pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(PathBuf, Vec<RunFigures>), String> {
+pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(PathBuf, Vec<RunFigures>), AnalysisError> {
     if runs.len() < 2 {
-        return Err("resolution needs two or more finished runs of one impact: --runs LOW,HIGH".into());
+        return Err(AnalysisError::Run(
+            "resolution needs two or more finished runs of one impact: --runs LOW,HIGH".into(),
+        ));
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(output(out))?;
     let fov = Fov { x0: -30e-3, x1: 20e-3, z0: 0.0, z1: 31.25e-3, nx: 400, nz: 250 };
     let mut figs = Vec::new();
     let mut images = Vec::new();
@@ -149,9 +163,12 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         images.push(img);
     }
     for k in 1..figs.len() {
-        figs[k].ncc = ncc_of(&images[0], &images[k], "resolution images").map_err(err)?;
+        figs[k].ncc = ncc_of(&images[0], &images[k], "resolution images")?;
     }
-    side_by_side(&images).save(out.join("resolution_images.png")).map_err(err)?;
+    let png = out.join("resolution_images.png");
+    side_by_side(&images)
+        .save(&png)
+        .map_err(|e| AnalysisError::Output { path: png.clone(), message: e.to_string() })?;
     let mut md = String::new();
     let _ = writeln!(md, "# Resolution study: the 45-degree, 3.56 km/s impact\n");
     let _ = writeln!(
@@ -215,11 +232,10 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         "v_ej / v_i",
         "log10 M(> v_ej) / M_p",
         &series,
-    )
-    .map_err(err)?;
+    )?;
     let _ = writeln!(md, "\n![Cumulative ejecta mass](resolution_cumulative.png)\n");
     let path = out.join("resolution.md");
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, md).map_err(output(&path))?;
     Ok((path, figs))
 }
 
@@ -262,9 +278,14 @@ struct EjectaStats {
     cumulative: Vec<(f64, f64)>,
 }
 
-fn ejecta_stats(s: &crate::snapshot::Snapshot, n_proj: usize, vi: f64, v_min: f64) -> Result<EjectaStats, String> {
+fn ejecta_stats(
+    s: &crate::io::snapshot::Snapshot,
+    n_proj: usize,
+    vi: f64,
+    v_min: f64,
+) -> Result<EjectaStats, AnalysisError> {
     let (z, vx, vy, vz, m) = (s.f32("z"), s.f32("vx"), s.f32("vy"), s.f32("vz"), s.f32("m"));
-    let (z, vx, vy, vz, m) = (z.map_err(err)?, vx.map_err(err)?, vy.map_err(err)?, vz.map_err(err)?, m.map_err(err)?);
+    let (z, vx, vy, vz, m) = (z?, vx?, vy?, vz?, m?);
     let mp: f64 = m[..n_proj].iter().map(|&v| v as f64).sum();
     let mut e = EjectaStats {
         faster_than_vi: (0, 0.0),
@@ -277,10 +298,9 @@ fn ejecta_stats(s: &crate::snapshot::Snapshot, n_proj: usize, vi: f64, v_min: f6
     };
     let mut speeds = Vec::new();
     for k in 0..z.len() {
-        let v = ((vx[k] as f64).powi(2) + (vy[k] as f64).powi(2) + (vz[k] as f64).powi(2)).sqrt();
-        if z[k] <= 0.0 || v <= v_min {
+        let Some(v) = ejecta_speed(z[k], [vx[k], vy[k], vz[k]], v_min) else {
             continue;
-        }
+        };
         let mk = m[k] as f64 / mp;
         speeds.push((v, m[k] as f64));
         if v > vi {
@@ -310,9 +330,9 @@ fn nearest_snapshot(run: &Run, t: f64) -> &Path {
 
 /// The contact's peak pressure (Pa): the largest `p_peak` at the snapshot nearest
 /// 0.4 us, and the 99.9th percentile over the particles above 1 GPa.
-fn contact_peak(run: &Run) -> Result<(f64, f64), String> {
-    let s = crate::snapshot::Snapshot::open(nearest_snapshot(run, 0.4e-6)).map_err(err)?;
-    let peaks: Vec<f32> = s.f32("p_peak").map_err(err)?.iter().copied().filter(|&p| p > 1e9).collect();
+fn contact_peak(run: &Run) -> Result<(f64, f64), AnalysisError> {
+    let s = crate::io::snapshot::Snapshot::open(nearest_snapshot(run, 0.4e-6))?;
+    let peaks: Vec<f32> = s.f32("p_peak")?.iter().copied().filter(|&p| p > 1e9).collect();
     Ok(top_and_quantile(peaks, 0.999))
 }
 
@@ -320,16 +340,18 @@ fn contact_peak(run: &Run) -> Result<(f64, f64), String> {
 type Triple = (f64, f64, f64);
 
 /// Contact and root pressures of an impact run.
-fn pressures(run: &Run) -> Result<(Triple, Triple), String> {
-    let vi = run.impact_speed().map_err(err)?;
+fn pressures(run: &Run) -> Result<(Triple, Triple), AnalysisError> {
+    let vi = run.impact_speed()?;
     let angle = run.cfg.impact.as_ref().map_or(90.0, |i| i.angle_deg);
     let (top, q) = contact_peak(run)?;
     let target = &run.setup.materials[run.setup.bodies[1].mat as usize];
-    let rho0 = target.rho0().ok_or("the target is not a solid")?;
-    let planar = crate::hugoniot::planar_impact(&target.eos, rho0, vi * angle.to_radians().sin()).map_err(err)?.p;
+    let rho0 = target.rho0().ok_or_else(|| AnalysisError::Run("the target is not a solid".into()))?;
+    let planar = crate::physics::hugoniot::planar_impact(&target.eos, rho0, vi * angle.to_radians().sin())
+        .map_err(|e| AnalysisError::Run(format!("the planar-impact estimate: {e}")))?
+        .p;
     let ts = 2.0 * run.setup.bodies[0].radius / vi;
-    let s = crate::snapshot::Snapshot::open(nearest_snapshot(run, 1.9 * ts)).map_err(err)?;
-    let (z, p, h0) = (s.f32("z").map_err(err)?, s.f32("p").map_err(err)?, s.f32("h0").map_err(err)?);
+    let s = crate::io::snapshot::Snapshot::open(nearest_snapshot(run, 1.9 * ts))?;
+    let (z, p, h0) = (s.f32("z")?, s.f32("p")?, s.f32("h0")?);
     let n_proj = run.n_projectile();
     let root: Vec<f32> = (n_proj..z.len()).filter(|&k| z[k] > 0.0 && z[k] < 2.0 * h0[k]).map(|k| p[k]).collect();
     let (rmax, r99) = top_and_quantile(root, 0.99);
@@ -338,18 +360,18 @@ fn pressures(run: &Run) -> Result<(Triple, Triple), String> {
 
 /// Measures the findings on `oblique` and `vertical` at their last snapshots (ejecta)
 /// and writes `findings.md` into `out`.
-pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(PathBuf, Findings), String> {
+pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(PathBuf, Findings), AnalysisError> {
     let lib = MaterialLibrary::builtin();
-    let (ob, ve) = (Run::open(oblique, &lib).map_err(err)?, Run::open(vertical, &lib).map_err(err)?);
-    let vi = ob.impact_speed().map_err(err)?;
+    let (ob, ve) = (Run::open(oblique, &lib)?, Run::open(vertical, &lib)?);
+    let vi = ob.impact_speed()?;
     let v_min = 500.0;
-    let s = ob.last().map_err(err)?;
+    let s = ob.last()?;
     let t_ob = s.header.time_s;
     let e = ejecta_stats(&s, ob.n_projectile(), vi, v_min)?;
     let (faster_than_vi, target_2vi, down, up) = (e.faster_than_vi, e.target_2vi, e.downstream, e.upstream);
-    let sv = ve.last().map_err(err)?;
+    let sv = ve.last()?;
     let t_ve = sv.header.time_s;
-    let bins = ejecta_stats(&sv, ve.n_projectile(), ve.impact_speed().map_err(err)?, v_min)?.azimuth.to_vec();
+    let bins = ejecta_stats(&sv, ve.n_projectile(), ve.impact_speed()?, v_min)?.azimuth.to_vec();
     let mean = bins.iter().sum::<f64>() / 12.0;
     let spread = (bins.iter().copied().fold(f64::MIN, f64::max) - bins.iter().copied().fold(f64::MAX, f64::min)) / mean;
     let sd = (bins.iter().map(|b| (b - mean).powi(2)).sum::<f64>() / 12.0).sqrt() / mean;
@@ -421,7 +443,7 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
     let _ = writeln!(md, "\nEjecta mass per azimuth bin (90 deg, from -180 deg), over M_p:\n");
     let _ = writeln!(md, "{}", f.azimuth.0.iter().map(|b| format!("{b:.3e}")).collect::<Vec<_>>().join(", "));
     let path = out.join("findings.md");
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    std::fs::write(&path, md).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::create_dir_all(out).map_err(output(out))?;
+    std::fs::write(&path, md).map_err(output(&path))?;
     Ok((path, f))
 }

@@ -2,8 +2,8 @@
 //! particle, every field as point data, raw appended little-endian binary) plus a `.pvd`
 //! collection, so ParaView opens a whole run as a time series.
 
+use crate::io::snapshot::{self, Snapshot, SnapshotError};
 use crate::particles::Dtype;
-use crate::snapshot::{self, Snapshot, SnapshotError};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -1,13 +1,13 @@
 //! `ejecta inspect` and `ejecta track`: reading snapshots through the memory map.
 
-use crate::history::History;
+use crate::io::history::History;
+use crate::io::snapshot::{self, Snapshot, SnapshotError};
 use crate::particles::Dtype;
-use crate::snapshot::{self, Snapshot, SnapshotError};
 use std::io::Write;
 use std::path::Path;
 
 /// `{name, dtype (numpy), components, offset, len_bytes}` of each column.
-fn fields_json(columns: &[crate::snapshot::Column]) -> Vec<serde_json::Value> {
+fn fields_json(columns: &[crate::io::snapshot::Column]) -> Vec<serde_json::Value> {
     columns
         .iter()
         .map(|c| {
@@ -139,7 +139,7 @@ pub fn track(out: &mut impl Write, run: &Path, ids: &[u32], fields: &[String]) -
 pub fn is_history(path: &Path) -> bool {
     use std::io::Read;
     let mut m = [0u8; 8];
-    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut m)).is_ok() && &m == crate::history::MAGIC
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut m)).is_ok() && &m == crate::io::history::MAGIC
 }
 
 /// A history header as JSON: as for snapshots, with `kind = "history"`, the ids'
@@ -186,10 +186,10 @@ pub fn print_history(out: &mut impl Write, h: &History) -> std::io::Result<()> {
 pub fn track_history(out: &mut impl Write, h: &History, ids: &[u32], fields: &[String]) -> Result<(), SnapshotError> {
     let w = |e: std::io::Error| SnapshotError::Io { path: h.path.clone(), source: e };
     let idx: Vec<usize> = ids.iter().map(|&id| h.index_of(id)).collect::<Result<_, _>>()?;
-    if let Some(f) = fields.iter().find(|f| !crate::history::FIELDS.contains(&f.as_str())) {
+    if let Some(f) = fields.iter().find(|f| !crate::io::history::FIELDS.contains(&f.as_str())) {
         return Err(SnapshotError::Field {
             path: h.path.clone(),
-            problem: format!("no field '{f}' in the history (fields: {})", crate::history::FIELDS.join(", ")),
+            problem: format!("no field '{f}' in the history (fields: {})", crate::io::history::FIELDS.join(", ")),
         });
     }
     writeln!(out, "t_us,step,id,{}", fields.join(",")).map_err(w)?;

@@ -142,7 +142,7 @@ pub fn state_from_pressure(eos: &Eos, rho0: f64, p: f64) -> Result<HugoniotState
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::materials::MaterialLibrary;
+    use crate::physics::materials::MaterialLibrary;
     use ejecta_kernels::eos::IdealGas;
 
     fn polycarbonate() -> (Eos, f64) {

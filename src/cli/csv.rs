@@ -1,0 +1,123 @@
+//! Results printed as CSV on stdout: one [`CsvRow`] impl per result type, one writer.
+
+use anyhow::Result;
+use ejecta::analysis::resolution::{Findings, RunFigures};
+use ejecta::physics::hugoniot::HugoniotState;
+use ejecta::validate::contact::ContactResult;
+use ejecta::validate::{NohPoint, NohResult, PlanarResult, SedovPoint, SedovResult};
+use std::io::Write;
+
+/// A result that prints as one CSV row under a fixed header.
+pub trait CsvRow {
+    /// The header line, column names with their units.
+    const HEADER: &'static str;
+    /// The row, without its line end.
+    fn row(&self) -> String;
+}
+
+/// Writes the header and a row per item.
+pub fn write<R: CsvRow>(out: &mut impl Write, rows: impl IntoIterator<Item = R>) -> Result<()> {
+    writeln!(out, "{}", R::HEADER)?;
+    for r in rows {
+        writeln!(out, "{}", r.row())?;
+    }
+    Ok(())
+}
+
+impl CsvRow for &HugoniotState {
+    const HEADER: &'static str = "up_km_s,us_km_s,p_gpa,rho_kg_m3,u_mj_kg";
+    fn row(&self) -> String {
+        format!("{:.6},{:.6},{:.6},{:.3},{:.6}", self.up / 1e3, self.us / 1e3, self.p / 1e9, self.rho, self.u / 1e6)
+    }
+}
+
+impl CsvRow for &RunFigures {
+    const HEADER: &'static str = "particles,ncc,v_max_over_vi,m_vi,m_2vi,target_2vi,downstream,upstream,p_peak_gpa";
+    fn row(&self) -> String {
+        format!(
+            "{},{:.4},{:.4},{:.4e},{:.4e},{},{:.4e},{:.4e},{:.3}",
+            self.particles,
+            self.ncc,
+            self.v_max,
+            self.m_vi,
+            self.m_2vi,
+            self.target_2vi,
+            self.downstream,
+            self.upstream,
+            self.p_peak.0 / 1e9
+        )
+    }
+}
+
+impl CsvRow for &Findings {
+    const HEADER: &'static str =
+        "faster_than_vi,mass_faster_than_vi,target_2vi,downstream,upstream,azimuth_spread,azimuth_sd";
+    fn row(&self) -> String {
+        format!(
+            "{},{:.4e},{},{:.4e},{:.4e},{:.4},{:.4}",
+            self.faster_than_vi.0,
+            self.faster_than_vi.1,
+            self.target_2vi,
+            self.down_up.0,
+            self.down_up.1,
+            self.azimuth.1,
+            self.azimuth.2
+        )
+    }
+}
+
+impl CsvRow for &PlanarResult {
+    const HEADER: &'static str = "v_km_s,p_sph_gpa,p_hugoniot_gpa,us_sph_km_s,us_hugoniot_km_s,wall_s";
+    fn row(&self) -> String {
+        format!(
+            "{:.1},{:.4},{:.4},{:.4},{:.4},{:.1}",
+            self.v / 1e3,
+            self.end.p / 1e9,
+            self.hugoniot.p / 1e9,
+            self.us / 1e3,
+            self.hugoniot.us / 1e3,
+            self.wall_s
+        )
+    }
+}
+
+impl CsvRow for &ContactResult {
+    const HEADER: &'static str = "contact_v_n_km_s,v_t_km_s,p_hugoniot_gpa,p_first_gpa,p_surface_gpa,p_deep_gpa,\
+                                  p_early_gpa,u_first_over_u_h,wall_s";
+    fn row(&self) -> String {
+        format!(
+            "{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1}",
+            self.case.v_n / 1e3,
+            self.case.v_t / 1e3,
+            self.hugoniot.p / 1e9,
+            self.p_first / 1e9,
+            self.p_surface / 1e9,
+            self.p_deep / 1e9,
+            self.p_early / 1e9,
+            self.u_first / self.u_hugoniot(),
+            self.wall_s
+        )
+    }
+}
+
+/// A time of the Sedov run, with the run's energy drift and wall time.
+impl CsvRow for (&SedovPoint, &SedovResult) {
+    const HEADER: &'static str = "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s";
+    fn row(&self) -> String {
+        let (p, r) = self;
+        format!("{:.3},{:.5},{:.5},{:.3},{:.3e},{:.1}", p.t * 1e3, p.r_exact, p.r_sph, p.peak, r.energy_drift, r.wall_s)
+    }
+}
+
+/// A time of the Noh run, with the run's energy drift and wall time.
+impl CsvRow for (&NohPoint, &NohResult) {
+    const HEADER: &'static str =
+        "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s";
+    fn row(&self) -> String {
+        let (p, r) = self;
+        format!(
+            "{:.3},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.3e},{:.1}",
+            p.t, p.r_exact, p.r_sph, p.plateau, p.peak, p.inflow_error, p.inner_speed, r.energy_drift, r.wall_s
+        )
+    }
+}

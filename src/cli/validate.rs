@@ -1,0 +1,56 @@
+//! `ejecta validate`: runs or reads the verification cases and prints their figures.
+
+use super::csv;
+use anyhow::{Result, bail};
+use ejecta::analysis::resolution::{findings_report, resolution_report};
+use ejecta::validate::{self, contact};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The case `case` (or `all` of the simulated ones) with its report under `dir`.
+pub fn validate(out: &mut impl Write, case: &str, quick: bool, dir: &Path, runs: &[PathBuf], t_us: f64) -> Result<()> {
+    let wrote = |path: PathBuf| eprintln!("wrote {}", path.display());
+    match case {
+        "resolution" => {
+            let (path, figs) = resolution_report(dir, runs, t_us)?;
+            csv::write(out, &figs)?;
+            wrote(path);
+            return Ok(());
+        }
+        "findings" => {
+            let [oblique, vertical] = runs else {
+                bail!(
+                    "findings needs --runs OBLIQUE,VERTICAL (two finished impact runs), got {} directories",
+                    runs.len()
+                );
+            };
+            let (path, f) = findings_report(dir, oblique, vertical)?;
+            csv::write(out, [&f])?;
+            wrote(path);
+            return Ok(());
+        }
+        _ => {}
+    }
+    let all = case == "all";
+    if all || case == "planar" {
+        let (path, results) = validate::planar_report(dir, quick)?;
+        csv::write(out, &results)?;
+        wrote(path);
+    }
+    if all || case == "contact" {
+        let (path, results) = contact::contact_report(dir, quick)?;
+        csv::write(out, &results)?;
+        wrote(path);
+    }
+    if all || case == "sedov" {
+        let (path, r) = validate::sedov_report(dir, quick)?;
+        csv::write(out, r.points.iter().map(|p| (p, &r)))?;
+        wrote(path);
+    }
+    if all || case == "noh" {
+        let (path, r) = validate::noh_report(dir, quick)?;
+        csv::write(out, r.points.iter().map(|p| (p, &r)))?;
+        wrote(path);
+    }
+    Ok(())
+}
