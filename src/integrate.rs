@@ -284,7 +284,7 @@ impl Chunk<'_> {
     /// Kick to the half step, drift, and predict the full step from the old rates;
     /// with continuity density, also the EOS of the prediction. Each update is its own
     /// loop over the chunk (which stays in the cache): one loop over every field at
-    /// once was slower, its ~25 streams sharing the low address bits.
+    /// once measures slower, its ~25 streams sharing the low address bits.
     fn predict(&mut self, k: &Kick) {
         let (hdt, dt, x_acc) = (k.hdt, k.dt, k.x_acc);
         for axis in 0..3 {

@@ -10,7 +10,8 @@ use std::process::Command;
 /// A Python with numpy: `python3` if it has numpy, else a virtual environment under
 /// the target directory with numpy installed from PyPI (made once).
 fn python_with_numpy() -> PathBuf {
-    let has_numpy = |py: &Path| Command::new(py).args(["-c", "import numpy"]).output().is_ok_and(|o| o.status.success());
+    let has_numpy =
+        |py: &Path| Command::new(py).args(["-c", "import numpy"]).output().is_ok_and(|o| o.status.success());
     let system = PathBuf::from("python3");
     if has_numpy(&system) {
         return system;

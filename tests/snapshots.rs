@@ -282,7 +282,7 @@ fn bench_starts_from_a_snapshot_of_the_same_setup_only() {
     let s = snap.to_str().unwrap();
     let out = ejecta_ok(&["bench", "configs/smoke.toml", "--steps", "1", "--warmup", "0", "--from", s]);
     assert!(out.lines().any(|l| l == format!("particles={n}")), "{out}");
-    let bad = ejecta(&["bench", "configs/planar-pc-v2.toml", "--steps", "1", "--from", s]);
+    let bad = ejecta(&["bench", "configs/verify/planar.toml", "--steps", "1", "--from", s]);
     assert_one_line_error(&bad, &["--from", "snap_", &format!("{n} particles"), "not a state of this config"]);
 }
 

@@ -109,7 +109,7 @@ fn two_level_cycles_save_work_and_follow_global_steps() {
 /// central column is measured as `measure_planar_shock` documents.
 #[test]
 fn planar_impact_matches_hugoniot() {
-    let (mut s, setup) = solver_for("configs/planar-pc-v2.toml");
+    let (mut s, setup) = solver_for("configs/verify/planar.toml");
     run_to_end(&mut s, setup.t_end);
     let v = 2000.0;
     let target_ids = setup.count()[0] as u32;

@@ -32,8 +32,8 @@ pub use width::{LANES, Vf};
 /// Whether the pair kernel takes its reciprocals by one division each (true at 8
 /// lanes) or all three from one division and seven multiplications (at 16). Measured:
 /// on the Zen 4 AVX-512 machine the one division gained about 4% of the pair loop
-/// (session 4); on the Zen 1 AVX2 machine, whose kernel is bound by its two 128-bit
-/// multiply pipes while the divider idles, three divisions gained 3-8% (session 12).
+/// (docs/decisions.md); on the Zen 1 AVX2 machine, whose kernel is bound by its two 128-bit
+/// multiply pipes while the divider idles, three divisions gained 3-8%.
 pub const SEPARATE_DIVISIONS: bool = LANES == 8;
 
 /// Lane indices `0, 1, ..., LANES - 1` as floats, for building tail masks.

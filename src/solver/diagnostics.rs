@@ -73,8 +73,8 @@ impl Solver {
 
     /// Global sums (f64) over the particles: over fixed runs of particles in parallel,
     /// then the runs' sums in order, so that they come out the same bit for bit at
-    /// any thread count and from run to run (rayon's adaptive splits summed in a
-    /// different order each run, which changed the log's last digits).
+    /// any thread count and from run to run (rayon's adaptive splits sum in another
+    /// order each run, which changes the log's last digits).
     pub fn diagnostics(&self) -> Diagnostics {
         const RUN: usize = 4096;
         let p = &self.p;

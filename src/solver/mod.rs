@@ -539,7 +539,7 @@ mod tests {
     /// round-off, with `h` scaled by the share's cube root.
     #[test]
     fn the_kernel_sum_start_keeps_the_interior_and_gives_a_free_face_its_share() {
-        let text = std::fs::read_to_string("configs/planar-pc-v2.toml").unwrap();
+        let text = std::fs::read_to_string("configs/verify/planar.toml").unwrap();
         let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &MaterialLibrary::builtin()).unwrap();
         let setup = Setup::from_config(&cfg, &lib);
         let s = Solver::new(&setup, &cfg.sph);

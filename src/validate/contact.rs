@@ -101,39 +101,36 @@ impl ContactResult {
     }
 }
 
-/// The config of one case (the `[sph]` section is set by the caller): target below
-/// `z = 0` with its top plane at `-a/4`, the flyer's lowest plane `gap a` above it, long
-/// enough in x that its sideways travel keeps the target covered until `t_end`.
-fn contact_config(case: ContactCase, g: ContactGeometry, t_end: f64) -> String {
+/// `configs/verify/contact.toml` for one case (the `[sph]` section is set by the
+/// caller): target below `z = 0` with its top plane at `-a/4`, the flyer's lowest plane
+/// `gap a` above it, long enough in x that its sideways travel keeps the target covered
+/// until `t_end` (s).
+fn contact_config(
+    case: ContactCase,
+    g: ContactGeometry,
+    t_end: f64,
+) -> Result<(Config, MaterialLibrary), ValidateError> {
+    let (mut cfg, lib) = super::case_config("contact", include_str!("../../configs/verify/contact.toml"))?;
     let mm = |x: f64| x * 1e3;
     let (a, l) = (g.spacing, 0.5 * g.lateral);
     let top = -0.25 * a;
     let bottom = top + g.gap * a;
     let trail = case.v_t * t_end;
+    super::set_end(&mut cfg, t_end);
+    cfg.lattice = Some(crate::config::LatticeSection { spacing_mm: mm(a) });
+    let [target, flyer] = &mut cfg.bodies[..] else {
+        return Err(ValidateError::Case("configs/verify/contact.toml: expected two bodies".into()));
+    };
+    target.min_mm = Some([mm(-l), mm(-l), mm(-g.depth)]);
+    target.max_mm = Some([mm(l), mm(l), 0.0]);
+    target.lattice_origin_mm = Some([mm(-l + 0.25 * a), mm(-l + 0.25 * a), mm(top)]);
+    flyer.min_mm = Some([mm(-l - trail), mm(-l), mm(bottom - 0.25 * a)]);
+    flyer.max_mm = Some([mm(l), mm(l), mm(bottom - 0.25 * a + g.thickness)]);
     // The flyer's origin sits half a cube off in x so that it lands in FCC registry.
-    format!(
-        "[run]\nt_start_us = 0.0\nt_end_us = {t}\n[output]\nsnapshot_interval_us = {t}\n[output.history]\nevery_steps = 0\n\
-         [lattice]\nspacing_mm = {a}\n\
-         [[body]]\nname = \"target\"\nshape = \"box\"\nmaterial = \"polycarbonate\"\n\
-         min_mm = [{nl}, {nl}, {nd}]\nmax_mm = [{l}, {l}, 0.0]\nlattice_origin_mm = [{nlo}, {nlo}, {top}]\n\
-         [[body]]\nname = \"flyer\"\nshape = \"box\"\nmaterial = \"polycarbonate\"\n\
-         min_mm = [{fx0}, {nl}, {fz0}]\nmax_mm = [{l}, {l}, {fz1}]\nlattice_origin_mm = [{fxo}, {nlo}, {bottom}]\n\
-         velocity_km_s = [{vt}, 0.0, {vn}]\n",
-        t = t_end * 1e6,
-        a = mm(a),
-        l = mm(l),
-        nl = mm(-l),
-        nd = mm(-g.depth),
-        nlo = mm(-l + 0.25 * a),
-        top = mm(top),
-        fx0 = mm(-l - trail),
-        fz0 = mm(bottom - 0.25 * a),
-        fz1 = mm(bottom - 0.25 * a + g.thickness),
-        fxo = mm(-l + 0.75 * a),
-        bottom = mm(bottom),
-        vt = case.v_t * 1e-3,
-        vn = -case.v_n * 1e-3,
-    )
+    flyer.lattice_origin_mm = Some([mm(-l + 0.75 * a), mm(-l + 0.25 * a), mm(bottom)]);
+    flyer.velocity_km_s = [case.v_t * 1e-3, 0.0, -case.v_n * 1e-3];
+    cfg.validate(&lib)?;
+    Ok((cfg, lib))
 }
 
 /// The median of `v` (NaN when empty).
@@ -155,8 +152,7 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
     let a = g.spacing;
     let t_contact = (g.gap - 0.5) * a / case.v_n;
     let t_end = t_contact + 0.75e-3 / hug.us;
-    let text = contact_config(case, g, t_end);
-    let (mut cfg, lib) = Config::parse(&text, Path::new("contact.toml"), &lib)?;
+    let (mut cfg, lib) = contact_config(case, g, t_end)?;
     cfg.sph = sph.clone();
     let setup = Setup::from_config(&cfg, &lib);
     let n_target = setup.count()[0];

@@ -111,18 +111,39 @@ fn front_z(p: &Particles, column: &[usize], up_expected: f64) -> Option<f64> {
     (z < f32::MAX).then_some(z as f64)
 }
 
-/// One planar case: flyer 0.8 mm on target 1.6 mm, lateral `lateral_mm`, lattice
-/// `spacing_mm`, speed `v_km_s`; the run ends when the shock is about 0.8 mm deep.
-pub fn planar_config(v_km_s: f64, spacing_mm: f64, lateral_mm: f64, t_end_us: f64) -> String {
+/// A verification case's config, built into the binary from `configs/verify/` (so that
+/// `ejecta validate` runs from any directory), with its material library.
+fn case_config(name: &str, text: &str) -> Result<(Config, MaterialLibrary), ValidateError> {
+    Ok(Config::parse(text, Path::new(&format!("configs/verify/{name}.toml")), &MaterialLibrary::builtin())?)
+}
+
+/// Sets the end time (s) of a case and its single snapshot there.
+fn set_end(cfg: &mut Config, t_end: f64) {
+    cfg.run.t_end_us = t_end * 1e6;
+    cfg.output.snapshot_interval_us = t_end * 1e6;
+}
+
+/// `configs/verify/planar.toml` for one case: a target slab 1.6 mm deep under a flyer
+/// slab 0.8 mm thick, both `lateral_mm` square, lattice `spacing_mm`, the flyer at
+/// `v_km_s` until `t_end` (s).
+pub fn planar_config(
+    v_km_s: f64,
+    spacing_mm: f64,
+    lateral_mm: f64,
+    t_end: f64,
+) -> Result<(Config, MaterialLibrary), ValidateError> {
+    let (mut cfg, lib) = case_config("planar", include_str!("../../configs/verify/planar.toml"))?;
     let l = 0.5 * lateral_mm;
-    format!(
-        "[run]\nt_start_us = 0.0\nt_end_us = {t_end_us}\n[output]\nsnapshot_interval_us = {t_end_us}\n[output.history]\nevery_steps = 0\n\
-         [lattice]\nspacing_mm = {spacing_mm}\n\
-         [[body]]\nname = \"target\"\nshape = \"box\"\nmaterial = \"polycarbonate\"\nmin_mm = [{m}, {m}, -1.6]\nmax_mm = [{l}, {l}, 0.0]\n\
-         [[body]]\nname = \"flyer\"\nshape = \"box\"\nmaterial = \"polycarbonate\"\nmin_mm = [{m}, {m}, 0.0]\nmax_mm = [{l}, {l}, 0.8]\nvelocity_km_s = [0.0, 0.0, {vz}]\n",
-        m = -l,
-        vz = -v_km_s
-    )
+    set_end(&mut cfg, t_end);
+    cfg.lattice = Some(crate::config::LatticeSection { spacing_mm });
+    let [target, flyer] = &mut cfg.bodies[..] else {
+        return Err(ValidateError::Case("configs/verify/planar.toml: expected two bodies".into()));
+    };
+    (target.min_mm, target.max_mm) = (Some([-l, -l, -1.6]), Some([l, l, 0.0]));
+    (flyer.min_mm, flyer.max_mm) = (Some([-l, -l, 0.0]), Some([l, l, 0.8]));
+    flyer.velocity_km_s = [0.0, 0.0, -v_km_s];
+    cfg.validate(&lib)?;
+    Ok((cfg, lib))
 }
 
 /// The result of one planar case.
@@ -150,8 +171,7 @@ pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<Plana
     let v = v_km_s * 1e3;
     let h = hugoniot::planar_impact(&m.eos, rho0, v)?;
     let t_end = 0.8e-3 / h.us;
-    let text = planar_config(v_km_s, spacing_mm, lateral_mm, t_end * 1e6);
-    let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &lib)?;
+    let (cfg, lib) = planar_config(v_km_s, spacing_mm, lateral_mm, t_end)?;
     let setup = Setup::from_config(&cfg, &lib);
     let target_ids = setup.count()[0] as u32;
     let clock = std::time::Instant::now();
@@ -281,24 +301,22 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
     Ok((path, results))
 }
 
-/// Gas cases: one body of ideal gas (`gamma = 5/3`, kernel-sum density, asymmetric
-/// energy equation) on an FCC lattice `a_m`; `shape` gives its `shape` and extent keys,
-/// `sph_extra` more `[sph]` keys.
-fn gas_config(t_end_s: f64, a_m: f64, rho: f64, shape: &str, sph_extra: &str) -> String {
-    format!(
-        "[run]\nt_start_us = 0.0\nt_end_us = {t}\n[sph]\ndensity = \"summation\"\nenergy_equation = \"asymmetric\"\n{sph_extra}\
-         [output]\nsnapshot_interval_us = {t}\n[output.history]\nevery_steps = 0\n\
-         [[material]]\nname = \"gas-5/3\"\neos = \"ideal_gas\"\ngamma = {g}\n[lattice]\nspacing_mm = {a}\n\
-         [[body]]\nname = \"gas\"\nmaterial = \"gas-5/3\"\nrho_kg_m3 = {rho}\nu_mj_kg = 1e-12\n{shape}",
-        t = t_end_s * 1e6,
-        g = 5.0 / 3.0,
-        a = a_m * 1e3,
-    )
+/// A gas case's config (`configs/verify/sedov.toml` or `noh.toml`: one body of ideal
+/// gas, kernel-sum density, asymmetric energy equation) on an FCC lattice `a_m` (m),
+/// ending at `t_end` (s).
+fn gas_config(name: &str, text: &str, t_end: f64, a_m: f64) -> Result<(Config, MaterialLibrary), ValidateError> {
+    let (mut cfg, lib) = case_config(name, text)?;
+    set_end(&mut cfg, t_end);
+    cfg.lattice = Some(crate::config::LatticeSection { spacing_mm: a_m * 1e3 });
+    cfg.validate(&lib)?;
+    Ok((cfg, lib))
 }
 
 /// Builds a gas case; `prepare` edits the initial particles (energy deposit, velocities).
-fn gas_solver(text: &str, prepare: impl FnOnce(&mut Particles)) -> Result<Solver, ValidateError> {
-    let (cfg, lib) = Config::parse(text, Path::new("gas.toml"), &MaterialLibrary::builtin())?;
+fn gas_solver(
+    (cfg, lib): (Config, MaterialLibrary),
+    prepare: impl FnOnce(&mut Particles),
+) -> Result<Solver, ValidateError> {
     let setup = Setup::from_config(&cfg, &lib);
     let mut p = setup.build(cfg.sph.eta);
     prepare(&mut p);
@@ -402,11 +420,10 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
     let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let time_at = |r: f64| ((r / sedov.xi0).powi(5) * rho1 / e).sqrt();
     let t_end = time_at(0.35);
-    let cube = "shape = \"box\"\nmin_mm = [-500, -500, -500]\nmax_mm = [500, 500, 500]\n";
-    let text = gas_config(t_end, a_m, rho1, cube, "");
+    let case = gas_config("sedov", include_str!("../../configs/verify/sedov.toml"), t_end, a_m)?;
     let clock = std::time::Instant::now();
     let mut deposited = Ok(());
-    let mut s = gas_solver(&text, |p| {
+    let mut s = gas_solver(case, |p| {
         let h0 = p.h0[0];
         let w: Vec<f32> = (0..p.len())
             .map(|k| ejecta_kernels::kernel::w((p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt(), h0))
@@ -555,10 +572,9 @@ pub struct NohResult {
 /// to `h0/5` (the plateau is compressed 64-fold, `h` 4-fold).
 pub fn run_noh(a_m: f64) -> Result<NohResult, ValidateError> {
     let noh = crate::physics::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
-    let ball = "shape = \"sphere\"\ncentre_mm = [0, 0, 0]\nradius_mm = 1000\n";
-    let text = gas_config(0.4, a_m, noh.rho0, ball, "h_min_factor = 0.2\n");
+    let case = gas_config("noh", include_str!("../../configs/verify/noh.toml"), 0.4, a_m)?;
     let clock = std::time::Instant::now();
-    let mut s = gas_solver(&text, |p| {
+    let mut s = gas_solver(case, |p| {
         for k in 0..p.len() {
             let r = (p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt();
             if r > 0.0 {
