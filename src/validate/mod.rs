@@ -469,7 +469,7 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), V
         "E = 1 J deposited with kernel weights within 2 h0 of the centre of a 1 m cube of cold ideal gas \
          (rho1 = 1 kg/m^3, u = 1e-6 J/kg), FCC lattice a = {} mm, {} particles, h0 = {:.1} mm; kernel-sum density \
          and the asymmetric energy equation (`[sph] density = \"summation\"`, `energy_equation = \"asymmetric\"`). \
-         The exact solution is integrated in the project (`src/analytic.rs`): xi0 = {:.4} (literature 1.1517). \
+         The exact solution is integrated in the project (`src/physics/analytic.rs`): xi0 = {:.4} (literature 1.1517). \
          SPH shock radius: the middle of the steepest descent of the density profile (bins of a/4) beyond its peak, where a kernel-smeared jump keeps the position of the exact one (the peak lies inside it, a half-peak level outside). \
          **Pass: within 3% of R = xi0 (E t^2/rho1)^(1/5) at all three times.** Reproduce: `ejecta validate sedov{}`.\n",
         a * 1e3,
