@@ -47,6 +47,24 @@ fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { key: key.into(), reason: reason.into() }
 }
 
+/// `v` if finite, else the error naming `key`.
+fn finite(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() { Ok(v) } else { Err(invalid(key, format!("must be a finite number, got {v}"))) }
+}
+
+/// `v` if finite and positive, else the error naming `key`.
+fn positive(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if finite(key, v)? > 0.0 { Ok(v) } else { Err(invalid(key, format!("must be positive, got {v}"))) }
+}
+
+/// Every component of `v` finite.
+fn finite3(key: &str, v: &[f64; 3]) -> Result<(), ConfigError> {
+    for (axis, c) in v.iter().enumerate() {
+        finite(&format!("{key}[{axis}]"), *c)?;
+    }
+    Ok(())
+}
+
 /// A whole run.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -364,6 +382,142 @@ pub struct BodySpec {
     pub rho_kg_m3: Option<f64>,
 }
 
+impl SphSection {
+    fn validate(&self) -> Result<(), ConfigError> {
+        positive("sph.eta", self.eta)?;
+        positive("sph.h_min_factor", self.h_min_factor)?;
+        positive("sph.h_max_factor", self.h_max_factor)?;
+        if self.h_min_factor > 1.0 || self.h_max_factor < 1.0 {
+            return Err(invalid("sph.h_min_factor", "the clamp [h_min_factor, h_max_factor] must contain 1"));
+        }
+        for (k, v) in [
+            ("sph.alpha", self.alpha),
+            ("sph.beta", self.beta),
+            ("sph.ejecta_speed_km_s", self.ejecta_speed_km_s),
+            ("sph.conductivity", self.conductivity),
+        ] {
+            if finite(k, v)? < 0.0 {
+                return Err(invalid(k, format!("must be >= 0, got {v}")));
+            }
+        }
+        positive("sph.c_cfl", self.c_cfl)?;
+        positive("sph.c_acc", self.c_acc)?;
+        finite("sph.pressure_floor_gpa", self.pressure_floor_gpa)?;
+        let lanes = ejecta_kernels::simd::LANES;
+        let most = lanes * crate::neighbours::MAX_BLOCK_VECTORS;
+        if self.block_size == 0 || !self.block_size.is_multiple_of(lanes) || self.block_size > most {
+            return Err(invalid(
+                "sph.block_size",
+                format!("must be a multiple of {lanes} from {lanes} to {most}, got {}", self.block_size),
+            ));
+        }
+        if self.sort_interval == 0 {
+            return Err(invalid("sph.sort_interval", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+impl HistorySection {
+    /// Checks the selection against the config's body `names` and materials.
+    fn validate(&self, names: &[&str], lib: &MaterialLibrary) -> Result<(), ConfigError> {
+        if self.stride == 0 {
+            return Err(invalid("output.history.stride", "must be at least 1"));
+        }
+        if self.box_mm.is_some() && self.box_layers.is_some() {
+            return Err(invalid("output.history.box_mm", "give box_mm or box_layers, not both"));
+        }
+        for (key, b) in [("output.history.box_mm", self.box_mm), ("output.history.box_layers", self.box_layers)] {
+            for r in b.iter().flatten() {
+                if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
+                    return Err(invalid(key, format!("each range must be [low, high] with low <= high, got {r:?}")));
+                }
+            }
+        }
+        if let Some(m) = &self.material {
+            lib.get(m).map_err(|e| invalid("output.history.material", e.to_string()))?;
+        }
+        if let Some(b) = &self.body
+            && !names.contains(&b.as_str())
+        {
+            return Err(invalid("output.history.body", format!("no body '{b}' (bodies: {})", names.join(", "))));
+        }
+        Ok(())
+    }
+}
+
+impl ImpactSection {
+    /// Checks the impact and fills the target centre's default.
+    fn validate(&mut self, lib: &MaterialLibrary) -> Result<(), ConfigError> {
+        for (key, name) in [
+            ("impact.projectile_material", &self.projectile_material),
+            ("impact.target_material", &self.target_material),
+        ] {
+            let m = lib.get(name).map_err(|e| invalid(key, e.to_string()))?;
+            if m.rho0().is_none() {
+                return Err(invalid(key, format!("'{}' has no reference density (a gas)", m.name)));
+            }
+        }
+        positive("impact.projectile_radius_mm", self.projectile_radius_mm)?;
+        positive("impact.target_radius_mm", self.target_radius_mm)?;
+        positive("impact.speed_km_s", self.speed_km_s)?;
+        let angle = finite("impact.angle_deg", self.angle_deg)?;
+        if !(angle > 0.0 && angle <= 90.0) {
+            return Err(invalid("impact.angle_deg", format!("must be in (0, 90], got {angle}")));
+        }
+        if finite("impact.n_imp", self.n_imp)? < 100.0 {
+            return Err(invalid("impact.n_imp", format!("must be at least 100, got {}", self.n_imp)));
+        }
+        let centre = self.target_centre_mm.unwrap_or(if angle == 90.0 {
+            [0.0; 3]
+        } else {
+            [-2.0 * self.projectile_radius_mm, 0.0, 0.0]
+        });
+        finite3("impact.target_centre_mm", &centre)?;
+        self.target_centre_mm = Some(centre);
+        Ok(())
+    }
+}
+
+impl BodySpec {
+    /// Checks body `k` (its keys are named `body[k].key`).
+    fn validate(&self, k: usize, lib: &MaterialLibrary) -> Result<(), ConfigError> {
+        let key = |f: &str| format!("body[{k}].{f}");
+        let m = lib.get(&self.material).map_err(|e| invalid(key("material"), e.to_string()))?;
+        if self.rho_kg_m3.is_none() && m.rho0().is_none() {
+            return Err(invalid(key("rho_kg_m3"), format!("is required: material '{}' is a gas", m.name)));
+        }
+        if let Some(r) = self.rho_kg_m3 {
+            positive(&key("rho_kg_m3"), r)?;
+        }
+        if finite(&key("u_mj_kg"), self.u_mj_kg)? < 0.0 {
+            return Err(invalid(key("u_mj_kg"), format!("must be >= 0, got {}", self.u_mj_kg)));
+        }
+        finite3(&key("velocity_km_s"), &self.velocity_km_s)?;
+        if let Some(o) = &self.lattice_origin_mm {
+            finite3(&key("lattice_origin_mm"), o)?;
+        }
+        match self.shape {
+            Shape::Sphere | Shape::HalfSphere => {
+                let r = self.radius_mm.ok_or_else(|| invalid(key("radius_mm"), "is required for this shape"))?;
+                positive(&key("radius_mm"), r)?;
+                let c = self.centre_mm.ok_or_else(|| invalid(key("centre_mm"), "is required for this shape"))?;
+                finite3(&key("centre_mm"), &c)?;
+            }
+            Shape::Box => {
+                let lo = self.min_mm.ok_or_else(|| invalid(key("min_mm"), "is required for a box"))?;
+                let hi = self.max_mm.ok_or_else(|| invalid(key("max_mm"), "is required for a box"))?;
+                for axis in 0..3 {
+                    if finite(&key("min_mm"), lo[axis])? >= finite(&key("max_mm"), hi[axis])? {
+                        return Err(invalid(key("max_mm"), format!("must exceed min_mm on axis {axis}")));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Config {
     /// Reads and validates a config file; the built-in materials plus `extra` are known.
     pub fn load(path: &Path, library: &MaterialLibrary) -> Result<(Config, MaterialLibrary), ConfigError> {
@@ -392,12 +546,6 @@ impl Config {
 
     /// Checks every value and fills the derived defaults (the target centre).
     pub fn validate(&mut self, lib: &MaterialLibrary) -> Result<(), ConfigError> {
-        let finite = |key: &str, v: f64| {
-            if v.is_finite() { Ok(v) } else { Err(invalid(key, format!("must be a finite number, got {v}"))) }
-        };
-        let positive = |key: &str, v: f64| {
-            if finite(key, v)? > 0.0 { Ok(v) } else { Err(invalid(key, format!("must be positive, got {v}"))) }
-        };
         finite("run.t_start_us", self.run.t_start_us)?;
         finite("run.t_end_us", self.run.t_end_us)?;
         if self.run.t_end_us <= self.run.t_start_us {
@@ -406,97 +554,18 @@ impl Config {
                 format!("must be after run.t_start_us ({} <= {})", self.run.t_end_us, self.run.t_start_us),
             ));
         }
-        let s = &self.sph;
-        positive("sph.eta", s.eta)?;
-        positive("sph.h_min_factor", s.h_min_factor)?;
-        positive("sph.h_max_factor", s.h_max_factor)?;
-        if s.h_min_factor > 1.0 || s.h_max_factor < 1.0 {
-            return Err(invalid("sph.h_min_factor", "the clamp [h_min_factor, h_max_factor] must contain 1"));
-        }
-        for (k, v) in [
-            ("sph.alpha", s.alpha),
-            ("sph.beta", s.beta),
-            ("sph.ejecta_speed_km_s", s.ejecta_speed_km_s),
-            ("sph.conductivity", s.conductivity),
-        ] {
-            if finite(k, v)? < 0.0 {
-                return Err(invalid(k, format!("must be >= 0, got {v}")));
-            }
-        }
-        positive("sph.c_cfl", s.c_cfl)?;
-        positive("sph.c_acc", s.c_acc)?;
-        finite("sph.pressure_floor_gpa", s.pressure_floor_gpa)?;
-        let lanes = ejecta_kernels::simd::LANES;
-        let most = lanes * crate::neighbours::MAX_BLOCK_VECTORS;
-        if s.block_size == 0 || !s.block_size.is_multiple_of(lanes) || s.block_size > most {
-            return Err(invalid(
-                "sph.block_size",
-                format!("must be a multiple of {lanes} from {lanes} to {most}, got {}", s.block_size),
-            ));
-        }
-        if s.sort_interval == 0 {
-            return Err(invalid("sph.sort_interval", "must be at least 1"));
-        }
+        self.sph.validate()?;
         positive("output.snapshot_interval_us", self.output.snapshot_interval_us)?;
-        let hist = &self.output.history;
-        if hist.stride == 0 {
-            return Err(invalid("output.history.stride", "must be at least 1"));
+        let mut names: Vec<&str> = self.bodies.iter().map(|b| b.name.as_str()).collect();
+        if self.impact.is_some() {
+            names.extend(["projectile", "target"]);
         }
-        if hist.box_mm.is_some() && hist.box_layers.is_some() {
-            return Err(invalid("output.history.box_mm", "give box_mm or box_layers, not both"));
-        }
-        for (key, b) in [("output.history.box_mm", hist.box_mm), ("output.history.box_layers", hist.box_layers)] {
-            for r in b.iter().flatten() {
-                if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
-                    return Err(invalid(key, format!("each range must be [low, high] with low <= high, got {r:?}")));
-                }
-            }
-        }
-        if let Some(m) = &hist.material {
-            lib.get(m).map_err(|e| invalid("output.history.material", e.to_string()))?;
-        }
-        if let Some(b) = &hist.body {
-            let mut names: Vec<&str> = self.bodies.iter().map(|b| b.name.as_str()).collect();
-            if self.impact.is_some() {
-                names.extend(["projectile", "target"]);
-            }
-            if !names.contains(&b.as_str()) {
-                return Err(invalid("output.history.body", format!("no body '{b}' (bodies: {})", names.join(", "))));
-            }
-        }
+        self.output.history.validate(&names, lib)?;
         if self.impact.is_none() && self.bodies.is_empty() {
             return Err(invalid("impact", "the config needs an [impact] table or at least one [[body]]"));
         }
         if let Some(imp) = &mut self.impact {
-            lib.get(&imp.projectile_material).map_err(|e| invalid("impact.projectile_material", e.to_string()))?;
-            lib.get(&imp.target_material).map_err(|e| invalid("impact.target_material", e.to_string()))?;
-            positive("impact.projectile_radius_mm", imp.projectile_radius_mm)?;
-            positive("impact.target_radius_mm", imp.target_radius_mm)?;
-            positive("impact.speed_km_s", imp.speed_km_s)?;
-            let angle = finite("impact.angle_deg", imp.angle_deg)?;
-            if !(angle > 0.0 && angle <= 90.0) {
-                return Err(invalid("impact.angle_deg", format!("must be in (0, 90], got {angle}")));
-            }
-            if finite("impact.n_imp", imp.n_imp)? < 100.0 {
-                return Err(invalid("impact.n_imp", format!("must be at least 100, got {}", imp.n_imp)));
-            }
-            for (k, p) in
-                lib.get(&imp.projectile_material).iter().chain(lib.get(&imp.target_material).iter()).enumerate()
-            {
-                if p.rho0().is_none() {
-                    let key = if k == 0 { "impact.projectile_material" } else { "impact.target_material" };
-                    return Err(invalid(key, format!("'{}' has no reference density (a gas)", p.name)));
-                }
-            }
-            let centre = imp.target_centre_mm.unwrap_or(if angle == 90.0 {
-                [0.0; 3]
-            } else {
-                [-2.0 * imp.projectile_radius_mm, 0.0, 0.0]
-            });
-            for (axis, v) in centre.iter().enumerate() {
-                finite(&format!("impact.target_centre_mm[{axis}]"), *v)?;
-            }
-            imp.target_centre_mm = Some(centre);
+            imp.validate(lib)?;
         }
         if !self.bodies.is_empty() {
             match &self.lattice {
@@ -510,38 +579,7 @@ impl Config {
             }
         }
         for (k, b) in self.bodies.iter().enumerate() {
-            let key = |f: &str| format!("body[{k}].{f}");
-            let m = lib.get(&b.material).map_err(|e| invalid(key("material"), e.to_string()))?;
-            if b.rho_kg_m3.is_none() && m.rho0().is_none() {
-                return Err(invalid(key("rho_kg_m3"), format!("is required: material '{}' is a gas", m.name)));
-            }
-            if let Some(r) = b.rho_kg_m3 {
-                positive(&key("rho_kg_m3"), r)?;
-            }
-            if finite(&key("u_mj_kg"), b.u_mj_kg)? < 0.0 {
-                return Err(invalid(key("u_mj_kg"), format!("must be >= 0, got {}", b.u_mj_kg)));
-            }
-            for (axis, v) in b.velocity_km_s.iter().enumerate() {
-                finite(&key(&format!("velocity_km_s[{axis}]")), *v)?;
-            }
-            match b.shape {
-                Shape::Sphere | Shape::HalfSphere => {
-                    let r = b.radius_mm.ok_or_else(|| invalid(key("radius_mm"), "is required for this shape"))?;
-                    positive(&key("radius_mm"), r)?;
-                    if b.centre_mm.is_none() {
-                        return Err(invalid(key("centre_mm"), "is required for this shape"));
-                    }
-                }
-                Shape::Box => {
-                    let lo = b.min_mm.ok_or_else(|| invalid(key("min_mm"), "is required for a box"))?;
-                    let hi = b.max_mm.ok_or_else(|| invalid(key("max_mm"), "is required for a box"))?;
-                    for axis in 0..3 {
-                        if finite(&key("min_mm"), lo[axis])? >= finite(&key("max_mm"), hi[axis])? {
-                            return Err(invalid(key("max_mm"), format!("must exceed min_mm on axis {axis}")));
-                        }
-                    }
-                }
-            }
+            b.validate(k, lib)?;
         }
         Ok(())
     }
@@ -592,6 +630,7 @@ mod tests {
     }
 
     const IMPACT: &str = "[run]\nt_end_us = 4.8\n[impact]\nspeed_km_s = 3.56\nangle_deg = 45\nn_imp = 1e4\n";
+    const BODY: &str = "[run]\nt_end_us = 1\n[lattice]\nspacing_mm = 0.1\n[[body]]\nname = \"b\"\nshape = \"sphere\"\nmaterial = \"polycarbonate\"\n";
 
     /// A resume refused for a changed config names each changed key with both values.
     #[test]
@@ -634,6 +673,12 @@ mod tests {
                 "impact.target_material",
             ),
             ("[run]\nt_end_us = 1\n".to_string(), "impact"),
+            // A NaN centre or lattice origin would place no particle at all.
+            (format!("{BODY}centre_mm = [nan, 0, 0]\nradius_mm = 1\n"), "body[0].centre_mm[0]"),
+            (
+                format!("{BODY}centre_mm = [0, 0, 0]\nradius_mm = 1\nlattice_origin_mm = [0, inf, 0]\n"),
+                "body[0].lattice_origin_mm[1]",
+            ),
         ];
         for (text, key) in cases {
             let e = parse(&text).unwrap_err().to_string();

@@ -375,6 +375,94 @@ pub trait Reporter {
     fn step(&mut self, _progress: &Progress) {}
 }
 
+/// A run directory opened for writing, with the state its next step starts from.
+struct Opened {
+    _lock: RunLock,
+    solver: Solver,
+    /// Index of the next snapshot.
+    next_out: usize,
+    log: Log,
+    history: Option<HistoryWriter>,
+}
+
+/// Reopens the run in `opts.out` at its last complete snapshot: the log and history are
+/// cut back to that snapshot's step and appended to from there.
+fn open_resumed(
+    cfg: &Config,
+    lib: &MaterialLibrary,
+    opts: &RunOptions,
+    setup: &Setup,
+    reporter: &mut dyn Reporter,
+) -> Result<Opened, RunError> {
+    let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
+    let (k, snap) = resume_point(cfg, lib, opts)?;
+    let lock = lock_run_dir(&opts.out)?;
+    let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
+        Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
+        None => setup.count(),
+    };
+    reporter.start(setup, &counts);
+    let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
+    let (t, step) = (snap.header.time_s, snap.header.step);
+    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
+        RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
+    })?;
+    truncate_log(&log_path, solver.step)?;
+    let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
+    // The next output time after the snapshot (a stop between output times wrote its
+    // state under the index of the time it did not reach).
+    let interval = cfg.output.snapshot_interval_us * 1e-6;
+    let done = (solver.t - setup.t_start) / interval;
+    let next_out = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
+    debug_assert!(next_out >= k);
+    let history = if cfg.output.history.every_steps > 0 {
+        let h = History::open(&hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
+        let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= solver.step).count();
+        drop(h);
+        Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?)
+    } else {
+        None
+    };
+    Ok(Opened { _lock: lock, solver, next_out, log: Log { w: BufWriter::new(file), path: log_path }, history })
+}
+
+/// Prepares `opts.out` for a new run of `setup`: its config, bodies, log header, first
+/// log row and snapshot, and a history with the selected particles.
+fn open_fresh(
+    cfg: &Config,
+    opts: &RunOptions,
+    setup: &Setup,
+    reporter: &mut dyn Reporter,
+    pending: &mut Option<snapshot::PendingSnapshot>,
+    start: Instant,
+) -> Result<Opened, RunError> {
+    let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
+    // Checked before the output directory is touched, so a bad id loses nothing.
+    let counts = setup.count();
+    let count: usize = counts.iter().sum();
+    if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
+        return Err(RunError::HistoryId { id, count });
+    }
+    let lock = prepare_dir(cfg, opts)?;
+    write_bodies(&opts.out, body_records(setup, &counts))?;
+    reporter.start(setup, &counts);
+    let p0 = setup.build(cfg.sph.eta);
+    let every = cfg.output.history.every_steps;
+    let history = if every > 0 {
+        let ids = history::select(&cfg.output.history, setup, &p0);
+        Some(HistoryWriter::create(&hist_path, ids, every).map_err(|e| RunError::Snapshot(e.to_string()))?)
+    } else {
+        None
+    };
+    let solver = Solver::from_setup(setup, &cfg.sph, Start::Initial(p0)).expect("the set-up's own particles");
+    let file = File::create(&log_path).map_err(io(&log_path))?;
+    let mut log = Log { w: BufWriter::new(file), path: log_path };
+    writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
+    log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
+    write_snapshot(&opts.out, 0, &solver, pending)?;
+    Ok(Opened { _lock: lock, solver, next_out: 1, log, history })
+}
+
 /// Runs `cfg` into `opts.out`, reporting to `reporter`: snapshots every
 /// `output.snapshot_interval_us` (and at the end), one log row per step.
 pub fn run(
@@ -385,61 +473,13 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     let setup = Setup::from_config(cfg, lib);
     let start = Instant::now();
-    let log_path = opts.out.join("log.csv");
-    let hist_path = opts.out.join("history.ejh");
     let every = cfg.output.history.every_steps;
     // The last snapshot written, until it is complete on disk.
     let mut pending = None;
-    let (_lock, mut solver, mut next_out, mut log, mut history) = if opts.resume {
-        let (k, snap) = resume_point(cfg, lib, opts)?;
-        let lock = lock_run_dir(&opts.out)?;
-        reporter.start(&setup, &setup.count());
-        let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
-        let (t, step) = (snap.header.time_s, snap.header.step);
-        let solver = Solver::from_setup(&setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
-            RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
-        })?;
-        truncate_log(&log_path, solver.step)?;
-        let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
-        // The next output time after the snapshot (a stop between output times
-        // wrote its state under the index of the time it did not reach).
-        let interval = cfg.output.snapshot_interval_us * 1e-6;
-        let done = (solver.t - setup.t_start) / interval;
-        let next = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
-        debug_assert!(next >= k);
-        let history = if every > 0 {
-            let h = History::open(&hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
-            let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= solver.step).count();
-            drop(h);
-            Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?)
-        } else {
-            None
-        };
-        (lock, solver, next, Log { w: BufWriter::new(file), path: log_path }, history)
+    let Opened { _lock, mut solver, mut next_out, mut log, mut history } = if opts.resume {
+        open_resumed(cfg, lib, opts, &setup, reporter)?
     } else {
-        // Checked before the output directory is touched, so a bad id loses nothing.
-        let count: usize = setup.count().iter().sum();
-        if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
-            return Err(RunError::HistoryId { id, count });
-        }
-        let lock = prepare_dir(cfg, opts)?;
-        let counts = setup.count();
-        write_bodies(&opts.out, body_records(&setup, &counts))?;
-        reporter.start(&setup, &counts);
-        let p0 = setup.build(cfg.sph.eta);
-        let history = if every > 0 {
-            let ids = history::select(&cfg.output.history, &setup, &p0);
-            Some(HistoryWriter::create(&hist_path, ids, every).map_err(|e| RunError::Snapshot(e.to_string()))?)
-        } else {
-            None
-        };
-        let solver = Solver::from_setup(&setup, &cfg.sph, Start::Initial(p0)).expect("the set-up's own particles");
-        let file = File::create(&log_path).map_err(io(&log_path))?;
-        let mut log = Log { w: BufWriter::new(file), path: log_path };
-        writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
-        log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
-        write_snapshot(&opts.out, 0, &solver, &mut pending)?;
-        (lock, solver, 1, log, history)
+        open_fresh(cfg, opts, &setup, reporter, &mut pending, start)?
     };
     // A frame each time the step count reaches or passes a multiple of `every` since
     // `prev` (a two-level cycle advances it by 2 or 3); the first frame always.

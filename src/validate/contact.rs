@@ -11,11 +11,13 @@
 //! anywhere while the bodies are still more than one lattice spacing apart.
 
 use super::{ValidateError, io};
+use crate::analysis::plot::{self, Series, Style};
 use crate::config::{Config, SphSection};
 use crate::physics::hugoniot::{self, HugoniotState};
 use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
 use crate::solver::Solver;
+use std::fmt::Write as _;
 use std::path::Path;
 
 /// One contact case: a flyer at normal speed `v_n` and sideways speed `v_t` (m/s).
@@ -274,8 +276,6 @@ fn verdict(ok: bool) -> &'static str {
 /// the default formulation against the criteria, and (not `quick`) every candidate of
 /// [`formulations`]. Returns the default's results.
 pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Vec<ContactResult>), ValidateError> {
-    use crate::analysis::plot::{self, Series, Style};
-    use std::fmt::Write as _;
     let g = if quick { ContactGeometry::quick() } else { ContactGeometry::full() };
     std::fs::create_dir_all(out).map_err(io(out))?;
     let all = formulations();
@@ -286,6 +286,20 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
     let candidates: Vec<Vec<Result<ContactResult, ValidateError>>> =
         runs[1..].iter().map(|f| contact_cases().into_iter().map(|c| run_contact(c, g, &f.sph)).collect()).collect();
     let mut md = String::new();
+    write_intro(&mut md, g, quick);
+    write_results(&mut md, runs[0].label, &default);
+    if !quick {
+        write_candidates(&mut md, runs, &default, &candidates);
+    }
+    plot_profiles(out, g, runs, &default, &candidates)?;
+    let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
+    let path = out.join("contact.md");
+    std::fs::write(&path, md).map_err(io(&path))?;
+    Ok((path, default))
+}
+
+/// The report's description of the case and its criteria.
+fn write_intro(md: &mut String, g: ContactGeometry, quick: bool) {
     let _ = writeln!(md, "# Contacts that close from a gap: planar flyers\n");
     let _ = writeln!(
         md,
@@ -306,14 +320,18 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         gap = g.gap,
         q = if quick { " --quick" } else { "" },
     );
-    let _ = writeln!(md, "## {}\n", runs[0].label);
+}
+
+/// The default formulation's table, with the pass/fail cells of [`ContactResult::checks`].
+fn write_results(md: &mut String, label: &str, default: &[ContactResult]) {
+    let _ = writeln!(md, "## {}\n", label);
     let _ = writeln!(
         md,
         "| v_n (km/s) | v_t (km/s) | particles | P_H (GPa) | first plane (GPa) | surface (GPa) | depth (GPa) | \
          surface/depth | | depth/P_H | | early (GPa) | | u first / u_H | wall (s) |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for r in &default {
+    for r in default {
         let _ = writeln!(
             md,
             "| {:.2} | {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {:.1} |",
@@ -334,56 +352,73 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
             r.wall_s,
         );
     }
-    if !quick {
-        let _ = writeln!(md, "\n## Candidates\n");
-        let _ = writeln!(md, "Each cell: surface/depth, depth/P_H, early (GPa), u first / u_H.\n");
-        let head: Vec<String> =
-            contact_cases().iter().map(|c| format!("{:.2} / {:.2}", c.v_n / 1e3, c.v_t / 1e3)).collect();
-        let _ = writeln!(md, "| formulation | {} |", head.join(" | "));
-        let _ = writeln!(md, "|---|{}", "---|".repeat(head.len()));
-        let rows = std::iter::once(default.iter().map(Ok).collect::<Vec<_>>())
-            .chain(candidates.iter().map(|v| v.iter().map(Result::as_ref).collect()));
-        for (f, rs) in runs.iter().zip(rows) {
-            let cells: Vec<String> = rs
-                .iter()
-                .map(|r| match r {
-                    Ok(r) => format!(
-                        "{}, {}, {:.3}, {:.2}",
-                        pct(r.p_surface, r.p_deep),
-                        pct(r.p_deep, r.hugoniot.p),
-                        r.p_early / 1e9,
-                        r.u_first / r.u_hugoniot()
-                    ),
-                    Err(e) => format!("stopped: {e}"),
-                })
-                .collect();
-            let _ = writeln!(md, "| {} | {} |", f.label, cells.join(" | "));
-        }
-        let _ = writeln!(
-            md,
-            "\nWhat the tables say:\n\n\
-             - **The closing contact.** With the uniform start a free-surface particle starts at the body density \
-             while its own body's kernel sum gives it only 0.5-0.75 of it; when the flyer comes within 2h the \
-             continuity equation integrates the new cross-body overlap as compression, so pressure appears across \
-             the gap and the first planes end 17-29% above the depth. The kernel-sum start gives the free surface its \
-             deficit (zero pressure under the tension floor), which the overlap fills as the bodies meet: no early \
-             pressure, and the surface peaks with the depth. Summation density does the same for the surface, but its \
-             interior kernel sum on the lattice is 3.8% above rho0, a uniform 0.35 GPa before anything moves.\n\
-             - **The depth against the Hugoniot.** In every formulation the peak pressure 0.3-0.5 mm deep overshoots \
-             the Hugoniot by 9-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
-             1.11 u_p) and the running maximum keeps the first swing; the swings settle about the Hugoniot, as \
-             `validate planar` measures on the plateau. The ringing does not shrink with the lattice (a = 0.15 and \
-             0.1 mm) or the time step (C_cfl 0.1), and alpha = 2, beta = 4 removes most of it.\n\
-             - **The first plane's energy** is 2.2-2.4 times the Hugoniot energy head-on (wall heating, the start-up \
-             error of a shock at a wall) and 3.8-4.1 times with sliding (shear heating by the viscosity, which acts on \
-             any approaching pair), in every density formulation. Conductivity (alpha_u = 1, Price 2008's \
-             v_sig = sqrt(|P_i - P_j| / rhobar)) spreads the wall heat into the planes below; the Balsara switch \
-             takes the viscosity off the shear; together they bring the first plane to within about 1.3-1.6 times \
-             the Hugoniot energy, each alone only the head-on (conductivity) or part of the sliding excess \
-             (Balsara), which in turn lets the sliding surface ring above the depth.\n"
-        );
+}
+
+/// Every formulation's figures per case, and what they say.
+fn write_candidates(
+    md: &mut String,
+    runs: &[Formulation],
+    default: &[ContactResult],
+    candidates: &[Vec<Result<ContactResult, ValidateError>>],
+) {
+    let _ = writeln!(md, "\n## Candidates\n");
+    let _ = writeln!(md, "Each cell: surface/depth, depth/P_H, early (GPa), u first / u_H.\n");
+    let head: Vec<String> =
+        contact_cases().iter().map(|c| format!("{:.2} / {:.2}", c.v_n / 1e3, c.v_t / 1e3)).collect();
+    let _ = writeln!(md, "| formulation | {} |", head.join(" | "));
+    let _ = writeln!(md, "|---|{}", "---|".repeat(head.len()));
+    let rows = std::iter::once(default.iter().map(Ok).collect::<Vec<_>>())
+        .chain(candidates.iter().map(|v| v.iter().map(Result::as_ref).collect()));
+    for (f, rs) in runs.iter().zip(rows) {
+        let cells: Vec<String> = rs
+            .iter()
+            .map(|r| match r {
+                Ok(r) => format!(
+                    "{}, {}, {:.3}, {:.2}",
+                    pct(r.p_surface, r.p_deep),
+                    pct(r.p_deep, r.hugoniot.p),
+                    r.p_early / 1e9,
+                    r.u_first / r.u_hugoniot()
+                ),
+                Err(e) => format!("stopped: {e}"),
+            })
+            .collect();
+        let _ = writeln!(md, "| {} | {} |", f.label, cells.join(" | "));
     }
-    // The peak-pressure profile of the head-on 2.52 km/s case, per formulation.
+    let _ = writeln!(
+        md,
+        "\nWhat the tables say:\n\n\
+         - **The closing contact.** With the uniform start a free-surface particle starts at the body density \
+         while its own body's kernel sum gives it only 0.5-0.75 of it; when the flyer comes within 2h the \
+         continuity equation integrates the new cross-body overlap as compression, so pressure appears across \
+         the gap and the first planes end 17-29% above the depth. The kernel-sum start gives the free surface its \
+         deficit (zero pressure under the tension floor), which the overlap fills as the bodies meet: no early \
+         pressure, and the surface peaks with the depth. Summation density does the same for the surface, but its \
+         interior kernel sum on the lattice is 3.8% above rho0, a uniform 0.35 GPa before anything moves.\n\
+         - **The depth against the Hugoniot.** In every formulation the peak pressure 0.3-0.5 mm deep overshoots \
+         the Hugoniot by 9-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
+         1.11 u_p) and the running maximum keeps the first swing; the swings settle about the Hugoniot, as \
+         `validate planar` measures on the plateau. The ringing does not shrink with the lattice (a = 0.15 and \
+         0.1 mm) or the time step (C_cfl 0.1), and alpha = 2, beta = 4 removes most of it.\n\
+         - **The first plane's energy** is 2.2-2.4 times the Hugoniot energy head-on (wall heating, the start-up \
+         error of a shock at a wall) and 3.8-4.1 times with sliding (shear heating by the viscosity, which acts on \
+         any approaching pair), in every density formulation. Conductivity (alpha_u = 1, Price 2008's \
+         v_sig = sqrt(|P_i - P_j| / rhobar)) spreads the wall heat into the planes below; the Balsara switch \
+         takes the viscosity off the shear; together they bring the first plane to within about 1.3-1.6 times \
+         the Hugoniot energy, each alone only the head-on (conductivity) or part of the sliding excess \
+         (Balsara), which in turn lets the sliding surface ring above the depth.\n"
+    );
+}
+
+/// `contact_profile.png`: the peak pressure against initial depth of the head-on
+/// 2.52 km/s case, per formulation, with the Hugoniot.
+fn plot_profiles(
+    out: &Path,
+    g: ContactGeometry,
+    runs: &[Formulation],
+    default: &[ContactResult],
+    candidates: &[Vec<Result<ContactResult, ValidateError>>],
+) -> Result<(), ValidateError> {
     let at = contact_cases().iter().position(|c| c.v_n == 2.52e3 && c.v_t == 0.0).expect("a 2.52 km/s case");
     let profiles = std::iter::once(Some(&default[at])).chain(candidates.iter().map(|rs| rs[at].as_ref().ok()));
     let mut series: Vec<Series> = profiles
@@ -413,10 +448,7 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         "median p_peak (GPa)",
         &series,
     )?;
-    let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
-    let path = out.join("contact.md");
-    std::fs::write(&path, md).map_err(io(&path))?;
-    Ok((path, default))
+    Ok(())
 }
 
 #[cfg(test)]

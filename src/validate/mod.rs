@@ -659,6 +659,31 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), Valid
             if dr.abs() < 0.05 && dp.abs() < 0.10 { "pass" } else { "**fail**" }
         );
     }
+    write_noh_findings(&mut md, &r, &noh);
+    let last = r.points[r.points.len() - 1];
+    let t = last.t;
+    write_profile(&out.join("noh_profile.csv"), &r.profile, |rr| noh.state(t, rr))?;
+    let exact: Vec<(f64, f64)> = (1..=400).map(|k| 0.5 * k as f64 / 400.0).map(|rr| (rr, noh.state(t, rr).0)).collect();
+    let series = vec![
+        Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 },
+        Series {
+            label: "SPH (radial bins)".into(),
+            points: r.profile.iter().map(|b| (b[0], b[1])).collect(),
+            style: Style::Points,
+            color: 1,
+        },
+    ];
+    let title = format!("Noh implosion at t = {t:.2} s: density");
+    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
+    let _ = writeln!(md, "![density](noh_rho.png)\n");
+    let path = out.join("noh.md");
+    std::fs::write(&path, md).map_err(io(&path))?;
+    Ok((path, r))
+}
+
+/// The Noh report's reading of its table: the shock speed, the density that mass
+/// conservation implies behind the SPH front, and where the plateau deficit comes from.
+fn write_noh_findings(md: &mut String, r: &NohResult, noh: &crate::physics::analytic::Noh) {
     let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
     let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
     let _ = writeln!(
@@ -700,22 +725,4 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), Valid
             u_of(front)
         );
     }
-    let t = last.t;
-    write_profile(&out.join("noh_profile.csv"), &r.profile, |rr| noh.state(t, rr))?;
-    let exact: Vec<(f64, f64)> = (1..=400).map(|k| 0.5 * k as f64 / 400.0).map(|rr| (rr, noh.state(t, rr).0)).collect();
-    let series = vec![
-        Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 },
-        Series {
-            label: "SPH (radial bins)".into(),
-            points: r.profile.iter().map(|b| (b[0], b[1])).collect(),
-            style: Style::Points,
-            color: 1,
-        },
-    ];
-    let title = format!("Noh implosion at t = {t:.2} s: density");
-    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
-    let _ = writeln!(md, "![density](noh_rho.png)\n");
-    let path = out.join("noh.md");
-    std::fs::write(&path, md).map_err(io(&path))?;
-    Ok((path, r))
 }
