@@ -132,8 +132,10 @@ pub struct Progress {
 pub struct RunSummary {
     /// Particles.
     pub particles: usize,
-    /// Steps taken.
+    /// Steps taken, from the start of the simulation.
     pub steps: u64,
+    /// Steps taken by this call (fewer than `steps` for a resumed run).
+    pub steps_run: u64,
     /// Wall time (s).
     pub wall_s: f64,
     /// Diagnostics at the start and at the end.
@@ -493,6 +495,7 @@ pub fn run(
         history_frame(&solver, None, &mut history)?;
     }
     let first = solver.diagnostics();
+    let step0 = solver.step;
     let interval = cfg.output.snapshot_interval_us * 1e-6;
     let t_end = opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
     let n = solver.p.len();
@@ -543,5 +546,6 @@ pub fn run(
     }
     finish_snapshot(&mut pending)?;
     log.flush()?;
-    Ok(RunSummary { particles: n, steps: solver.step, wall_s: start.elapsed().as_secs_f64(), first, last })
+    let wall_s = start.elapsed().as_secs_f64();
+    Ok(RunSummary { particles: n, steps: solver.step, steps_run: solver.step - step0, wall_s, first, last })
 }

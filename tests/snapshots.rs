@@ -63,6 +63,12 @@ fn resumed_run_matches_uninterrupted() {
     let h = ejecta::io::history::History::open(&b.join("history.ejh")).unwrap();
     let frames: Vec<u64> = (0..h.n_frames()).map(|k| h.frame_time(k).0).collect();
     assert_eq!(frames, rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>());
+    // Resuming the finished run says so and changes nothing; with stderr not a
+    // terminal (as here) the run still names its particles when it starts.
+    let again = ejecta(&["run", "configs/smoke.toml", "--out", b.to_str().unwrap(), "--resume"]);
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success() && err.contains("4366 particles") && err.contains("nothing to do"), "{err}");
+    assert_eq!(std::fs::read_to_string(b.join("log.csv")).unwrap(), log, "the log changed");
 }
 
 fn fixture(dir: &Path) -> PathBuf {

@@ -1,17 +1,26 @@
-//! A run with a progress bar and one-line summaries on stderr.
+//! A run with a progress bar and one-line summaries on stderr; where stderr is not a
+//! terminal (a batch queue, `nohup`, `| tee`), a plain progress line every
+//! [`PLAIN_EVERY_S`] seconds instead of the bar.
 
 use anyhow::Result;
 use ejecta::config::Config;
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::run::{self, RunOptions};
 use ejecta::setup::Setup;
+use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::time::Instant;
+
+/// Seconds between plain progress lines.
+const PLAIN_EVERY_S: f64 = 30.0;
 
 /// Progress bar and one-line summaries on stderr.
 struct BarReporter {
     bar: indicatif::ProgressBar,
     out: PathBuf,
     until_us: Option<f64>,
+    /// Without a terminal: when the run started and the last plain line was printed.
+    plain: Option<(Instant, Instant)>,
 }
 
 impl run::Reporter for BarReporter {
@@ -19,45 +28,68 @@ impl run::Reporter for BarReporter {
         let n: usize = counts.iter().sum();
         let bodies: Vec<String> = setup.bodies.iter().zip(counts).map(|(b, c)| format!("{} {c}", b.name)).collect();
         let t_end = self.until_us.map_or(setup.t_end * 1e6, |u| u.min(setup.t_end * 1e6));
-        self.bar.println(format!(
-            "{}: {n} particles ({}), lattice a = {:.4} mm, t = {} .. {} us",
+        let line = format!(
+            "{}: {n} particles ({}), lattice a = {:.4} mm, t = {:.3} .. {:.3} us",
             self.out.display(),
             bodies.join(", "),
             setup.spacing * 1e3,
             setup.t_start * 1e6,
             t_end
-        ));
+        );
+        if self.plain.is_some() { eprintln!("{line}") } else { self.bar.println(line) }
     }
 
     fn step(&mut self, pr: &run::Progress) {
-        let frac = (pr.t - pr.t_span.0) / (pr.t_span.1 - pr.t_span.0);
-        self.bar.set_position((frac.clamp(0.0, 1.0) * 1e6) as u64);
-        self.bar.set_message(format!(
+        let frac = ((pr.t - pr.t_span.0) / (pr.t_span.1 - pr.t_span.0)).clamp(0.0, 1.0);
+        let msg = format!(
             "t = {:.4} us, step {}, dt = {:.2} ns, {:.2e} particle-steps/s",
             pr.t * 1e6,
             pr.step,
             pr.dt * 1e9,
             pr.particle_steps_per_s
-        ));
+        );
+        if let Some((started, last)) = &mut self.plain {
+            if last.elapsed().as_secs_f64() >= PLAIN_EVERY_S {
+                *last = Instant::now();
+                let wall = started.elapsed().as_secs_f64();
+                let eta = if frac > 0.0 { wall * (1.0 - frac) / frac } else { f64::NAN };
+                eprintln!("{:5.1}% {msg}, {wall:.0} s elapsed, ETA {eta:.0} s", 100.0 * frac);
+            }
+            return;
+        }
+        self.bar.set_position((frac * 1e6) as u64);
+        self.bar.set_message(msg);
     }
 }
 
 pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> Result<()> {
     use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-    let bar = ProgressBar::with_draw_target(Some(1_000_000), ProgressDrawTarget::stderr());
+    let terminal = std::io::stderr().is_terminal();
+    let target = if terminal { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
+    let bar = ProgressBar::with_draw_target(Some(1_000_000), target);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {msg} | {elapsed_precise} ETA {eta_precise}").expect("valid template"),
     );
-    let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us };
+    let plain = (!terminal).then(|| (Instant::now(), Instant::now()));
+    let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us, plain };
     let summary = run::run(cfg, lib, &opts, &mut reporter);
     reporter.bar.finish_and_clear();
     let s = summary?;
+    if s.steps_run == 0 {
+        eprintln!(
+            "done: the run is already at its end (step {}), nothing to do; log {}",
+            s.steps,
+            opts.out.join("log.csv").display()
+        );
+        return Ok(());
+    }
     let drift = (s.last.e_tot() - s.first.e_tot()) / s.first.e_tot();
     eprintln!(
-        "done: {} steps in {:.1} s ({:.3e} particle-steps/s), energy drift {:+.3e}, log {}",
-        s.steps,
+        "done: {} steps in {:.1} s ({:.3e} particle-steps/s), at step {}, energy drift {:+.3e}, log {}",
+        s.steps_run,
         s.wall_s,
-        (s.steps as f64 * s.particles as f64) / s.wall_s,
+        (s.steps_run as f64 * s.particles as f64) / s.wall_s,
+        s.steps,
         drift,
         opts.out.join("log.csv").display()
     );
