@@ -86,7 +86,7 @@ pub struct Config {
     /// General bodies.
     #[serde(default, rename = "body", skip_serializing_if = "Vec::is_empty")]
     pub bodies: Vec<BodySpec>,
-    /// Inline materials (added to the built-in library, replacing by name).
+    /// Inline materials (added to the built-in library; a name already taken must keep its definition).
     #[serde(default, rename = "material", skip_serializing_if = "Vec::is_empty")]
     pub materials: Vec<MaterialSpec>,
 }
@@ -137,7 +137,7 @@ pub enum ContinuityForm {
 pub enum InitialDensity {
     /// Each particle's kernel sum as a share of the fullest sum among the particles of
     /// its kind (material, mass, `h0` and body density), times the body density, with
-    /// `h` scaled as `rho^(-1/3)` (`solver::Solver::from_particles`): a free-surface
+    /// `h` scaled as `rho^(-1/3)` (`solver::Solver::from_setup`): a free-surface
     /// particle starts at the density its neighbours give it, so that a contact that
     /// closes from a gap reaches full density when the bodies touch, not before.
     #[default]
@@ -566,6 +566,16 @@ impl Config {
         }
         if let Some(imp) = &mut self.impact {
             imp.validate(lib)?;
+            // The set-up places the projectile |t_start| v_i before first contact.
+            if self.run.t_start_us > 0.0 {
+                return Err(invalid(
+                    "run.t_start_us",
+                    format!(
+                        "an [impact] starts before first contact (t = 0): must be <= 0, got {}",
+                        self.run.t_start_us
+                    ),
+                ));
+            }
         }
         if !self.bodies.is_empty() {
             match &self.lattice {

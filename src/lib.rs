@@ -13,6 +13,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod config;
+pub mod footprint;
 pub mod integrate;
 pub mod io;
 pub mod neighbours;

@@ -8,6 +8,7 @@
 //! lock (`RUN/.ejecta-lock`, with its pid) while it writes.
 
 use crate::config::Config;
+use crate::footprint::{self, Footprint};
 use crate::io::history::{self, History, HistoryWriter};
 use crate::io::snapshot::{self, Snapshot};
 use crate::physics::materials::MaterialLibrary;
@@ -63,6 +64,42 @@ pub enum RunError {
         /// Particles in the setup.
         count: usize,
     },
+    /// More particles than 32-bit ids can name.
+    #[error(
+        "the set-up has about {particles:.3e} particles, more than 32-bit particle ids can name ({max:.3e}): use a coarser lattice (a smaller n_imp)"
+    )]
+    TooManyParticles {
+        /// Estimated particles.
+        particles: f64,
+        /// The most there can be.
+        max: f64,
+    },
+    /// The estimated memory exceeds what the system has available.
+    #[error(
+        "the run needs about {need} of memory for {particles:.3e} particles and the system has {available} available: use a smaller n_imp, or pass --force-memory to try anyway"
+    )]
+    Memory {
+        /// Estimated need.
+        need: String,
+        /// Available.
+        available: String,
+        /// Estimated particles.
+        particles: f64,
+    },
+    /// The estimated output exceeds the free disk.
+    #[error(
+        "the run writes about {need} ({snapshots} snapshots) and {dir} has {available} free: raise [output] snapshot_interval_us, or pass --force-disk to go on"
+    )]
+    Disk {
+        /// Estimated output.
+        need: String,
+        /// Snapshots it writes.
+        snapshots: usize,
+        /// The output directory.
+        dir: PathBuf,
+        /// Free space.
+        available: String,
+    },
     /// The solver met a NaN or an infinity. (Not a `#[source]`: the message already
     /// holds it, and error reports print sources after the message.)
     #[error("run stopped: {0}")]
@@ -90,6 +127,10 @@ pub struct RunOptions {
     pub until_us: Option<f64>,
     /// Continue from the run directory's last complete snapshot.
     pub resume: bool,
+    /// Go on although the estimated output exceeds the free disk.
+    pub force_disk: bool,
+    /// Go on although the estimated memory exceeds what the system has available.
+    pub force_memory: bool,
 }
 
 /// Writes output `k`, after waiting for the one before it (`pending`) to be complete,
@@ -371,8 +412,9 @@ fn truncate_log(path: &Path, step: u64) -> Result<(), RunError> {
 
 /// Receives a run's progress (a progress bar, a log, or nothing).
 pub trait Reporter {
-    /// The run directory is ready and the setup resolved; `counts` per body.
-    fn start(&mut self, _setup: &Setup, _counts: &[usize]) {}
+    /// The run directory is ready and the setup resolved; `counts` per body, and what
+    /// the run will hold and write.
+    fn start(&mut self, _setup: &Setup, _counts: &[usize], _size: &Footprint) {}
     /// After every step.
     fn step(&mut self, _progress: &Progress) {}
 }
@@ -387,6 +429,32 @@ struct Opened {
     history: Option<HistoryWriter>,
 }
 
+/// The run's footprint from `t_from` (s) to its end, refused where it cannot fit: more
+/// particles than ids, more memory than available or more output than free disk
+/// (unless forced).
+fn check_footprint(cfg: &Config, setup: &Setup, opts: &RunOptions, t_from: f64) -> Result<Footprint, RunError> {
+    let t_end = opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
+    let f = footprint::estimate(cfg, setup, t_from, t_end);
+    if f.particles > footprint::MAX_PARTICLES {
+        return Err(RunError::TooManyParticles { particles: f.particles, max: footprint::MAX_PARTICLES });
+    }
+    if let Some(available) = footprint::available_memory()
+        && f.memory > available
+        && !opts.force_memory
+    {
+        let (need, available) = (footprint::gib(f.memory), footprint::gib(available));
+        return Err(RunError::Memory { need, available, particles: f.particles });
+    }
+    if let Some(available) = footprint::available_disk(&opts.out)
+        && f.disk > available
+        && !opts.force_disk
+    {
+        let (need, available) = (footprint::gb(f.disk), footprint::gb(available));
+        return Err(RunError::Disk { need, snapshots: f.snapshots, dir: opts.out.clone(), available });
+    }
+    Ok(f)
+}
+
 /// Reopens the run in `opts.out` at its last complete snapshot: the log and history are
 /// cut back to that snapshot's step and appended to from there.
 fn open_resumed(
@@ -398,12 +466,13 @@ fn open_resumed(
 ) -> Result<Opened, RunError> {
     let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
     let (k, snap) = resume_point(cfg, lib, opts)?;
+    let size = check_footprint(cfg, setup, opts, snap.header.time_s)?;
     let lock = lock_run_dir(&opts.out)?;
     let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
         Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
         None => setup.count(),
     };
-    reporter.start(setup, &counts);
+    reporter.start(setup, &counts, &size);
     let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
     let (t, step) = (snap.header.time_s, snap.header.step);
     let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
@@ -439,7 +508,9 @@ fn open_fresh(
     start: Instant,
 ) -> Result<Opened, RunError> {
     let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
-    // Checked before the output directory is touched, so a bad id loses nothing.
+    // Checked before the output directory is touched, so that a run that cannot fit or a
+    // bad id loses nothing.
+    let size = check_footprint(cfg, setup, opts, setup.t_start)?;
     let counts = setup.count();
     let count: usize = counts.iter().sum();
     if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
@@ -447,7 +518,7 @@ fn open_fresh(
     }
     let lock = prepare_dir(cfg, opts)?;
     write_bodies(&opts.out, body_records(setup, &counts))?;
-    reporter.start(setup, &counts);
+    reporter.start(setup, &counts, &size);
     let p0 = setup.build(cfg.sph.eta);
     let every = cfg.output.history.every_steps;
     let history = if every > 0 {

@@ -74,6 +74,16 @@ impl Body {
         }
     }
 
+    /// Its volume (m^3).
+    fn volume(&self) -> f64 {
+        let ball = 4.0 / 3.0 * std::f64::consts::PI * self.radius.powi(3);
+        match self.shape {
+            Shape::Sphere => ball,
+            Shape::HalfSphere => 0.5 * ball,
+            Shape::Box => (self.hi - self.lo).max(DVec3::ZERO).element_product(),
+        }
+    }
+
     /// Visits every lattice site inside the body, in a fixed order.
     pub fn for_each_site(&self, a: f64, mut f: impl FnMut(DVec3)) {
         let half = 0.5 * a;
@@ -100,7 +110,7 @@ impl Body {
 /// lattice of particles of mass `m` at density `rho` (cube side `(4 m / rho)^(1/3)`,
 /// the lattice [`Setup::build`] fills bodies with): the kernel sum of an interior
 /// particle, against which the `kernel_sum` start of a continuity density measures a
-/// free-surface particle's deficit (`solver::Solver::from_particles`).
+/// free-surface particle's deficit (`solver::Solver::from_setup`).
 pub fn fcc_kernel_sum(m: f64, rho: f64, h: f64) -> f64 {
     let half = 0.5 * (4.0 * m / rho).cbrt();
     let reach = (SUPPORT as f64 * h / half).ceil() as i64;
@@ -146,7 +156,7 @@ impl Setup {
             let a = (4.0 * vp / imp.n_imp).cbrt();
             spacing = Some(a);
             // At t = 0 the sphere touches z = 0 at the origin; at t_start (< 0) it is
-            // |t_start| v earlier along its path (t_start > 0 starts already in contact).
+            // |t_start| v earlier along its path (config validation keeps t_start <= 0).
             let centre = DVec3::new(0.0, 0.0, rp) + d * v * t_start;
             let pm = mat_index(&mut materials, &imp.projectile_material);
             let rho_p = materials[pm as usize].rho0().expect("validated: solid");
@@ -211,6 +221,14 @@ impl Setup {
             });
         }
         Setup { spacing: a, materials, bodies, t_start, t_end: cfg.run.t_end_us * 1e-6, impact_speed, impact_direction }
+    }
+
+    /// The particle count the bodies' volumes give (four sites per lattice cube),
+    /// without visiting the lattice: within a few surface layers of [`Setup::count`],
+    /// and finite and quick however fine the lattice.
+    pub fn volume_count(&self) -> f64 {
+        let per_site = self.spacing.powi(3) / 4.0;
+        self.bodies.iter().map(|b| b.volume() / per_site).sum()
     }
 
     /// Particles per body, without building them.

@@ -64,4 +64,8 @@ fn bad_input_gives_one_line_errors() {
     );
     assert_one_line_error(&ejecta(&["hugoniot", "polycarbonate", "--up-km-s", "-1"]), &["--up-km-s", "positive"]);
     assert_one_line_error(&ejecta(&["--materials", "/nonexistent/m.toml", "materials"]), &["/nonexistent/m.toml"]);
+    // A state whose pressure overflows prints no table, and names the state.
+    let inf = ejecta(&["eos", "polycarbonate", "--rho-kg-m3", "1200,1e300", "--u-mj-kg", "0"]);
+    assert_one_line_error(&inf, &["1e300", "polycarbonate", "inf"]);
+    assert!(inf.stdout.is_empty(), "a partial table was printed");
 }

@@ -218,6 +218,15 @@ fn bad_configs_give_one_line_errors() {
         ),
         ("angle_zero", good.replace("angle_deg = 45.0", "angle_deg = 0.0"), vec!["impact.angle_deg", "(0, 90]"]),
         ("angle_120", good.replace("angle_deg = 45.0", "angle_deg = 120.0"), vec!["impact.angle_deg", "120"]),
+        // Refused before anything is counted or written: ids are 32-bit, and 5e9
+        // snapshots fit on no disk.
+        ("too_many_particles", good.replace("n_imp = 300", "n_imp = 1e12"), vec!["particles", "32-bit", "n_imp"]),
+        (
+            "too_many_snapshots",
+            format!("{good}\n[output]\nsnapshot_interval_us = 1e-9\n"),
+            vec!["snapshots", "free", "snapshot_interval_us", "--force-disk"],
+        ),
+        ("start_in_contact", good.replace("t_start_us = -0.2", "t_start_us = 1.0"), vec!["run.t_start_us", "<= 0"]),
         ("not_toml", "[run\nt_end_us = 1".to_string(), vec!["not_toml.toml", "line 1"]),
     ];
     for (name, text, needles) in cases {
@@ -239,4 +248,14 @@ fn bad_configs_give_one_line_errors() {
     assert_eq!(std::fs::read_to_string(old.join("log.csv")).unwrap(), "kept");
     let missing = ejecta(&["run", "/nonexistent/config.toml", "--out", dir.join("m").to_str().unwrap()]);
     assert_one_line_error(&missing, &["/nonexistent/config.toml"]);
+    // Command-line values that would do nothing or take the machine for minutes.
+    let out = dir.join("opts");
+    for (flag, value, needles) in [
+        ("--until-us", "-5", vec!["--until-us", "after the run's start"]),
+        ("--threads", "100000", vec!["--threads", "1024"]),
+    ] {
+        let o = ejecta(&["run", "configs/smoke.toml", "--out", out.to_str().unwrap(), flag, value]);
+        assert_one_line_error(&o, &needles);
+        assert!(!out.exists(), "{flag} {value} created the run directory");
+    }
 }

@@ -18,6 +18,12 @@ pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64
     let on: HashSet<(u32, u32)> = edge.contour.iter().copied().collect();
     let (dx, dz) = (-angle_deg.to_radians().cos(), angle_deg.to_radians().sin());
     let step = 0.05 * fov.px().min(fov.pz());
+    // A ray from inside the field leaves it within its diagonal (and a non-finite angle
+    // or field has no ray at all): the walk is bounded either way.
+    let reach = (fov.x1 - fov.x0).hypot(fov.z1 - fov.z0) + fov.x0.abs().max(fov.x1.abs()) + fov.z1.abs();
+    if !(dx.is_finite() && dz.is_finite() && step > 0.0 && reach.is_finite()) {
+        return None;
+    }
     let mut s = 0.0;
     let mut run: Option<(f64, f64)> = None; // the current run of samples on the contour
     let mut last: Option<(f64, f64)> = None; // the farthest finished (or current) run
@@ -34,9 +40,10 @@ pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64
             }
             (false, None) => {}
         }
-        if !inside
-            && s > 0.0
-            && (x < fov.x0 - fov.px() || x > fov.x1 + fov.px() || z > fov.z1 + fov.pz() || z < fov.z0 - fov.pz())
+        if s > reach
+            || (!inside
+                && s > 0.0
+                && (x < fov.x0 - fov.px() || x > fov.x1 + fov.px() || z > fov.z1 + fov.pz() || z < fov.z0 - fov.pz()))
         {
             break;
         }
@@ -161,5 +168,21 @@ mod tests {
         for (k, r) in recovered_speeds(20_000).iter().enumerate() {
             assert!((r - 1.0).abs() < 0.05, "line {k} with noise: ratio {r}");
         }
+    }
+
+    /// A survey line at a non-finite angle, or in a field with a non-finite corner (an
+    /// impact point given as NaN), has no edge; the walk along it ends (it looped).
+    #[test]
+    fn a_nan_angle_or_field_gives_no_edge_and_ends() {
+        let fov = Fov::paper();
+        let mut rng = Rng(7);
+        let (x, z) = shell(&mut rng, 10e-3, 50_000);
+        let edge = edge_from_binary(binarize(&project(&x, &z, &fov), fov.nx, fov.nz, 3));
+        assert!(edge_distance(&edge, &fov, 45.0).is_some(), "the shell has an edge");
+        for angle in [f64::NAN, f64::INFINITY] {
+            assert_eq!(edge_distance(&edge, &fov, angle), None, "angle {angle}");
+        }
+        let bad = Fov { x0: f64::NAN, ..Fov::paper() };
+        assert_eq!(edge_distance(&edge, &bad, 45.0), None);
     }
 }

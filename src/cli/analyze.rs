@@ -225,6 +225,12 @@ fn edges(a: EdgesArgs, lib: &MaterialLibrary, out: &mut impl Write) -> Result<Ve
     use ejecta::analysis::{Run, report};
     let EdgesArgs { run, angles, t_us, img, frames, background, impact_px, mm_per_px, out: dir, compare, sph_gamma } =
         a;
+    if let Some(bad) = angles.iter().find(|a| !(0.0..=180.0).contains(*a)) {
+        bail!("--angles: each survey line is 0 to 180 degrees from the surface (from -X), got {bad}");
+    }
+    if let Some(bad) = impact_px.iter().find(|v| !v.is_finite()) {
+        bail!("--impact-px must be two finite pixel coordinates, got {bad}");
+    }
     let print = |out: &mut dyn Write, lines: &[report::LineResult]| -> Result<()> {
         writeln!(out, "angle_deg,v_km_s,v_err_km_s")?;
         for l in lines {

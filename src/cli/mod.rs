@@ -95,6 +95,12 @@ enum Command {
         /// Continue the run in --out from its last complete snapshot.
         #[arg(long, conflicts_with = "force")]
         resume: bool,
+        /// Go on although the estimated output (snapshots) exceeds the free disk.
+        #[arg(long)]
+        force_disk: bool,
+        /// Go on although the estimated memory exceeds what the system has available.
+        #[arg(long)]
+        force_memory: bool,
     },
     /// Print a snapshot's or history's header, statistics, or particles.
     Inspect {
@@ -250,15 +256,16 @@ fn run(cli: Cli) -> Result<()> {
             tables::hugoniot_table(&mut out, lib.get(&material)?, rho0, &up, &p, &impact)
         }
         Command::Materials => tables::materials_table(&mut out, &lib),
-        Command::Run { config, out: dir, force, until_us, threads, resume } => {
+        Command::Run { config, out: dir, force, until_us, threads, resume, force_disk, force_memory } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
             if let Some(t) = until_us
-                && !t.is_finite()
+                && !(t.is_finite() && t > cfg.run.t_start_us)
             {
-                bail!("--until-us must be a finite time, got {t}");
+                bail!("--until-us must be a finite time after the run's start ({} us), got {t}", cfg.run.t_start_us);
             }
-            progress::run_with_progress(&cfg, &lib, RunOptions { out: dir, force, until_us, resume })
+            let opts = RunOptions { out: dir, force, until_us, resume, force_disk, force_memory };
+            progress::run_with_progress(&cfg, &lib, opts)
         }
         Command::Inspect { file, json, stats, ids } => inspect::inspect(&mut out, &file, json, stats, &ids),
         Command::Track { run, ids, fields, history } => inspect::track(&mut out, &run, &ids, &fields, history),
@@ -280,10 +287,15 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The most worker threads `--threads` takes.
+const MAX_THREADS: usize = 1024;
+
 fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
+        // Each thread is an OS thread with its own stack: far more than cores only
+        // slows the pair loop, and tens of thousands take the system minutes to make.
+        if !(1..=MAX_THREADS).contains(&n) {
+            bail!("--threads must be 1 to {MAX_THREADS}, got {n}");
         }
         rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("--threads")?;
     }

@@ -4,6 +4,7 @@
 
 use anyhow::Result;
 use ejecta::config::Config;
+use ejecta::footprint::{self, Footprint};
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::run::{self, RunOptions};
 use ejecta::setup::Setup;
@@ -24,17 +25,20 @@ struct BarReporter {
 }
 
 impl run::Reporter for BarReporter {
-    fn start(&mut self, setup: &Setup, counts: &[usize]) {
+    fn start(&mut self, setup: &Setup, counts: &[usize], size: &Footprint) {
         let n: usize = counts.iter().sum();
         let bodies: Vec<String> = setup.bodies.iter().zip(counts).map(|(b, c)| format!("{} {c}", b.name)).collect();
         let t_end = self.until_us.map_or(setup.t_end * 1e6, |u| u.min(setup.t_end * 1e6));
         let line = format!(
-            "{}: {n} particles ({}), lattice a = {:.4} mm, t = {:.3} .. {:.3} us",
+            "{}: {n} particles ({}), lattice a = {:.4} mm, t = {:.3} .. {:.3} us; holds about {}, writes about {} ({} snapshots)",
             self.out.display(),
             bodies.join(", "),
             setup.spacing * 1e3,
             setup.t_start * 1e6,
-            t_end
+            t_end,
+            footprint::gib(size.memory),
+            footprint::gb(size.disk),
+            size.snapshots
         );
         if self.plain.is_some() { eprintln!("{line}") } else { self.bar.println(line) }
     }

@@ -20,11 +20,21 @@ pub fn eos_table(out: &mut impl Write, m: &Material, rho: &[f64], u_mj: &[f64]) 
             bail!("--u-mj-kg: specific energy must be >= 0, got {u}");
         }
     }
-    writeln!(out, "rho_kg_m3,u_j_kg,p_pa,c_m_s")?;
+    let mut rows = Vec::with_capacity(rho.len());
     for (k, &r) in rho.iter().enumerate() {
         let u = u_mj[if u_mj.len() == 1 { 0 } else { k }] * 1e6;
         let (p, c) = m.eos.pressure_and_sound_speed(r, u);
-        writeln!(out, "{r},{u},{p:.6e},{c:.6}")?;
+        if !(p.is_finite() && c.is_finite()) {
+            bail!(
+                "rho = {r:e} kg/m^3, u = {u:e} J/kg is beyond what the EOS of '{}' can evaluate (p = {p:e}, c = {c:e})",
+                m.name
+            );
+        }
+        rows.push(format!("{r},{u},{p:.6e},{c:.6}"));
+    }
+    writeln!(out, "rho_kg_m3,u_j_kg,p_pa,c_m_s")?;
+    for row in rows {
+        writeln!(out, "{row}")?;
     }
     Ok(())
 }

@@ -49,7 +49,15 @@ pub enum MaterialError {
         /// Why it is rejected.
         reason: String,
     },
-    /// The materials file cannot be read.
+    /// A second, different definition under a name already taken.
+    #[error("material '{name}' is already defined ({what}) with other parameters: give yours another name")]
+    Redefined {
+        /// The name.
+        name: String,
+        /// Where the first definition comes from.
+        what: &'static str,
+    },
+    /// The file cannot be read.
     #[error("cannot read materials file {path}")]
     Io {
         /// The file.
@@ -289,6 +297,8 @@ const BUILTIN: [Row; 5] = [
 #[derive(Clone, Debug)]
 pub struct MaterialLibrary {
     materials: Vec<Material>,
+    /// The first `builtin` materials are the built-in ones.
+    builtin: usize,
 }
 
 impl MaterialLibrary {
@@ -316,16 +326,22 @@ impl MaterialLibrary {
                 .build()
                 .expect("built-in materials are valid")
             })
-            .collect();
-        Self { materials }
+            .collect::<Vec<_>>();
+        Self { builtin: materials.len(), materials }
     }
 
-    /// Adds (or replaces, by name) the materials of `specs`.
+    /// Adds the materials of `specs`; a name already taken is refused unless its
+    /// definition is the same.
     pub fn add_specs(&mut self, specs: &[MaterialSpec]) -> Result<(), MaterialError> {
         for spec in specs {
             let m = spec.build()?;
-            match self.materials.iter_mut().find(|x| x.name == m.name) {
-                Some(slot) => *slot = m,
+            match self.materials.iter().position(|x| x.name == m.name) {
+                // The same definition again (a run's own materials on resume): nothing to add.
+                Some(k) if self.materials[k] == m => {}
+                Some(k) => {
+                    let what = if k < self.builtin { "built in" } else { "by an earlier [[material]]" };
+                    return Err(MaterialError::Redefined { name: m.name, what });
+                }
                 None => self.materials.push(m),
             }
         }
@@ -417,21 +433,26 @@ mod tests {
         }
     }
 
+    /// A file adds its materials; one that would replace a built-in (or an earlier
+    /// definition) under its name with other parameters is refused, naming it, while
+    /// the same definition again (a run's own materials on resume) is accepted.
     #[test]
-    fn file_adds_and_overrides() {
+    fn file_adds_and_refuses_to_redefine() {
         let dir = std::env::temp_dir().join(format!("ejecta-mat-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("m.toml");
-        std::fs::write(
-            &path,
-            "[[material]]\nname = \"air\"\neos = \"ideal_gas\"\ngamma = 1.4\n\n\
-             [[material]]\nname = \"basalt\"\neos = \"ideal_gas\"\ngamma = 1.3\n",
-        )
-        .unwrap();
+        std::fs::write(&path, "[[material]]\nname = \"air\"\neos = \"ideal_gas\"\ngamma = 1.4\n").unwrap();
         let mut lib = MaterialLibrary::builtin();
         lib.load_file(&path).unwrap();
         assert_eq!(lib.get("air").unwrap().eos, Eos::IdealGas(IdealGas { gamma: 1.4 }));
-        assert_eq!(lib.get("basalt").unwrap().eos, Eos::IdealGas(IdealGas { gamma: 1.3 }));
+        lib.load_file(&path).unwrap();
+        assert_eq!(lib.names().len(), MaterialLibrary::builtin().names().len() + 1, "the same air again adds nothing");
+        std::fs::write(&path, "[[material]]\nname = \"basalt\"\neos = \"ideal_gas\"\ngamma = 1.3\n").unwrap();
+        let e = lib.load_file(&path).unwrap_err().to_string();
+        assert!(e.contains("'basalt'") && e.contains("built in"), "{e}");
+        std::fs::write(&path, "[[material]]\nname = \"air\"\neos = \"ideal_gas\"\ngamma = 1.3\n").unwrap();
+        let e = lib.load_file(&path).unwrap_err().to_string();
+        assert!(e.contains("'air'") && e.contains("earlier"), "{e}");
         std::fs::write(&path, "[[material]]\nname = \"x\"\neos = \"ideal_gas\"\ngama = 1.4\n").unwrap();
         let e = lib.load_file(&path).unwrap_err().to_string();
         assert!(e.contains("m.toml") && e.contains("gama"), "{e}");
