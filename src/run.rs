@@ -225,7 +225,8 @@ pub const RUN_LOCK: &str = ".ejecta-lock";
 
 /// The files a run writes at the top of its directory (the snapshots aside): what
 /// `--force` removes.
-const RUN_FILES: &[&str] = &["config.toml", BODIES_FILE, "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
+const RUN_FILES: &[&str] =
+    &["config.toml", "config.toml.tmp", BODIES_FILE, "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
 
 /// The run's bodies, in id order: what a reader needs to tell them apart without
 /// building the set-up again.
@@ -377,21 +378,30 @@ fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Resul
         return Err(RunError::Resume(format!("{} is not a run directory (no config.toml)", opts.out.display())));
     }
     let (old, _) = Config::load(&saved, lib).map_err(|e| RunError::Resume(e.to_string()))?;
-    if old != *cfg {
+    // Only the end may change: a later one extends the run.
+    let mut same_end = old.clone();
+    same_end.run.t_end_us = cfg.run.t_end_us;
+    if same_end != *cfg {
         return Err(RunError::Resume(format!(
-            "the config differs from the run's {} in {} (run's -> this one's; resume with the same values)",
+            "the config differs from the run's {} in {} (run's -> this one's; resume with the same values, \
+             or another run.t_end_us only)",
             saved.display(),
             old.differences(cfg).join(", ")
         )));
     }
     let snaps = snapshot::list_snapshots(&opts.out).map_err(|e| RunError::Resume(e.to_string()))?;
     // The newest snapshot that opens: a damaged last file falls back to the one before.
-    for (k, path) in snaps.into_iter().rev() {
-        if let Ok(s) = Snapshot::open(&path) {
-            return Ok((k, s));
-        }
+    let Some((k, s)) = snaps.into_iter().rev().find_map(|(k, path)| Snapshot::open(&path).ok().map(|s| (k, s))) else {
+        return Err(RunError::Resume(format!("{} has no complete snapshot to resume from", opts.out.display())));
+    };
+    let t_us = s.header.time_s * 1e6;
+    if cfg.run.t_end_us < t_us - 1e-6 {
+        return Err(RunError::Resume(format!(
+            "run.t_end_us = {} is before the run's last snapshot (t = {t_us:.4} us)",
+            cfg.run.t_end_us
+        )));
     }
-    Err(RunError::Resume(format!("{} has no complete snapshot to resume from", opts.out.display())))
+    Ok((k, s))
 }
 
 /// Keeps the header and the rows of `log.csv` up to `step`, through a temporary file.
@@ -468,6 +478,13 @@ fn open_resumed(
     let (k, snap) = resume_point(cfg, lib, opts)?;
     let size = check_footprint(cfg, setup, opts, snap.header.time_s)?;
     let lock = lock_run_dir(&opts.out)?;
+    // A new end (the one difference resume_point allows) is the run's from now on.
+    let (saved, text) = (opts.out.join("config.toml"), cfg.to_toml());
+    if std::fs::read_to_string(&saved).ok().as_deref() != Some(text.as_str()) {
+        let tmp = opts.out.join("config.toml.tmp");
+        std::fs::write(&tmp, text).map_err(io(&tmp))?;
+        std::fs::rename(&tmp, &saved).map_err(io(&saved))?;
+    }
     let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
         Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
         None => setup.count(),

@@ -343,3 +343,34 @@ fn a_run_records_its_bodies_and_their_id_ranges() {
     let moving = id.iter().zip(vz).filter(|&(_, &v)| v != 0.0).map(|(&i, _)| i as u64);
     assert!(moving.clone().count() as u64 == bodies[0].count && moving.max().unwrap() < bodies[0].count);
 }
+
+/// `inspect RUN` tells a run's state: its bodies, each snapshot (a truncated one named
+/// as damaged), and whether it stopped (and can be resumed) or finished.
+#[test]
+fn inspect_of_a_run_directory_tells_its_state() {
+    let dir = scratch("inspect-run");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "0.5"]);
+    let r = run.to_str().unwrap();
+    let state = ejecta_ok(&["inspect", r]);
+    assert!(state.contains("body projectile: polycarbonate, 321 particles, ids 0 to 320"), "{state}");
+    assert!(state.contains("stopped at t = 0.5000 us of 4.8") && state.contains("--resume"), "{state}");
+    let snaps = snapshot::list_snapshots(&run).unwrap();
+    let last = &snaps.last().unwrap().1;
+    let bytes = std::fs::read(last).unwrap();
+    std::fs::write(last, &bytes[..bytes.len() / 2]).unwrap();
+    let state = ejecta_ok(&["inspect", r]);
+    assert!(state.contains("damaged") && state.contains("stopped at t = 0.4000 us"), "{state}");
+    run_smoke(&run, &["--resume"]);
+    assert!(ejecta_ok(&["inspect", r]).contains("finished at t = 4.8000 us"));
+    assert_one_line_error(&ejecta(&["inspect", r, "--stats"]), &["run directory", "--stats"]);
+    // A finished run extends to a later end (the one config change a resume takes),
+    // which becomes the run's; an end before its last snapshot is refused.
+    let later = dir.join("later.toml");
+    std::fs::write(&later, std::fs::read_to_string("configs/smoke.toml").unwrap().replace("4.8", "5.2")).unwrap();
+    ejecta_ok(&["run", later.to_str().unwrap(), "--out", r, "--resume"]);
+    assert!(ejecta_ok(&["inspect", r]).contains("finished at t = 5.2000 us"));
+    assert_eq!(snapshot::list_snapshots(&run).unwrap().len(), 28, "two more snapshots, at 5.0 and 5.2 us");
+    let sooner = ejecta(&["run", "configs/smoke.toml", "--out", r, "--resume"]);
+    assert_one_line_error(&sooner, &["cannot resume", "t_end_us = 4.8", "before the run's last snapshot"]);
+}

@@ -1,15 +1,22 @@
 //! `ejecta inspect` and `ejecta track`: a snapshot's or history's header, statistics
 //! or particles, and particles' time series.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use ejecta::io::history::{self, History};
 use ejecta::io::inspect as show;
-use ejecta::io::snapshot::Snapshot;
+use ejecta::io::snapshot::{self, Snapshot};
 use std::io::Write;
 use std::path::Path;
 
-/// `inspect FILE`: the header (or `json`), the statistics, or the particles `ids`.
+/// `inspect FILE`: the header (or `json`), the statistics, or the particles `ids`; for
+/// a run directory, its state.
 pub fn inspect(out: &mut impl Write, file: &Path, json: bool, stats: bool, ids: &[u32]) -> Result<()> {
+    if file.is_dir() {
+        if json || stats || !ids.is_empty() {
+            bail!("{} is a run directory: --json, --stats and --ids are for one of its files", file.display());
+        }
+        return run_state(out, file);
+    }
     if show::is_history(file) {
         let h = History::open(file)?;
         if json {
@@ -45,5 +52,66 @@ pub fn track(out: &mut impl Write, run: &Path, ids: &[u32], fields: &[String], f
     } else {
         show::track(out, run, ids, fields)?;
     }
+    Ok(())
+}
+
+/// A run directory's bodies, snapshots (a damaged one named with its problem), log,
+/// history and whether it reached its end.
+fn run_state(out: &mut impl Write, dir: &Path) -> Result<()> {
+    let config = dir.join("config.toml");
+    if !config.is_file() {
+        bail!("{}: not a run directory (no config.toml)", dir.display());
+    }
+    let text = std::fs::read_to_string(&config).with_context(|| config.display().to_string())?;
+    let table: toml::Table = text.parse().with_context(|| config.display().to_string())?;
+    let t_end_us = table.get("run").and_then(|r| r.get("t_end_us")).and_then(toml::Value::as_float);
+    writeln!(out, "{}: ejecta run", dir.display())?;
+    match ejecta::run::read_bodies(dir).map_err(anyhow::Error::msg)? {
+        Some(bodies) => {
+            for b in bodies {
+                let (first, last) = (b.first_id, b.first_id + b.count.max(1) - 1);
+                writeln!(out, "body {}: {}, {} particles, ids {first} to {last}", b.name, b.material, b.count)?;
+            }
+        }
+        None => writeln!(out, "bodies: not recorded (a run older than bodies.toml)")?,
+    }
+    writeln!(out, "{:>8} {:>12} {:>8} {:>12}  state", "snapshot", "t_us", "step", "bytes")?;
+    let mut last_good = None;
+    for (k, path) in snapshot::list_snapshots(dir)? {
+        let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        match Snapshot::open(&path) {
+            Ok(s) => {
+                let (t, step) = (s.header.time_s * 1e6, s.header.step);
+                writeln!(out, "{k:>8} {t:>12.4} {step:>8} {bytes:>12}  complete")?;
+                last_good = Some((k, t));
+            }
+            Err(e) => writeln!(out, "{k:>8} {:>12} {:>8} {bytes:>12}  damaged: {e}", "-", "-")?,
+        }
+    }
+    let rows = std::fs::read_to_string(dir.join("log.csv")).map(|l| l.lines().count().saturating_sub(1)).unwrap_or(0);
+    writeln!(out, "log.csv: {rows} rows")?;
+    match History::open(&dir.join("history.ejh")) {
+        Ok(h) => writeln!(out, "history.ejh: {} particles, {} frames", h.header.n_particles, h.n_frames())?,
+        Err(_) if !dir.join("history.ejh").exists() => writeln!(out, "history.ejh: none")?,
+        Err(e) => writeln!(out, "history.ejh: damaged: {e}")?,
+    }
+    // A run writing here holds the directory's lock: a shared lock is refused then.
+    let lock = dir.join(ejecta::run::RUN_LOCK);
+    let running =
+        std::fs::File::open(&lock).is_ok_and(|f| matches!(f.try_lock_shared(), Err(std::fs::TryLockError::WouldBlock)));
+    if running {
+        let pid = std::fs::read_to_string(&lock).unwrap_or_default();
+        writeln!(out, "running now (pid {})", pid.trim())?;
+    }
+    let state = match (last_good, t_end_us) {
+        (Some((_, t)), Some(end)) if t >= end - 1e-6 => format!("finished at t = {t:.4} us"),
+        (Some((k, t)), Some(end)) if running => format!("at t = {t:.4} us of {end} (snapshot {k})"),
+        (Some((k, t)), Some(end)) => {
+            format!("stopped at t = {t:.4} us of {end} (snapshot {k}): `ejecta run CONFIG --out DIR --resume` goes on")
+        }
+        (None, _) => "no complete snapshot: it cannot be resumed".to_string(),
+        (Some((_, t)), None) => format!("last complete snapshot at t = {t:.4} us"),
+    };
+    writeln!(out, "{state}")?;
     Ok(())
 }

@@ -104,7 +104,8 @@ enum Command {
     },
     /// Print a snapshot's or history's header, statistics, or particles.
     Inspect {
-        /// A snapshot (RUN/snapshots/snap_NNNNN.ejs) or history (RUN/history.ejh) file.
+        /// A snapshot (RUN/snapshots/snap_NNNNN.ejs) or history (RUN/history.ejh) file,
+        /// or a run directory (its bodies, snapshots and state).
         file: PathBuf,
         /// The header and column offsets as JSON.
         #[arg(long)]
