@@ -507,7 +507,7 @@ fn open_resumed(
         let h = History::open(&hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
         let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= solver.step).count();
         drop(h);
-        Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?)
+        Some(HistoryWriter::reopen(&hist_path, keep, solver.p.len()).map_err(|e| RunError::Resume(e.to_string()))?)
     } else {
         None
     };

@@ -64,6 +64,9 @@ fn bad_input_gives_one_line_errors() {
     );
     assert_one_line_error(&ejecta(&["hugoniot", "polycarbonate", "--up-km-s", "-1"]), &["--up-km-s", "positive"]);
     assert_one_line_error(&ejecta(&["--materials", "/nonexistent/m.toml", "materials"]), &["/nonexistent/m.toml"]);
+    // A negative value is a value: what is wrong with it is named.
+    let g = ejecta(&["analyze", "image", "/nonexistent", "--t-us", "3", "--gamma", "-1"]);
+    assert_one_line_error(&g, &["--gamma", "-1"]);
     // A state whose pressure overflows prints no table, and names the state.
     let inf = ejecta(&["eos", "polycarbonate", "--rho-kg-m3", "1200,1e300", "--u-mj-kg", "0"]);
     assert_one_line_error(&inf, &["1e300", "polycarbonate", "inf"]);

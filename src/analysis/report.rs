@@ -514,6 +514,7 @@ pub fn histories(run: &Run, ids: &[u32], fastest: usize) -> Result<(Vec<PathBuf>
     if h.n_frames() == 0 {
         return Err(AnalysisError::Empty(format!("{}: no complete frame", h.path.display())));
     }
+    h.check_ids(run.bodies.iter().map(|b| b.count as usize).sum())?;
     let chosen: Vec<u32> = if !ids.is_empty() {
         ids.to_vec()
     } else {

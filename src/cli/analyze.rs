@@ -180,7 +180,15 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
                     };
                     report::ncc_of(&edge(&a)?, &edge(&b)?, "ncc")?
                 }
-                None => report::ncc_of(&report::load_binary(&a)?, &report::load_binary(&b)?, "ncc")?,
+                None => {
+                    if let Some(dir) = [&a, &b].into_iter().find(|p| p.is_dir()) {
+                        bail!(
+                            "{} is a run directory: give --t-us to compare two runs' images at that time",
+                            dir.display()
+                        );
+                    }
+                    report::ncc_of(&report::load_binary(&a)?, &report::load_binary(&b)?, "ncc")?
+                }
             };
             writeln!(out, "{r:.6}")?;
             Vec::new()

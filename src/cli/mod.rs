@@ -13,7 +13,7 @@ mod validate;
 
 use analyze::Analyze;
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use ejecta::config::Config;
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::run::RunOptions;
@@ -208,9 +208,18 @@ enum ExportFormat {
     Vtk,
 }
 
+/// The command line, every subcommand taking negative numbers as values, so that
+/// `--gamma -1` is told what is wrong with -1 rather than that it is an unknown flag.
+fn command() -> clap::Command {
+    fn negative(c: clap::Command) -> clap::Command {
+        c.allow_negative_numbers(true).mut_subcommands(negative)
+    }
+    negative(Cli::command())
+}
+
 /// Parses the process arguments and runs; the exit code says whether it worked.
 pub fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli = match command().try_get_matches().and_then(|m| Cli::from_arg_matches(&m)) {
         Ok(cli) => cli,
         Err(e) => {
             use clap::error::ErrorKind;

@@ -52,6 +52,9 @@ pub fn hugoniot_table(
         (None, Some(r)) => r,
         (None, None) => bail!("material '{}' has no reference density: give --rho0-kg-m3", m.name),
     };
+    if !(rho0.is_finite() && rho0 > 0.0) {
+        bail!("--rho0-kg-m3: the density at rest must be positive, got {rho0}");
+    }
     let states: Vec<HugoniotState> = if !up_km_s.is_empty() {
         up_km_s
             .iter()

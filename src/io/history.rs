@@ -112,10 +112,12 @@ impl HistoryWriter {
         Ok(Self { path: path.to_owned(), file, ids, at: Vec::new(), buf: Vec::new() })
     }
 
-    /// Reopens an existing history to append after its first `keep_frames` frames
-    /// (dropping later ones, as when a run resumes from an earlier snapshot).
-    pub fn reopen(path: &Path, keep_frames: usize) -> Result<Self, SnapshotError> {
+    /// Reopens an existing history of a run of `n` particles to append after its first
+    /// `keep_frames` frames (dropping later ones, as when a run resumes from an earlier
+    /// snapshot).
+    pub fn reopen(path: &Path, keep_frames: usize, n: usize) -> Result<Self, SnapshotError> {
         let h = History::open(path)?;
+        h.check_ids(n)?;
         let ids = h.ids().to_vec();
         let keep = keep_frames.min(h.n_frames());
         let len = h.frames_at + keep as u64 * h.frame_bytes;
@@ -194,6 +196,20 @@ impl History {
             return Err(bad(format!("truncated before the first frame ({} of {frames_at} bytes)", map.len())));
         }
         Ok(History { path: path.to_owned(), header, frames_at, frame_bytes: expect, ids_at, map })
+    }
+
+    /// Checks that every selected id names one of the run's `n` particles (the id list
+    /// carries no checksum).
+    pub fn check_ids(&self, n: usize) -> Result<(), SnapshotError> {
+        match self.ids().iter().find(|&&id| id as usize >= n) {
+            Some(id) => Err(SnapshotError::Format {
+                path: self.path.clone(),
+                problem: format!(
+                    "selected id {id} is not a particle of the run ({n} particles): the id list is damaged"
+                ),
+            }),
+            None => Ok(()),
+        }
     }
 
     /// Offset of the id list.
@@ -284,8 +300,11 @@ mod tests {
         assert_eq!(h.n_frames(), 4);
         assert_eq!(h.values(3, "vz").unwrap(), &[33.0, 103.0, 493.0]);
         drop(h);
+        // The ids must name particles of the run: this one has p.len() of them.
+        let e = HistoryWriter::reopen(&path, 2, 2).err().expect("an id past the run's particles").to_string();
+        assert!(e.contains("selected id") && e.contains("2 particles") && e.contains("damaged"), "{e}");
         // Reopen keeping two frames, append one.
-        let mut w = HistoryWriter::reopen(&path, 2).unwrap();
+        let mut w = HistoryWriter::reopen(&path, 2, p.len()).unwrap();
         w.append(&p, 99, 1.0).unwrap();
         drop(w);
         let h = History::open(&path).unwrap();
