@@ -374,3 +374,29 @@ fn inspect_of_a_run_directory_tells_its_state() {
     let sooner = ejecta(&["run", "configs/smoke.toml", "--out", r, "--resume"]);
     assert_one_line_error(&sooner, &["cannot resume", "t_end_us = 4.8", "before the run's last snapshot"]);
 }
+
+/// One damaged snapshot does not block reading the others: analyze and export at
+/// another time work (analyze warns of it); at its own time, or exporting them all,
+/// the error names it.
+#[test]
+fn a_damaged_snapshot_leaves_the_others_readable() {
+    let dir = scratch("damaged-one");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "1.0"]);
+    let r = run.to_str().unwrap();
+    let victim = run.join("snapshots").join("snap_00004.ejs");
+    let bytes = std::fs::read(&victim).unwrap();
+    std::fs::write(&victim, &bytes[..1000]).unwrap();
+    let ok = ejecta(&["analyze", "image", r, "--t-us", "1.0", "--gamma", "0"]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(String::from_utf8_lossy(&ok.stderr).contains("warning: left out"), "no warning");
+    ejecta_ok(&["export", r, "--t-us", "1.0"]);
+    let at_it = ejecta(&["analyze", "image", r, "--t-us", "0.6"]);
+    let err = String::from_utf8_lossy(&at_it.stderr);
+    let last = err.lines().last().unwrap_or("");
+    assert!(
+        !at_it.status.success() && last.contains("no snapshot at t = 0.6") && last.contains("snap_00004.ejs"),
+        "{err}"
+    );
+    assert_one_line_error(&ejecta(&["export", r]), &["snap_00004.ejs", "--t-us"]);
+}

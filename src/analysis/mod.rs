@@ -50,8 +50,10 @@ pub struct Run {
     pub setup: Setup,
     /// Its bodies with their id ranges (`RUN/bodies.toml`).
     pub bodies: Vec<BodyRecord>,
-    /// `(index, path, time_s)` of every snapshot.
+    /// `(index, path, time_s)` of every snapshot that opens.
     pub snapshots: Vec<(usize, PathBuf, f64)>,
+    /// `(path, why)` of the snapshots that do not.
+    pub damaged: Vec<(PathBuf, String)>,
 }
 
 impl Run {
@@ -68,15 +70,13 @@ impl Run {
             Some(b) => b,
             None => body_records(&setup, &setup.count()),
         };
-        let mut snapshots = Vec::new();
-        for (k, path) in snapshot::list_snapshots(dir)? {
-            let t = Snapshot::open(&path)?.header.time_s;
-            snapshots.push((k, path, t));
-        }
+        let (good, damaged) = snapshot::open_all(dir)?;
+        let snapshots: Vec<(usize, PathBuf, f64)> =
+            good.into_iter().map(|(k, s)| (k, s.path.clone(), s.header.time_s)).collect();
         if snapshots.is_empty() {
             return Err(AnalysisError::Run(format!("{}: the run has no snapshots", dir.display())));
         }
-        Ok(Run { dir: dir.to_owned(), cfg, setup, bodies, snapshots })
+        Ok(Run { dir: dir.to_owned(), cfg, setup, bodies, snapshots, damaged })
     }
 
     /// The snapshot at `t_us` (within 1 ns); the error lists the times that exist.
@@ -84,12 +84,9 @@ impl Run {
         match self.snapshots.iter().find(|s| (s.2 * 1e6 - t_us).abs() < 1e-3) {
             Some(s) => Ok(Snapshot::open(&s.1)?),
             None => {
-                let times: Vec<String> = self.snapshots.iter().map(|s| format!("{:.3}", s.2 * 1e6)).collect();
-                Err(AnalysisError::Run(format!(
-                    "{}: no snapshot at t = {t_us} us (times: {})",
-                    self.dir.display(),
-                    times.join(", ")
-                )))
+                let times: Vec<f64> = self.snapshots.iter().map(|s| s.2 * 1e6).collect();
+                let why = snapshot::no_snapshot_at(t_us, &times, &self.damaged);
+                Err(AnalysisError::Run(format!("{}: {why}", self.dir.display())))
             }
         }
     }

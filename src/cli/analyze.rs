@@ -165,17 +165,17 @@ pub enum Analyze {
 }
 
 pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Result<()> {
-    use ejecta::analysis::{Run, report};
+    use ejecta::analysis::report;
     let clock = std::time::Instant::now();
     let files = match what {
-        Analyze::Image { run, t_us, img } => report::image(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma)?,
+        Analyze::Image { run, t_us, img } => report::image(&open_run(&run, lib)?, t_us, &img.fov()?, img.gamma)?,
         Analyze::Edges(args) => edges(args, lib, out)?,
         Analyze::Ncc { a, b, t_us, img } => {
             let r = match t_us {
                 Some(t) => {
                     let fov = img.fov()?;
                     let edge = |dir: &PathBuf| -> Result<::image::GrayImage> {
-                        let s = Run::open(dir, lib)?.at(t)?;
+                        let s = open_run(dir, lib)?.at(t)?;
                         Ok(report::snapshot_edge(&s, &fov, img.gamma)?.1.processed)
                     };
                     report::ncc_of(&edge(&a)?, &edge(&b)?, "ncc")?
@@ -194,7 +194,7 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
             Vec::new()
         }
         Analyze::Velocities { run, t_us, v_min, img } => {
-            report::velocities(&Run::open(&run, lib)?, t_us, &img.fov()?, img.gamma, v_min * 1e3)?
+            report::velocities(&open_run(&run, lib)?, t_us, &img.fov()?, img.gamma, v_min * 1e3)?
         }
         Analyze::Histories { run, ids, fastest, eq1 } => {
             if !eq1.is_empty() {
@@ -204,7 +204,7 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
                 let dv = report::eq1_velocity_boost(eq1[0] * 1e9, eq1[1] * 1e-6, eq1[2], eq1[3] * 1e-3);
                 writeln!(out, "eq1_dv_km_s={:.4}", dv / 1e3)?;
             }
-            let (files, chosen) = report::histories(&Run::open(&run, lib)?, &ids, fastest)?;
+            let (files, chosen) = report::histories(&open_run(&run, lib)?, &ids, fastest)?;
             writeln!(out, "ids={}", chosen.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(","))?;
             files
         }
@@ -216,10 +216,10 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
                 }
                 _ => bail!("--zoom-mm must be x0,x1,z0,z1 with x0 < x1 and z0 < z1"),
             };
-            vec![report::slice(&Run::open(&run, lib)?, t_us, &field, zoom, view == "xy")?]
+            vec![report::slice(&open_run(&run, lib)?, t_us, &field, zoom, view == "xy")?]
         }
-        Analyze::Pressure { run } => report::pressure(&Run::open(&run, lib)?)?,
-        Analyze::PeakPressure { run, v_min } => report::peak_pressure(&Run::open(&run, lib)?, v_min * 1e3)?,
+        Analyze::Pressure { run } => report::pressure(&open_run(&run, lib)?)?,
+        Analyze::PeakPressure { run, v_min } => report::peak_pressure(&open_run(&run, lib)?, v_min * 1e3)?,
     };
     for f in &files {
         eprintln!("wrote {}", f.display());
@@ -230,7 +230,7 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
 
 /// `analyze edges` of a run or of laboratory frames; prints the velocities per line.
 fn edges(a: EdgesArgs, lib: &MaterialLibrary, out: &mut impl Write) -> Result<Vec<PathBuf>> {
-    use ejecta::analysis::{Run, report};
+    use ejecta::analysis::report;
     let EdgesArgs { run, angles, t_us, img, frames, background, impact_px, mm_per_px, out: dir, compare, sph_gamma } =
         a;
     if let Some(bad) = angles.iter().find(|a| !(0.0..=180.0).contains(*a)) {
@@ -251,7 +251,7 @@ fn edges(a: EdgesArgs, lib: &MaterialLibrary, out: &mut impl Write) -> Result<Ve
     };
     match (run, frames.is_empty()) {
         (Some(run), true) => {
-            let (files, lines) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, img.gamma)?;
+            let (files, lines) = report::edges(&open_run(&run, lib)?, &angles, &t_us, &img.fov()?, img.gamma)?;
             print(out, &lines)?;
             Ok(files)
         }
@@ -278,11 +278,21 @@ fn edges(a: EdgesArgs, lib: &MaterialLibrary, out: &mut impl Write) -> Result<Ve
             let mut files = report::write_survey(&dir, "exp_", &lines)?;
             print(out, &lines)?;
             if let Some(run) = compare {
-                let (_, sph) = report::edges(&Run::open(&run, lib)?, &angles, &t_us, &img.fov()?, sph_gamma)?;
+                let (_, sph) = report::edges(&open_run(&run, lib)?, &angles, &t_us, &img.fov()?, sph_gamma)?;
                 files.extend(report::write_compare(&dir, &lines, &sph)?);
             }
             Ok(files)
         }
         _ => bail!("give either a RUN directory or --frames (with --background, --impact-px, --mm-per-px)"),
     }
+}
+
+/// Opens a run for analysis, warning of snapshots that are damaged (the analysis uses
+/// the others).
+fn open_run(dir: &std::path::Path, lib: &MaterialLibrary) -> Result<ejecta::analysis::Run> {
+    let run = ejecta::analysis::Run::open(dir, lib)?;
+    for (_, why) in &run.damaged {
+        eprintln!("warning: left out: {why}");
+    }
+    Ok(run)
 }

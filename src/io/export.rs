@@ -94,26 +94,26 @@ pub fn write_vtu(s: &Snapshot, path: &Path) -> Result<(), SnapshotError> {
 /// Exports the snapshots of `run` (all, or those at `t_us`, within 1 ns) to `RUN/vtk/`;
 /// returns the `.pvd` path.
 pub fn export_vtk(run: &Path, t_us: &[f64]) -> Result<PathBuf, SnapshotError> {
-    let snaps = snapshot::list_snapshots(run)?;
-    let mut chosen = Vec::new();
-    let mut times = Vec::new();
-    for (k, path) in &snaps {
-        let s = Snapshot::open(path)?;
-        let t = s.header.time_s * 1e6;
-        times.push(t);
-        if t_us.is_empty() || t_us.iter().any(|&want| (want - t).abs() < 1e-3) {
-            chosen.push((*k, s));
-        }
+    let (snaps, damaged) = snapshot::open_all(run)?;
+    if t_us.is_empty()
+        && let Some((path, why)) = damaged.first()
+    {
+        return Err(SnapshotError::Format {
+            path: path.clone(),
+            problem: format!("cannot export every snapshot ({why}); give --t-us for the others"),
+        });
     }
+    let times: Vec<f64> = snaps.iter().map(|(_, s)| s.header.time_s * 1e6).collect();
     for &want in t_us {
         if !times.iter().any(|&t| (want - t).abs() < 1e-3) {
-            let list: Vec<String> = times.iter().map(|t| format!("{t:.3}")).collect();
-            return Err(SnapshotError::Field {
-                path: run.join("snapshots"),
-                problem: format!("no snapshot at t = {want} us (times: {})", list.join(", ")),
-            });
+            let problem = snapshot::no_snapshot_at(want, &times, &damaged);
+            return Err(SnapshotError::Field { path: run.join("snapshots"), problem });
         }
     }
+    let chosen: Vec<(usize, Snapshot)> = snaps
+        .into_iter()
+        .filter(|(_, s)| t_us.is_empty() || t_us.iter().any(|&want| (want - s.header.time_s * 1e6).abs() < 1e-3))
+        .collect();
     let dir = run.join("vtk");
     std::fs::create_dir_all(&dir).map_err(io(&dir))?;
     let mut pvd = String::from(

@@ -439,6 +439,30 @@ pub fn write_deferred(path: &Path, p: &Particles, step: u64, time_s: f64) -> Res
     }))))
 }
 
+/// The snapshots of `run` that open, `(index, snapshot)` in index order, and those that
+/// do not, `(path, why)`: one damaged file does not hide the others.
+#[allow(clippy::type_complexity)]
+pub fn open_all(run: &Path) -> Result<(Vec<(usize, Snapshot)>, Vec<(PathBuf, String)>), SnapshotError> {
+    let (mut good, mut damaged) = (Vec::new(), Vec::new());
+    for (k, path) in list_snapshots(run)? {
+        match Snapshot::open(&path) {
+            Ok(s) => good.push((k, s)),
+            Err(e) => damaged.push((path, e.to_string())),
+        }
+    }
+    Ok((good, damaged))
+}
+
+/// `no snapshot at t = T us` with the times there are and the files that are damaged.
+pub fn no_snapshot_at(t_us: f64, times_us: &[f64], damaged: &[(PathBuf, String)]) -> String {
+    let list: Vec<String> = times_us.iter().map(|t| format!("{t:.3}")).collect();
+    let mut msg = format!("no snapshot at t = {t_us} us (times: {})", list.join(", "));
+    for (_, why) in damaged {
+        msg.push_str(&format!("; damaged: {why}"));
+    }
+    msg
+}
+
 /// Snapshot file name of output index `k`.
 pub fn snapshot_name(k: usize) -> String {
     format!("snap_{k:05}.ejs")
