@@ -478,6 +478,25 @@ fn open_resumed(
     let (k, snap) = resume_point(cfg, lib, opts)?;
     let size = check_footprint(cfg, setup, opts, snap.header.time_s)?;
     let lock = lock_run_dir(&opts.out)?;
+    let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
+    let (t, step) = (snap.header.time_s, snap.header.step);
+    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
+        RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
+    })?;
+    // The next output time after the snapshot (a stop between output times wrote its
+    // state under the index of the time it did not reach).
+    let interval = cfg.output.snapshot_interval_us * 1e-6;
+    let done = (solver.t - setup.t_start) / interval;
+    let next_out = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
+    debug_assert!(next_out >= k);
+    // Checked before anything is changed: the frames to keep, or why the history
+    // cannot continue.
+    let keep = kept_frames(cfg, &hist_path, solver.step, solver.p.len())?;
+    let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
+        Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
+        None => setup.count(),
+    };
+    reporter.start(setup, &counts, &size);
     // A new end (the one difference resume_point allows) is the run's from now on.
     let (saved, text) = (opts.out.join("config.toml"), cfg.to_toml());
     if std::fs::read_to_string(&saved).ok().as_deref() != Some(text.as_str()) {
@@ -485,33 +504,39 @@ fn open_resumed(
         std::fs::write(&tmp, text).map_err(io(&tmp))?;
         std::fs::rename(&tmp, &saved).map_err(io(&saved))?;
     }
-    let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
-        Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
-        None => setup.count(),
-    };
-    reporter.start(setup, &counts, &size);
-    let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
-    let (t, step) = (snap.header.time_s, snap.header.step);
-    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
-        RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
-    })?;
     truncate_log(&log_path, solver.step)?;
     let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
-    // The next output time after the snapshot (a stop between output times wrote its
-    // state under the index of the time it did not reach).
-    let interval = cfg.output.snapshot_interval_us * 1e-6;
-    let done = (solver.t - setup.t_start) / interval;
-    let next_out = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
-    debug_assert!(next_out >= k);
-    let history = if cfg.output.history.every_steps > 0 {
-        let h = History::open(&hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
-        let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= solver.step).count();
-        drop(h);
-        Some(HistoryWriter::reopen(&hist_path, keep, solver.p.len()).map_err(|e| RunError::Resume(e.to_string()))?)
-    } else {
-        None
+    let history = match keep {
+        Some(keep) => {
+            Some(HistoryWriter::reopen(&hist_path, keep, solver.p.len()).map_err(|e| RunError::Resume(e.to_string()))?)
+        }
+        None => None,
     };
     Ok(Opened { _lock: lock, solver, next_out, log: Log { w: BufWriter::new(file), path: log_path }, history })
+}
+
+/// The history frames a run of `n` particles resumed at `step` keeps (`None` without a
+/// history): those up to the step, refused where the history ends too early before it
+/// to continue or its ids are not the run's.
+fn kept_frames(cfg: &Config, hist_path: &Path, step: u64, n: usize) -> Result<Option<usize>, RunError> {
+    let every = cfg.output.history.every_steps;
+    if every == 0 {
+        return Ok(None);
+    }
+    let h = History::open(hist_path).map_err(|e| RunError::Resume(e.to_string()))?;
+    h.check_ids(n).map_err(|e| RunError::Resume(e.to_string()))?;
+    let keep = (0..h.n_frames()).take_while(|&f| h.frame_time(f).0 <= step).count();
+    // Frames are at most `every + 2` steps apart (a cycle advances the step count by up
+    // to 3): a history that ends earlier before the snapshot has lost frames.
+    let last = keep.checked_sub(1).map(|f| h.frame_time(f).0);
+    if last.is_none_or(|l| step - l > every + 2) {
+        return Err(RunError::Resume(format!(
+            "{} ends at step {}, before the snapshot's step {step}: the frames in between are lost",
+            hist_path.display(),
+            last.map_or("-".to_string(), |l| l.to_string()),
+        )));
+    }
+    Ok(Some(keep))
 }
 
 /// Prepares `opts.out` for a new run of `setup`: its config, bodies, log header, first

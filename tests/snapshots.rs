@@ -400,3 +400,24 @@ fn a_damaged_snapshot_leaves_the_others_readable() {
     );
     assert_one_line_error(&ejecta(&["export", r]), &["snap_00004.ejs", "--t-us"]);
 }
+
+/// A history cut back (a copy from an earlier stop, a full disk) ends before the
+/// snapshot a resume starts from: the resume is refused naming both steps, instead of
+/// continuing with a silent gap.
+#[test]
+fn a_resume_refuses_a_history_that_ends_before_its_snapshot() {
+    let dir = scratch("history-gap");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "0.2"]);
+    let early = std::fs::read(run.join("history.ejh")).unwrap();
+    run_smoke(&run, &["--resume"]);
+    let hist = run.join("history.ejh");
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let h = ejecta::io::history::History::open(&hist).unwrap();
+    let cut = (h.frames_at + 3 * h.frame_bytes) as usize;
+    drop(h);
+    std::fs::write(&hist, &early[..cut.min(early.len())]).unwrap();
+    let out = ejecta(&["run", "configs/smoke.toml", "--out", run.to_str().unwrap(), "--resume"]);
+    assert_one_line_error(&out, &["cannot resume", "history.ejh", "ends at step", "lost"]);
+    assert_eq!(std::fs::read_to_string(run.join("log.csv")).unwrap(), log, "the log was touched");
+}
