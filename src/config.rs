@@ -594,6 +594,26 @@ impl Config {
         Ok(())
     }
 
+    /// The config with every material it names that is not built in written inline
+    /// (from `lib`, which read them from `--materials` files or inline tables), so that
+    /// a run's stored config is all its readers and a resume need.
+    pub fn self_contained(&self, lib: &MaterialLibrary) -> Config {
+        let mut cfg = self.clone();
+        let mut names: Vec<&str> = self.bodies.iter().map(|b| b.material.as_str()).collect();
+        if let Some(imp) = &self.impact {
+            names.extend([imp.projectile_material.as_str(), imp.target_material.as_str()]);
+        }
+        names.extend(self.output.history.material.as_deref());
+        for name in names {
+            if let Some(spec) = lib.spec(name)
+                && !cfg.materials.iter().any(|m| m.name == name)
+            {
+                cfg.materials.push(spec.clone());
+            }
+        }
+        cfg
+    }
+
     /// The resolved config as TOML (every default written out).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("config serializes")

@@ -586,6 +586,8 @@ pub fn run(
     opts: &RunOptions,
     reporter: &mut dyn Reporter,
 ) -> Result<RunSummary, RunError> {
+    // Stored and compared with every material it uses written inline.
+    let cfg = &cfg.self_contained(lib);
     let setup = Setup::from_config(cfg, lib);
     let start = Instant::now();
     let every = cfg.output.history.every_steps;

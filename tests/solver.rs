@@ -259,3 +259,31 @@ fn bad_configs_give_one_line_errors() {
         assert!(!out.exists(), "{flag} {value} created the run directory");
     }
 }
+
+/// A run stores the materials it uses from a --materials file in its config.toml:
+/// analyze reads the run without the file, and the stored config resumes it.
+#[test]
+fn a_run_keeps_the_materials_it_was_given() {
+    let dir = scratch("own_materials");
+    let mats = dir.join("m.toml");
+    std::fs::write(
+        &mats,
+        "[[material]]\nname = \"pc-soft\"\neos = \"tillotson\"\nsource = \"test\"\nrho0_kg_m3 = 1194\na = 0.5\nb = 1.0\n\
+         A_gpa = 8.0\nB_gpa = 6.0\nE0_mj_kg = 2.0\nalpha = 5.0\nbeta = 5.0\nEiv_mj_kg = 0.28\nEcv_mj_kg = 1.3\n",
+    )
+    .unwrap();
+    let cfg = dir.join("c.toml");
+    let smoke = std::fs::read_to_string("configs/smoke.toml").unwrap();
+    std::fs::write(&cfg, smoke.replace("target_material = \"polycarbonate\"", "target_material = \"pc-soft\""))
+        .unwrap();
+    let run = dir.join("run");
+    let r = run.to_str().unwrap();
+    ejecta_ok(&["--materials", mats.to_str().unwrap(), "run", cfg.to_str().unwrap(), "--out", r, "--until-us", "0.2"]);
+    std::fs::remove_file(&mats).unwrap();
+    let stored = run.join("config.toml");
+    assert!(std::fs::read_to_string(&stored).unwrap().contains("pc-soft"));
+    ejecta_ok(&["analyze", "pressure", r]);
+    let copy = dir.join("stored.toml");
+    std::fs::copy(&stored, &copy).unwrap();
+    ejecta_ok(&["run", copy.to_str().unwrap(), "--out", r, "--resume", "--until-us", "0.4"]);
+}

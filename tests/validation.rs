@@ -101,3 +101,17 @@ fn quick_noh_implosion_has_the_exact_inflow_and_shock_speed() {
     assert!((speed * 3.0 - 1.0).abs() < 0.15, "shock speed {speed} m/s against 1/3");
     assert!(dir.join("noh_rho.png").metadata().unwrap().len() > 0);
 }
+
+/// Run outside the repository without --out, validate asks for a directory instead of
+/// making a docs/ wherever it runs.
+#[test]
+fn validate_elsewhere_asks_for_out() {
+    let dir = scratch("validate-elsewhere");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ejecta"))
+        .args(["validate", "planar", "--quick"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    common::assert_one_line_error(&out, &["--out"]);
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "it wrote into {}", dir.display());
+}

@@ -166,9 +166,10 @@ enum Command {
         /// Small particle counts (the CI version).
         #[arg(long)]
         quick: bool,
-        /// Report directory.
-        #[arg(long, default_value = "docs/validation")]
-        out: PathBuf,
+        /// Report directory (default: docs/validation, where that directory exists, as
+        /// in the repository).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Measure whole-step throughput and memory of a config (name=value lines).
     Bench {
@@ -280,6 +281,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Inspect { file, json, stats, ids } => inspect::inspect(&mut out, &file, json, stats, &ids),
         Command::Track { run, ids, fields, history } => inspect::track(&mut out, &run, &ids, &fields, history),
         Command::Validate { case, quick, out: dir, runs, t_us } => {
+            let dir = validate::report_dir(dir)?;
             validate::validate(&mut out, &case, quick, &dir, &runs, t_us)
         }
         Command::Analyze { what } => analyze::analyze(what, &lib, &mut out),

@@ -7,6 +7,22 @@ use ejecta::validate::{self, contact};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The repository's report directory.
+const REPORTS: &str = "docs/validation";
+
+/// Where the reports go: `out`, or the repository's `docs/validation` when run from
+/// the repository; elsewhere `--out` is asked for rather than a `docs/` made wherever
+/// the command runs.
+pub fn report_dir(out: Option<PathBuf>) -> Result<PathBuf> {
+    match out {
+        Some(dir) => Ok(dir),
+        None if Path::new(REPORTS).is_dir() => Ok(PathBuf::from(REPORTS)),
+        None => bail!(
+            "give --out DIR for the reports (there is no {REPORTS}/ here: run from the repository for its reports)"
+        ),
+    }
+}
+
 /// The case `case` (or `all` of the simulated ones) with its report under `dir`.
 pub fn validate(out: &mut impl Write, case: &str, quick: bool, dir: &Path, runs: &[PathBuf], t_us: f64) -> Result<()> {
     let wrote = |path: PathBuf| eprintln!("wrote {}", path.display());

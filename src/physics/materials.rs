@@ -299,6 +299,8 @@ pub struct MaterialLibrary {
     materials: Vec<Material>,
     /// The first `builtin` materials are the built-in ones.
     builtin: usize,
+    /// The definitions of the others, as given.
+    specs: Vec<MaterialSpec>,
 }
 
 impl MaterialLibrary {
@@ -327,7 +329,7 @@ impl MaterialLibrary {
                 .expect("built-in materials are valid")
             })
             .collect::<Vec<_>>();
-        Self { builtin: materials.len(), materials }
+        Self { builtin: materials.len(), materials, specs: Vec::new() }
     }
 
     /// Adds the materials of `specs`; a name already taken is refused unless its
@@ -342,7 +344,10 @@ impl MaterialLibrary {
                     let what = if k < self.builtin { "built in" } else { "by an earlier [[material]]" };
                     return Err(MaterialError::Redefined { name: m.name, what });
                 }
-                None => self.materials.push(m),
+                None => {
+                    self.materials.push(m);
+                    self.specs.push(spec.clone());
+                }
             }
         }
         Ok(())
@@ -355,6 +360,11 @@ impl MaterialLibrary {
         let file: MaterialsFile = toml::from_str(&text)
             .map_err(|e| MaterialError::Parse { path: path.to_owned(), message: e.message().to_owned() })?;
         self.add_specs(&file.material)
+    }
+
+    /// The definition of `name` as given, for a material that is not built in.
+    pub fn spec(&self, name: &str) -> Option<&MaterialSpec> {
+        self.specs.iter().find(|s| s.name == name)
     }
 
     /// The material called `name`.
