@@ -36,9 +36,18 @@ fn every_subcommand_writes_its_tables_and_figures() {
             "image_t3.00us_edge.png",
         ],
     );
-    let v = ok(&["analyze", "edges", r, "--gamma", "0", "--angles", "30,60,90"]);
+    // In the paper's camera (0.125 mm pixels) the smoke lattice (0.92 mm) leaves single
+    // pixels that the 3x3 opening removes: no line crosses an edge, which is said.
+    let none = ejecta(&["analyze", "edges", r, "--gamma", "0", "--angles", "30,60,90"]);
+    assert_one_line_error(&none, &["no survey line crosses", "--fov-mm"]);
+    // A camera with 0.5 mm pixels sees the smoke's ejecta as a body: every line has a speed.
+    let v = ok(&["analyze", "edges", r, "--gamma", "0", "--angles", "30,60,90", "--fov-mm=-120,80,0,125"]);
     assert_eq!(v.lines().next().unwrap(), "angle_deg,v_km_s,v_err_km_s");
     assert_eq!(v.lines().count(), 4);
+    for line in v.lines().skip(1) {
+        let speed: f64 = line.split(',').nth(1).unwrap().parse().unwrap_or_else(|_| panic!("no speed: {line}"));
+        assert!(speed.is_finite() && speed >= 0.0, "{line}");
+    }
     assert_files(&run, &["edges_distance.csv", "edge_velocities.csv", "edges_distance.png", "edge_velocities.png"]);
     ok(&["analyze", "velocities", r, "--t-us", "3.0", "--gamma", "0"]);
     assert_files(
@@ -155,6 +164,8 @@ fn histories_slices_and_laboratory_frames() {
         r,
         "--sph-gamma",
         "0",
+        // The compared smoke run in a camera whose pixels its coarse lattice fills.
+        "--fov-mm=-120,80,0,125",
     ]);
     for line in v.lines().skip(1) {
         let speed: f64 = line.split(',').nth(1).unwrap().parse().unwrap();

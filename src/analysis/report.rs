@@ -65,7 +65,8 @@ pub fn image(run: &Run, t_us: f64, fov: &Fov, gamma: u32) -> Result<Vec<PathBuf>
     files.push(p);
     if edge.contour.is_empty() {
         return Err(AnalysisError::Empty(format!(
-            "no pixel of the image at t = {t_us} us exceeds Gamma = {gamma} (images written to {})",
+            "no pixel of the image at t = {t_us} us exceeds Gamma = {gamma} (images written to {}): a coarse or \
+             small run has few particles a pixel, try a lower --gamma (0 keeps every pixel with a particle)",
             out.display()
         )));
     }
@@ -185,6 +186,13 @@ pub fn edges(
         frames.push((s.header.time_s, snapshot_edge(&s, fov, gamma)?.1));
     }
     let lines = survey(&frames, fov, angles);
+    if lines.iter().all(|l| l.points.is_empty()) {
+        let lower = if gamma > 0 { "a lower --gamma, " } else { "" };
+        return Err(AnalysisError::Empty(format!(
+            "no survey line crosses an apparent edge at any of the times at Gamma = {gamma}: try {lower}other \
+             --t-us, or a --fov-mm that holds the ejecta"
+        )));
+    }
     Ok((write_survey(&run.out_dir()?, "", &lines)?, lines))
 }
 
