@@ -109,8 +109,46 @@ fn axes<'a, 'b>(
         .x_label_area_size(50)
         .y_label_area_size(70)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
-    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).label_style(("sans-serif", 15)).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(ylabel)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style(("sans-serif", 15))
+        .draw()?;
     Ok(chart)
+}
+
+/// An axis tick: at most four significant digits, no trailing zeros or point.
+fn tick(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let mag = v.abs().log10().floor();
+    if !(-3.0..5.0).contains(&mag) {
+        return format!("{v:.1e}");
+    }
+    let decimals = (3.0 - mag).max(0.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+}
+
+/// The corner of the plot area with the fewest points, for the legend.
+fn emptiest_corner(series: &[Series], x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
+    let (xm, ym) = (0.5 * (x.0 + x.1), 0.5 * (y.0 + y.1));
+    let mut n = [0usize; 4]; // upper left, upper right, lower left, lower right
+    for &(px, py) in series.iter().flat_map(|s| &s.points) {
+        n[2 * (py < ym) as usize + (px >= xm) as usize] += 1;
+    }
+    let k = (0..4).min_by_key(|&k| (n[k], [1, 0, 3, 2][k])).unwrap_or(1);
+    [
+        SeriesLabelPosition::UpperLeft,
+        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::LowerLeft,
+        SeriesLabelPosition::LowerRight,
+    ][k]
+        .clone()
 }
 
 /// A line / marker plot with axes, labels and a legend.
@@ -133,14 +171,25 @@ pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series
             }
             .map_err(|x| e(&x))?;
             // A series with an empty label (error bars, markers of a line) has no legend row.
+            // Its swatch drawn in its own style, so that a dashed and a solid line of one
+            // colour can be told apart.
             if !s.label.is_empty() {
-                drawn
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+                let (first, second, dot) = match s.style {
+                    Style::Line => ((0, 12), (12, 24), 0),
+                    Style::Dashed => ((0, 8), (14, 24), 0),
+                    Style::Points => ((12, 12), (12, 12), 4),
+                };
+                drawn.label(s.label.clone()).legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(first.0, 0), (first.1, 0)], c.stroke_width(3))
+                        + PathElement::new(vec![(second.0, 0), (second.1, 0)], c.stroke_width(3))
+                        + Circle::new((12, 0), dot, c.filled())
+                });
             }
         }
         chart
             .configure_series_labels()
+            .position(emptiest_corner(series, (x0, x1), (y0, y1)))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
@@ -188,6 +237,7 @@ pub fn scatter(
             .disable_x_mesh()
             .disable_x_axis()
             .y_desc(value_label)
+            .y_label_formatter(&|v| tick(*v))
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(|x| e(&x))?;
@@ -201,4 +251,32 @@ pub fn scatter(
         root.present().map_err(|x| e(&x))?;
     }
     save_rgb(path, W, H, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Ticks read as numbers: no trailing point or zeros, exponents only far from 1.
+    #[test]
+    fn ticks_read_as_numbers() {
+        let cases = [(6.0, "6"), (1.5, "1.5"), (-2.0, "-2"), (0.0, "0"), (0.125, "0.125"), (12345.0, "12345")];
+        for (v, want) in cases {
+            assert_eq!(tick(v), want, "{v}");
+        }
+        assert_eq!(tick(2.5e-5), "2.5e-5");
+        assert_eq!(tick(3.0e7), "3.0e7");
+    }
+
+    /// The legend goes to the corner without data: here the points fill all but the
+    /// upper right.
+    #[test]
+    fn the_legend_takes_the_emptiest_corner() {
+        let points = vec![(0.1, 0.1), (0.2, 0.9), (0.9, 0.2), (0.15, 0.8), (0.8, 0.1)];
+        let s = [Series { label: "a".into(), points, style: Style::Points, color: 0 }];
+        assert!(matches!(emptiest_corner(&s, (0.0, 1.0), (0.0, 1.0)), SeriesLabelPosition::UpperRight));
+        let low = vec![(0.9, 0.9), (0.1, 0.9), (0.1, 0.1)];
+        let s = [Series { label: "b".into(), points: low, style: Style::Line, color: 1 }];
+        assert!(matches!(emptiest_corner(&s, (0.0, 1.0), (0.0, 1.0)), SeriesLabelPosition::LowerRight));
+    }
 }

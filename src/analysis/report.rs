@@ -27,17 +27,20 @@ pub fn snapshot_edge(s: &Snapshot, fov: &Fov, gamma: u32) -> Result<(Vec<u32>, E
     Ok((counts, edge))
 }
 
-/// `analyze image`: counts (16-bit PNG and CSV), binary, closed-and-opened and edge PNGs.
+/// `analyze image`: counts (CSV, and a PNG for the eye: white where there is no particle,
+/// darker with the count, black at the largest), binary, closed-and-opened and edge PNGs.
 pub fn image(run: &Run, t_us: f64, fov: &Fov, gamma: u32) -> Result<Vec<PathBuf>, AnalysisError> {
     let s = run.at(t_us)?;
     let (counts, edge) = snapshot_edge(&s, fov, gamma)?;
     let out = run.out_dir()?;
     let t = tag(t_us);
     let mut files = Vec::new();
-    let c16: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_fn(fov.nx, fov.nz, |c, r| Luma([counts[(r * fov.nx + c) as usize].min(65535) as u16]));
+    let top = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
+    let shade: GrayImage = ImageBuffer::from_fn(fov.nx, fov.nz, |c, r| {
+        Luma([(255.0 * (1.0 - counts[(r * fov.nx + c) as usize] as f64 / top)).round() as u8])
+    });
     let p = out.join(format!("image_{t}_counts.png"));
-    c16.save(&p).map_err(|e| AnalysisError::Output { path: p.clone(), message: e.to_string() })?;
+    shade.save(&p).map_err(|e| AnalysisError::Output { path: p.clone(), message: e.to_string() })?;
     files.push(p);
     let mut csv = String::from("column,row,x_mm,z_mm,count\n");
     for r in 0..fov.nz {
