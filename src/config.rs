@@ -235,13 +235,27 @@ impl Default for SphSection {
 pub struct OutputSection {
     /// Simulated time between snapshots (us); the camera's frame interval.
     pub snapshot_interval_us: f64,
+    /// The fields the snapshots hold; without (the default) every field, so that each
+    /// snapshot is also a restart point. With a list, the full state goes to one
+    /// restart file, `RUN/restart.ejs`, every `restart_interval_us` and at the end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fields: Option<Vec<String>>,
+    /// With `fields`: simulated time between restart files (us).
+    pub restart_interval_us: f64,
     /// The particle histories (`history.ejh`).
     pub history: HistorySection,
 }
 
 impl Default for OutputSection {
     fn default() -> Self {
-        Self { snapshot_interval_us: 0.2, history: HistorySection::default() }
+        Self { snapshot_interval_us: 0.2, fields: None, restart_interval_us: 1.0, history: HistorySection::default() }
+    }
+}
+
+impl OutputSection {
+    /// Snapshots every how many outputs a restart file is written (with `fields`).
+    pub fn restart_every(&self) -> usize {
+        ((self.restart_interval_us / self.snapshot_interval_us).round() as usize).max(1)
     }
 }
 
@@ -556,6 +570,21 @@ impl Config {
         }
         self.sph.validate()?;
         positive("output.snapshot_interval_us", self.output.snapshot_interval_us)?;
+        positive("output.restart_interval_us", self.output.restart_interval_us)?;
+        if let Some(fields) = &self.output.fields {
+            let known: Vec<&str> = crate::io::snapshot::snapshot_fields().map(|f| f.name).collect();
+            if fields.is_empty() {
+                return Err(invalid("output.fields", "name at least one field (or leave the key out for all)"));
+            }
+            for (k, f) in fields.iter().enumerate() {
+                if !known.contains(&f.as_str()) {
+                    return Err(invalid("output.fields", format!("no field '{f}' (fields: {})", known.join(", "))));
+                }
+                if fields[..k].contains(f) {
+                    return Err(invalid("output.fields", format!("'{f}' is named twice")));
+                }
+            }
+        }
         let mut names: Vec<&str> = self.bodies.iter().map(|b| b.name.as_str()).collect();
         if self.impact.is_some() {
             names.extend(["projectile", "target"]);
@@ -703,6 +732,8 @@ mod tests {
                 "impact.target_material",
             ),
             ("[run]\nt_end_us = 1\n".to_string(), "impact"),
+            (format!("{IMPACT}[output]\nfields = [\"x\", \"vq\"]\n"), "output.fields"),
+            (format!("{IMPACT}[output]\nfields = [\"x\", \"x\"]\n"), "output.fields"),
             // A NaN centre or lattice origin would place no particle at all.
             (format!("{BODY}centre_mm = [nan, 0, 0]\nradius_mm = 1\n"), "body[0].centre_mm[0]"),
             (

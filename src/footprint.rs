@@ -10,7 +10,7 @@ use std::path::Path;
 /// n_imp = 1e6 to 1e4, late in the run (longer pair lists); docs/performance.md.
 pub const HELD_BYTES_PER_PARTICLE: f64 = 180.0;
 
-/// Bytes a snapshot takes per particle (20 f32 fields, a u32 id and a u8 material).
+/// Bytes a full snapshot takes per particle (20 f32 fields, a u32 id and a u8 material).
 pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 85.0;
 
 /// The largest particle count: ids are 32-bit.
@@ -37,7 +37,18 @@ pub fn estimate(cfg: &Config, setup: &Setup, t_from: f64, t_end: f64) -> Footpri
     // A history frame per step is at most 48 bytes a selected particle; the default
     // selection, one lattice plane near the surface, is about 1e-3 of the particles,
     // over some 1e3 to 1e4 steps: small against the snapshots, and left out.
-    let disk = snapshots as f64 * particles * SNAPSHOT_BYTES_PER_PARTICLE;
+    // The chosen fields' bytes, and one full restart file beside them.
+    let (per_snapshot, restart) = match &cfg.output.fields {
+        None => (SNAPSHOT_BYTES_PER_PARTICLE, 0.0),
+        Some(names) => {
+            let bytes = crate::io::snapshot::snapshot_fields()
+                .filter(|f| names.iter().any(|n| n == f.name))
+                .map(|f| f.dtype.size() as f64)
+                .sum();
+            (bytes, SNAPSHOT_BYTES_PER_PARTICLE)
+        }
+    };
+    let disk = (snapshots as f64 * per_snapshot + restart) * particles;
     Footprint { particles, memory: particles * HELD_BYTES_PER_PARTICLE, snapshots, disk }
 }
 

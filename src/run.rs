@@ -133,24 +133,40 @@ pub struct RunOptions {
     pub force_memory: bool,
 }
 
-/// Writes output `k`, after waiting for the one before it (`pending`) to be complete,
-/// and leaves it in `pending` to complete while the run goes on.
+/// The restart file of a run whose snapshots hold some fields only (`[output] fields`):
+/// the full state, replaced in one rename each time.
+pub const RESTART_FILE: &str = "restart.ejs";
+
+/// Files being written, each complete once its [`snapshot::PendingSnapshot`] finishes.
+type Pending = Vec<snapshot::PendingSnapshot>;
+
+/// Writes output `k` (the `[output] fields`), after waiting for the files before it
+/// (`pending`) to be complete, and leaves it in `pending` while the run goes on; with
+/// `restart` (or without `fields`, when every snapshot is one) the full state too.
 fn write_snapshot(
+    cfg: &Config,
     out: &Path,
     k: usize,
     solver: &Solver,
-    pending: &mut Option<snapshot::PendingSnapshot>,
+    pending: &mut Pending,
+    restart: bool,
 ) -> Result<(), RunError> {
     finish_snapshot(pending)?;
+    let snap = |path: &Path, only| {
+        snapshot::write_deferred(path, &solver.p, solver.step, solver.t, only)
+            .map_err(|e| RunError::Snapshot(e.to_string()))
+    };
     let path = out.join("snapshots").join(snapshot::snapshot_name(k));
-    let written = snapshot::write_deferred(&path, &solver.p, solver.step, solver.t);
-    *pending = Some(written.map_err(|e| RunError::Snapshot(e.to_string()))?);
+    pending.push(snap(&path, cfg.output.fields.as_deref())?);
+    if restart && cfg.output.fields.is_some() {
+        pending.push(snap(&out.join(RESTART_FILE), None)?);
+    }
     Ok(())
 }
 
-/// Waits for the `pending` snapshot to be complete.
-fn finish_snapshot(pending: &mut Option<snapshot::PendingSnapshot>) -> Result<(), RunError> {
-    pending.take().map_or(Ok(()), |p| p.finish().map_err(|e| RunError::Snapshot(e.to_string())))
+/// Waits for the `pending` files to be complete.
+fn finish_snapshot(pending: &mut Pending) -> Result<(), RunError> {
+    pending.drain(..).try_for_each(|p| p.finish().map_err(|e| RunError::Snapshot(e.to_string())))
 }
 
 /// Progress after each step, for a progress bar.
@@ -225,8 +241,17 @@ pub const RUN_LOCK: &str = ".ejecta-lock";
 
 /// The files a run writes at the top of its directory (the snapshots aside): what
 /// `--force` removes.
-const RUN_FILES: &[&str] =
-    &["config.toml", "config.toml.tmp", BODIES_FILE, "log.csv", "log.csv.tmp", "history.ejh", RUN_MARKER];
+const RUN_FILES: &[&str] = &[
+    "config.toml",
+    "config.toml.tmp",
+    BODIES_FILE,
+    RESTART_FILE,
+    "restart.ejs.tmp",
+    "log.csv",
+    "log.csv.tmp",
+    "history.ejh",
+    RUN_MARKER,
+];
 
 /// The run's bodies, in id order: what a reader needs to tell them apart without
 /// building the set-up again.
@@ -372,7 +397,7 @@ pub fn prepare_dir(cfg: &Config, opts: &RunOptions) -> Result<RunLock, RunError>
 }
 
 /// Checks that `opts.out` is a run of `cfg` and returns its last complete snapshot.
-fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Result<(usize, Snapshot), RunError> {
+fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Result<Snapshot, RunError> {
     let saved = opts.out.join("config.toml");
     if !saved.exists() {
         return Err(RunError::Resume(format!("{} is not a run directory (no config.toml)", opts.out.display())));
@@ -389,10 +414,16 @@ fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Resul
             old.differences(cfg).join(", ")
         )));
     }
-    let snaps = snapshot::list_snapshots(&opts.out).map_err(|e| RunError::Resume(e.to_string()))?;
-    // The newest snapshot that opens: a damaged last file falls back to the one before.
-    let Some((k, s)) = snaps.into_iter().rev().find_map(|(k, path)| Snapshot::open(&path).ok().map(|s| (k, s))) else {
-        return Err(RunError::Resume(format!("{} has no complete snapshot to resume from", opts.out.display())));
+    let s = if cfg.output.fields.is_some() {
+        // The snapshots hold some fields only: the restart file holds the state.
+        Snapshot::open(&opts.out.join(RESTART_FILE)).map_err(|e| RunError::Resume(e.to_string()))?
+    } else {
+        let snaps = snapshot::list_snapshots(&opts.out).map_err(|e| RunError::Resume(e.to_string()))?;
+        // The newest snapshot that opens: a damaged last file falls back to the one before.
+        let Some(s) = snaps.into_iter().rev().find_map(|(_, path)| Snapshot::open(&path).ok()) else {
+            return Err(RunError::Resume(format!("{} has no complete snapshot to resume from", opts.out.display())));
+        };
+        s
     };
     let t_us = s.header.time_s * 1e6;
     if cfg.run.t_end_us < t_us - 1e-6 {
@@ -401,7 +432,7 @@ fn resume_point(cfg: &Config, lib: &MaterialLibrary, opts: &RunOptions) -> Resul
             cfg.run.t_end_us
         )));
     }
-    Ok((k, s))
+    Ok(s)
 }
 
 /// Keeps the header and the rows of `log.csv` up to `step`, through a temporary file.
@@ -475,20 +506,18 @@ fn open_resumed(
     reporter: &mut dyn Reporter,
 ) -> Result<Opened, RunError> {
     let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
-    let (k, snap) = resume_point(cfg, lib, opts)?;
+    let snap = resume_point(cfg, lib, opts)?;
     let size = check_footprint(cfg, setup, opts, snap.header.time_s)?;
     let lock = lock_run_dir(&opts.out)?;
     let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
     let (t, step) = (snap.header.time_s, snap.header.step);
-    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| {
-        RunError::Resume(format!("{}: {e}", opts.out.join("snapshots").join(snapshot::snapshot_name(k)).display()))
-    })?;
+    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step })
+        .map_err(|e| RunError::Resume(format!("{}: {e}", snap.path.display())))?;
     // The next output time after the snapshot (a stop between output times wrote its
     // state under the index of the time it did not reach).
     let interval = cfg.output.snapshot_interval_us * 1e-6;
     let done = (solver.t - setup.t_start) / interval;
     let next_out = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
-    debug_assert!(next_out >= k);
     // Checked before anything is changed: the frames to keep, or why the history
     // cannot continue.
     let keep = kept_frames(cfg, &hist_path, solver.step, solver.p.len())?;
@@ -546,7 +575,7 @@ fn open_fresh(
     opts: &RunOptions,
     setup: &Setup,
     reporter: &mut dyn Reporter,
-    pending: &mut Option<snapshot::PendingSnapshot>,
+    pending: &mut Pending,
     start: Instant,
 ) -> Result<Opened, RunError> {
     let (log_path, hist_path) = (opts.out.join("log.csv"), opts.out.join("history.ejh"));
@@ -574,7 +603,7 @@ fn open_fresh(
     let mut log = Log { w: BufWriter::new(file), path: log_path };
     writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
     log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
-    write_snapshot(&opts.out, 0, &solver, pending)?;
+    write_snapshot(cfg, &opts.out, 0, &solver, pending, true)?;
     Ok(Opened { _lock: lock, solver, next_out: 1, log, history })
 }
 
@@ -592,7 +621,7 @@ pub fn run(
     let start = Instant::now();
     let every = cfg.output.history.every_steps;
     // The last snapshot written, until it is complete on disk.
-    let mut pending = None;
+    let mut pending = Pending::new();
     let Opened { _lock, mut solver, mut next_out, mut log, mut history } = if opts.resume {
         open_resumed(cfg, lib, opts, &setup, reporter)?
     } else {
@@ -642,7 +671,8 @@ pub fn run(
             if let Some(h) = &mut history {
                 h.flush().map_err(|e| RunError::Snapshot(e.to_string()))?;
             }
-            write_snapshot(&opts.out, next_out, &solver, &mut pending)?;
+            let restart = next_out.is_multiple_of(cfg.output.restart_every()) || solver.t >= t_end - eps;
+            write_snapshot(cfg, &opts.out, next_out, &solver, &mut pending, restart)?;
             next_out += 1;
             wrote_last = true;
         }
@@ -657,7 +687,7 @@ pub fn run(
     }
     if !wrote_last {
         // The end (or --until-us) between two output times: keep a resumable state.
-        write_snapshot(&opts.out, next_out, &solver, &mut pending)?;
+        write_snapshot(cfg, &opts.out, next_out, &solver, &mut pending, true)?;
     }
     finish_snapshot(&mut pending)?;
     log.flush()?;

@@ -421,3 +421,39 @@ fn a_resume_refuses_a_history_that_ends_before_its_snapshot() {
     assert_one_line_error(&out, &["cannot resume", "history.ejh", "ends at step", "lost"]);
     assert_eq!(std::fs::read_to_string(run.join("log.csv")).unwrap(), log, "the log was touched");
 }
+
+/// Lean output (`[output] fields`): the snapshots hold the chosen fields only, the full
+/// state goes to RUN/restart.ejs (every restart_interval_us and at a stop), a stopped
+/// run resumes from it to the uninterrupted run's end state, and the analysis reads
+/// the lean snapshots.
+#[test]
+fn lean_snapshots_with_a_restart_file_resume_and_analyze() {
+    let dir = scratch("lean");
+    let fields = "[\"x\", \"y\", \"z\", \"vx\", \"vy\", \"vz\", \"p\", \"p_peak\", \"m\", \"id\", \"mat\"]";
+    let cfg = dir.join("lean.toml");
+    let smoke = std::fs::read_to_string("configs/smoke.toml").unwrap();
+    std::fs::write(&cfg, format!("{smoke}\n[output]\nfields = {fields}\nrestart_interval_us = 1.0\n")).unwrap();
+    let c = cfg.to_str().unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    ejecta_ok(&["run", c, "--out", a.to_str().unwrap()]);
+    ejecta_ok(&["run", c, "--out", b.to_str().unwrap(), "--until-us", "2.3"]);
+    let lean = Snapshot::open(&last_snapshot(&a)).unwrap();
+    let names: Vec<&str> = lean.header.columns.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["x", "y", "z", "vx", "vy", "vz", "p", "p_peak", "m", "id", "mat"]);
+    let restart = Snapshot::open(&b.join("restart.ejs")).unwrap();
+    assert!(
+        (restart.header.time_s - 2.3e-6).abs() < 1e-12 && restart.to_particles().is_ok(),
+        "a full state at the stop"
+    );
+    ejecta_ok(&["run", c, "--out", b.to_str().unwrap(), "--resume"]);
+    let (fa, fb) = (Snapshot::open(&last_snapshot(&a)).unwrap(), Snapshot::open(&last_snapshot(&b)).unwrap());
+    assert_eq!(fa.header.time_s, fb.header.time_s);
+    for f in ["x", "z", "vx", "vz", "p", "p_peak"] {
+        let (va, vb) = (fa.f32(f).unwrap(), fb.f32(f).unwrap());
+        let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
+    }
+    ejecta_ok(&["analyze", "peak-pressure", a.to_str().unwrap()]);
+    assert!(ejecta_ok(&["inspect", b.to_str().unwrap()]).contains("restart.ejs: the full state at t = 4.8000 us"));
+}

@@ -88,6 +88,18 @@ fn run_state(out: &mut impl Write, dir: &Path) -> Result<()> {
             Err(e) => writeln!(out, "{k:>8} {:>12} {:>8} {bytes:>12}  damaged: {e}", "-", "-")?,
         }
     }
+    let restart = dir.join(ejecta::run::RESTART_FILE);
+    if restart.exists() {
+        match Snapshot::open(&restart) {
+            Ok(s) => writeln!(
+                out,
+                "restart.ejs: the full state at t = {:.4} us (step {})",
+                s.header.time_s * 1e6,
+                s.header.step
+            )?,
+            Err(e) => writeln!(out, "restart.ejs: damaged: {e}")?,
+        }
+    }
     let rows = std::fs::read_to_string(dir.join("log.csv")).map(|l| l.lines().count().saturating_sub(1)).unwrap_or(0);
     writeln!(out, "log.csv: {rows} rows")?;
     match History::open(&dir.join("history.ejh")) {
