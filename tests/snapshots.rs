@@ -16,10 +16,22 @@ fn last_snapshot(run: &Path) -> PathBuf {
     snapshot::list_snapshots(run).unwrap().pop().unwrap().1
 }
 
+/// Two snapshots at one time hold the same state in `fields`, but for f32 round-off: a
+/// resumed run re-sorts in another order, so its sums are taken in another order, and
+/// the round-off, amplified over ~150 steps of a shocked flow, is the only difference
+/// allowed (1e-3 of each field's range).
+fn assert_same_state(a: &Snapshot, b: &Snapshot, fields: &[&str]) {
+    assert_eq!(a.header.time_s, b.header.time_s);
+    for &f in fields {
+        let (va, vb) = (a.f32(f).unwrap(), b.f32(f).unwrap());
+        let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
+    }
+}
+
 /// A smoke run stopped at 2.3 us (between output times) and resumed ends where the
-/// uninterrupted run ends. The resumed run re-sorts in another order, so sums are taken
-/// in another order: f32 round-off, amplified over ~150 steps of a shocked flow, is the
-/// only difference allowed (1e-3 of each field's range).
+/// uninterrupted run ends ([`assert_same_state`]).
 #[test]
 fn resumed_run_matches_uninterrupted() {
     let dir = scratch("resume");
@@ -37,13 +49,7 @@ fn resumed_run_matches_uninterrupted() {
     let (sa, sb) = (snapshot::list_snapshots(&a).unwrap(), snapshot::list_snapshots(&b).unwrap());
     assert_eq!(sa.len(), sb.len(), "same output times");
     let (fa, fb) = (Snapshot::open(&sa.last().unwrap().1).unwrap(), Snapshot::open(&sb.last().unwrap().1).unwrap());
-    assert_eq!(fa.header.time_s, fb.header.time_s);
-    for f in ["x", "z", "vx", "vz", "rho", "u", "p", "p_peak"] {
-        let (va, vb) = (fa.f32(f).unwrap(), fb.f32(f).unwrap());
-        let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-        assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
-    }
+    assert_same_state(&fa, &fb, &["x", "z", "vx", "vz", "rho", "u", "p", "p_peak"]);
     // The log continues without gaps or repeats: each row starts where the last ended
     // (a row is a step, or a two-level cycle of two or three fine steps).
     let log = std::fs::read_to_string(b.join("log.csv")).unwrap();
@@ -447,13 +453,7 @@ fn lean_snapshots_with_a_restart_file_resume_and_analyze() {
     );
     ejecta_ok(&["run", c, "--out", b.to_str().unwrap(), "--resume"]);
     let (fa, fb) = (Snapshot::open(&last_snapshot(&a)).unwrap(), Snapshot::open(&last_snapshot(&b)).unwrap());
-    assert_eq!(fa.header.time_s, fb.header.time_s);
-    for f in ["x", "z", "vx", "vz", "p", "p_peak"] {
-        let (va, vb) = (fa.f32(f).unwrap(), fb.f32(f).unwrap());
-        let range = va.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let worst = va.iter().zip(vb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-        assert!(worst <= 1e-3 * range, "{f}: differs by {worst} of range {range}");
-    }
+    assert_same_state(&fa, &fb, &["x", "z", "vx", "vz", "p", "p_peak"]);
     ejecta_ok(&["analyze", "peak-pressure", a.to_str().unwrap()]);
     assert!(ejecta_ok(&["inspect", b.to_str().unwrap()]).contains("restart.ejs: the full state at t = 4.8000 us"));
 }
