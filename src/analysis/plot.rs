@@ -94,7 +94,9 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 type PlotResult<'b, T> = Result<T, DrawingAreaErrorKind<<BitMapBackend<'b> as DrawingBackend>::ErrorType>>;
 
-/// Titled, labelled axes with a mesh on `area`.
+/// Titled, labelled axes with a mesh on `area`. An axis whose label starts with
+/// `log10 ` holds decimal logarithms: it is drawn as a log axis, its ticks reading the
+/// values themselves (1, 10, 100) and its label without the prefix.
 fn axes<'a, 'b>(
     area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     title: &str,
@@ -109,15 +111,31 @@ fn axes<'a, 'b>(
         .x_label_area_size(50)
         .y_label_area_size(70)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    let (xlog, xlabel) = log_axis(xlabel);
+    let (ylog, ylabel) = log_axis(ylabel);
+    // On a log axis, about one tick a decade.
+    let count = |log: bool, r: (f64, f64)| if log { ((r.1 - r.0).ceil() as usize + 1).clamp(2, 12) } else { 10 };
+    let fx = move |v: &f64| tick(if xlog { 10f64.powf(*v) } else { *v });
+    let fy = move |v: &f64| tick(if ylog { 10f64.powf(*v) } else { *v });
     chart
         .configure_mesh()
         .x_desc(xlabel)
         .y_desc(ylabel)
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
+        .x_labels(count(xlog, x))
+        .y_labels(count(ylog, y))
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
         .label_style(("sans-serif", 15))
         .draw()?;
     Ok(chart)
+}
+
+/// Whether `label` names a log axis (`log10 ...`), and the label to print.
+fn log_axis(label: &str) -> (bool, &str) {
+    match label.strip_prefix("log10 ") {
+        Some(rest) => (true, rest),
+        None => (false, label),
+    }
 }
 
 /// An axis tick: at most four significant digits, no trailing zeros or point.
@@ -126,7 +144,7 @@ fn tick(v: f64) -> String {
         return "0".into();
     }
     let mag = v.abs().log10().floor();
-    if !(-3.0..5.0).contains(&mag) {
+    if !(-4.0..6.0).contains(&mag) {
         return format!("{v:.1e}");
     }
     let decimals = (3.0 - mag).max(0.0) as usize;
