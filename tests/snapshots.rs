@@ -298,9 +298,10 @@ fn bench_starts_from_a_snapshot_of_the_same_setup_only() {
     assert_one_line_error(&bad, &["--from", "snap_", &format!("{n} particles"), "not a state of this config"]);
 }
 
-/// A resume from a snapshot whose ids or materials are not the set-up's (a damaged or
-/// foreign file: the data columns carry no checksum) stops with one line naming the
-/// snapshot, the particle and the value, instead of indexing out of bounds.
+/// A resume from a snapshot whose ids, materials or values are not a state of the
+/// set-up (a damaged or foreign file: the data columns carry no checksum) stops with
+/// one line naming the snapshot, the particle and the value, instead of indexing out
+/// of bounds or running on from a NaN.
 #[test]
 fn resume_refuses_a_snapshot_with_bad_ids_or_materials() {
     let dir = scratch("resume-bad-state");
@@ -308,6 +309,9 @@ fn resume_refuses_a_snapshot_with_bad_ids_or_materials() {
         ("id", 4_000_000_000u32.to_le_bytes().to_vec(), vec!["id 4000000000", "each once"]),
         ("id", 0u32.to_le_bytes().to_vec(), vec!["id 0", "each once"]),
         ("mat", vec![200u8], vec!["material index 200", "indices are 0..1"]),
+        // Values no run reaches: a NaN position, a negative mass.
+        ("x", f32::NAN.to_le_bytes().to_vec(), vec!["x = NaN", "damaged"]),
+        ("m", (-1.0f32).to_le_bytes().to_vec(), vec!["m = -1", "damaged"]),
     ]
     .into_iter()
     .enumerate()

@@ -227,6 +227,16 @@ pub enum StartError {
         /// Materials of the set-up.
         materials: usize,
     },
+    /// A value no state of a run holds: the columns of a snapshot carry no checksum.
+    #[error("particle id {id} has {field} = {value}, which no run reaches: the snapshot is damaged")]
+    Value {
+        /// Its id.
+        id: u32,
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f32,
+    },
     /// An id out of range or repeated.
     #[error("particle at index {at} has id {id}: ids must be 0..{n}, each once")]
     Id {
@@ -504,6 +514,31 @@ fn check_state(p: &Particles, setup: &Setup) -> Result<(), StartError> {
         match seen.get_mut(id as usize) {
             Some(s) if !*s => *s = true,
             _ => return Err(StartError::Id { at, id, n: p.len() }),
+        }
+    }
+    // The evolved fields and the stored rates the next kick uses must be finite, and
+    // mass, density and smoothing lengths positive (p and c are recomputed).
+    let fields: [(&'static str, &[f32], bool); 16] = [
+        ("x", &p.x, false),
+        ("y", &p.y, false),
+        ("z", &p.z, false),
+        ("vx", &p.vx, false),
+        ("vy", &p.vy, false),
+        ("vz", &p.vz, false),
+        ("ax", &p.ax, false),
+        ("ay", &p.ay, false),
+        ("az", &p.az, false),
+        ("drho", &p.drho, false),
+        ("u", &p.u, false),
+        ("du", &p.du, false),
+        ("rho", &p.rho, true),
+        ("h", &p.h, true),
+        ("m", &p.m, true),
+        ("h0", &p.h0, true),
+    ];
+    for (field, values, positive) in fields {
+        if let Some(k) = values.iter().position(|&v| !v.is_finite() || (positive && v <= 0.0)) {
+            return Err(StartError::Value { id: p.id[k], field, value: values[k] });
         }
     }
     Ok(())
