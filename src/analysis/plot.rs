@@ -218,6 +218,28 @@ pub fn xy(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &[Series
     save_rgb(path, W, H, buf)
 }
 
+/// An image of the camera's field `extent_mm` (x0, x1, z0, z1) drawn on axes in mm, its
+/// row 0 at the top (`z1`); white pixels are left as the background.
+pub fn raster(path: &Path, title: &str, img: &image::RgbImage, extent_mm: [f64; 4]) -> Result<(), AnalysisError> {
+    ensure_font();
+    let [x0, x1, z0, z1] = extent_mm;
+    let (px, pz) = ((x1 - x0) / img.width() as f64, (z1 - z0) / img.height() as f64);
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = |x: &dyn std::fmt::Display| plot_err(path)(x.to_string());
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let mut chart = axes(&root, title, "X (mm)", "Z (mm)", (x0, x1), (z0, z1)).map_err(|x| e(&x))?;
+        let cells = img.enumerate_pixels().filter(|(_, _, p)| p.0 != [255, 255, 255]).map(|(c, r, p)| {
+            let (x, z) = (x0 + c as f64 * px, z1 - r as f64 * pz);
+            Rectangle::new([(x, z), (x + px, z - pz)], RGBColor(p[0], p[1], p[2]).filled())
+        });
+        chart.draw_series(cells).map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    save_rgb(path, W, H, buf)
+}
+
 /// A scatter plot coloured by a value, with a labelled colour bar.
 #[allow(clippy::too_many_arguments)]
 pub fn scatter(

@@ -62,9 +62,9 @@ pub fn image(run: &Run, t_us: f64, fov: &Fov, gamma: u32) -> Result<Vec<PathBuf>
     }
     let scale = (gamma * 4).max(8);
     let p = out.join(format!("image_{t}_edge.png"));
-    overlay(&counts, fov.nx, fov.nz, scale, &edge)
-        .save(&p)
-        .map_err(|e| AnalysisError::Output { path: p.clone(), message: e.to_string() })?;
+    let extent = [fov.x0, fov.x1, fov.z0, fov.z1].map(|v| v * 1e3);
+    let title = format!("Apparent edge (red) over the projected counts, t = {t_us} us, Gamma = {gamma}");
+    plot::raster(&p, &title, &overlay(&counts, fov.nx, fov.nz, scale, &edge), extent)?;
     files.push(p);
     if edge.contour.is_empty() {
         return Err(AnalysisError::Empty(format!(
