@@ -470,11 +470,16 @@ struct Opened {
     history: Option<HistoryWriter>,
 }
 
+/// Where this call of a run stops (s): the set-up's end, or `--until-us` before it.
+fn end_time(setup: &Setup, opts: &RunOptions) -> f64 {
+    opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end))
+}
+
 /// The run's footprint from `t_from` (s) to its end, refused where it cannot fit: more
 /// particles than ids, more memory than available or more output than free disk
 /// (unless forced).
 fn check_footprint(cfg: &Config, setup: &Setup, opts: &RunOptions, t_from: f64) -> Result<Footprint, RunError> {
-    let t_end = opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
+    let t_end = end_time(setup, opts);
     let f = footprint::estimate(cfg, setup, t_from, t_end);
     if f.particles > footprint::MAX_PARTICLES {
         return Err(RunError::TooManyParticles { particles: f.particles, max: footprint::MAX_PARTICLES });
@@ -536,9 +541,7 @@ fn open_resumed(
     truncate_log(&log_path, solver.step)?;
     let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
     let history = match keep {
-        Some(keep) => {
-            Some(HistoryWriter::reopen(&hist_path, keep, solver.p.len()).map_err(|e| RunError::Resume(e.to_string()))?)
-        }
+        Some(keep) => Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?),
         None => None,
     };
     Ok(Opened { _lock: lock, solver, next_out, log: Log { w: BufWriter::new(file), path: log_path }, history })
@@ -641,7 +644,7 @@ pub fn run(
     let first = solver.diagnostics();
     let step0 = solver.step;
     let interval = cfg.output.snapshot_interval_us * 1e-6;
-    let t_end = opts.until_us.map_or(setup.t_end, |u| (u * 1e-6).min(setup.t_end));
+    let t_end = end_time(&setup, opts);
     let n = solver.p.len();
     let mut last = first;
     let loop_start = Instant::now();

@@ -112,12 +112,10 @@ impl HistoryWriter {
         Ok(Self { path: path.to_owned(), file, ids, at: Vec::new(), buf: Vec::new() })
     }
 
-    /// Reopens an existing history of a run of `n` particles to append after its first
-    /// `keep_frames` frames (dropping later ones, as when a run resumes from an earlier
-    /// snapshot).
-    pub fn reopen(path: &Path, keep_frames: usize, n: usize) -> Result<Self, SnapshotError> {
+    /// Reopens an existing history to append after its first `keep_frames` frames
+    /// (dropping later ones, as when a run resumes from an earlier snapshot).
+    pub fn reopen(path: &Path, keep_frames: usize) -> Result<Self, SnapshotError> {
         let h = History::open(path)?;
-        h.check_ids(n)?;
         let ids = h.ids().to_vec();
         let keep = keep_frames.min(h.n_frames());
         let len = h.frames_at + keep as u64 * h.frame_bytes;
@@ -142,7 +140,14 @@ impl HistoryWriter {
             for (k, &id) in p.id.iter().enumerate() {
                 slot[id as usize] = k as u32;
             }
-            self.at = self.ids.iter().map(|&id| slot[id as usize]).collect();
+            // A selected id the store does not hold (a damaged id list) is an error here,
+            // where it would index past the store.
+            let n = p.len();
+            self.at = self
+                .ids
+                .iter()
+                .map(|&id| slot.get(id as usize).copied().ok_or_else(|| self.foreign_id(id, n)))
+                .collect::<Result<_, _>>()?;
         }
         self.buf.clear();
         self.buf.extend_from_slice(&step.to_le_bytes());
@@ -156,10 +161,19 @@ impl HistoryWriter {
         self.file.write_all(&self.buf).map_err(io(&self.path))
     }
 
+    fn foreign_id(&self, id: u32, n: usize) -> SnapshotError {
+        SnapshotError::Format { path: self.path.clone(), problem: foreign_id_problem(id, n) }
+    }
+
     /// Flushes to the OS.
     pub fn flush(&mut self) -> Result<(), SnapshotError> {
         self.file.flush().map_err(io(&self.path))
     }
+}
+
+/// Why a selected id that names no particle of a run of `n` is refused.
+fn foreign_id_problem(id: u32, n: usize) -> String {
+    format!("selected id {id} is not a particle of the run ({n} particles): the id list is damaged")
 }
 
 /// A history file mapped into memory.
@@ -202,12 +216,7 @@ impl History {
     /// carries no checksum).
     pub fn check_ids(&self, n: usize) -> Result<(), SnapshotError> {
         match self.ids().iter().find(|&&id| id as usize >= n) {
-            Some(id) => Err(SnapshotError::Format {
-                path: self.path.clone(),
-                problem: format!(
-                    "selected id {id} is not a particle of the run ({n} particles): the id list is damaged"
-                ),
-            }),
+            Some(&id) => Err(SnapshotError::Format { path: self.path.clone(), problem: foreign_id_problem(id, n) }),
             None => Ok(()),
         }
     }
@@ -300,11 +309,14 @@ mod tests {
         assert_eq!(h.n_frames(), 4);
         assert_eq!(h.values(3, "vz").unwrap(), &[33.0, 103.0, 493.0]);
         drop(h);
-        // The ids must name particles of the run: this one has p.len() of them.
-        let e = HistoryWriter::reopen(&path, 2, 2).err().expect("an id past the run's particles").to_string();
+        // The ids must name particles of the run: checked on the file, and where a frame
+        // is appended from a store that lacks one.
+        let e = History::open(&path).unwrap().check_ids(2).unwrap_err().to_string();
         assert!(e.contains("selected id") && e.contains("2 particles") && e.contains("damaged"), "{e}");
         // Reopen keeping two frames, append one.
-        let mut w = HistoryWriter::reopen(&path, 2, p.len()).unwrap();
+        let mut w = HistoryWriter::reopen(&path, 2).unwrap();
+        let e = w.append(&Particles::zeroed(2), 98, 0.9).unwrap_err().to_string();
+        assert!(e.contains("selected id 3") && e.contains("2 particles"), "{e}");
         w.append(&p, 99, 1.0).unwrap();
         drop(w);
         let h = History::open(&path).unwrap();
