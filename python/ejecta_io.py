@@ -3,7 +3,9 @@
 numpy is the only dependency (tomllib is in Python's standard library from 3.11).
 The layouts are in docs/snapshot-format.md; this module checks the same things the
 Rust reader checks (magic, version, header checksum, column bounds) and raises
-ValueError naming the file and the problem.
+ValueError naming the file and the problem. Columns are memory maps read where touched,
+so they are not checked against their CRC-32 on access: `Snapshot.verify()` does that
+(it reads every column, as `ejecta inspect --verify` does).
 
     import ejecta_io
     run = ejecta_io.Run("runs/o45")
@@ -15,12 +17,13 @@ ValueError naming the file and the problem.
 
 import pathlib
 import tomllib
+import zlib
 
 import numpy as np
 
 SNAPSHOT_MAGIC = b"EJECTSNP"
 HISTORY_MAGIC = b"EJECTHST"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # reads 1 (no column checksums) and 2 (a CRC-32 per column)
 ALIGN = 4096
 _FIXED, _ENTRY, _NAME_LEN = 48, 40, 16
 _DTYPES = {0: np.dtype("<f4"), 1: np.dtype("<u4"), 2: np.dtype("u1")}
@@ -49,8 +52,8 @@ def _header(path, magic, file_len):
         if head[:8] != magic:
             raise ValueError(f"{path}: bad magic {head[:8]!r} (expected {magic!r})")
         version, header_len = np.frombuffer(head[8:16], "<u4")
-        if version != FORMAT_VERSION:
-            raise ValueError(f"{path}: unsupported format version {version} (this reader reads {FORMAT_VERSION})")
+        if not 1 <= version <= FORMAT_VERSION:
+            raise ValueError(f"{path}: unsupported format version {version} (this reader reads 1 to {FORMAT_VERSION})")
         n_fields = int(np.frombuffer(head[40:44], "<u4")[0])
         if n_fields > 4096 or header_len != _FIXED + _ENTRY * n_fields + 8:
             raise ValueError(f"{path}: inconsistent header length {header_len} for {n_fields} fields")
@@ -69,12 +72,13 @@ def _header(path, magic, file_len):
         if e[_NAME_LEN] not in _DTYPES:
             raise ValueError(f"{path}: field {name!r}: unknown dtype code {e[_NAME_LEN]}")
         dtype = _DTYPES[e[_NAME_LEN]]
+        crc32 = int(np.frombuffer(e[20:24], "<u4")[0]) if version >= 2 else None
         offset, len_bytes = (int(v) for v in np.frombuffer(e[24:40], "<u8"))
         if len_bytes != n * dtype.itemsize * e[_NAME_LEN + 1]:
             raise ValueError(f"{path}: field {name!r}: {len_bytes} bytes for {n} particles")
         if file_len is not None and (offset % ALIGN or offset < header_len or offset + len_bytes > file_len):
             raise ValueError(f"{path}: field {name!r}: column at {offset}+{len_bytes} is not inside the file")
-        columns.append((name, dtype, offset, len_bytes))
+        columns.append((name, dtype, offset, len_bytes, crc32))
     return {"n": n, "step": step, "time_s": time_s, "header_len": int(header_len), "columns": columns}
 
 
@@ -86,12 +90,21 @@ class Snapshot:
         self.path = pathlib.Path(path)
         h = _header(self.path, SNAPSHOT_MAGIC, self.path.stat().st_size)
         self.n_particles, self.step, self.time_s = h["n"], h["step"], h["time_s"]
-        self.columns = {name: (dtype, offset) for name, dtype, offset, _ in h["columns"]}
+        self.columns = {name: (dtype, offset) for name, dtype, offset, _, _ in h["columns"]}
+        self._crc32 = {name: crc for name, _, _, _, crc in h["columns"]}
 
     @property
     def fields(self):
         """The column names, in file order."""
         return list(self.columns)
+
+    def verify(self, names=None):
+        """Compares the columns `names` (all without) with their CRC-32s; raises
+        ValueError naming the damaged ones. A version-1 file has none to compare."""
+        bad = [name for name in (names or self.fields) if self._crc32[name] is not None
+               and zlib.crc32(self[name].view(np.uint8)) != self._crc32[name]]
+        if bad:
+            raise ValueError(f"{self.path}: the data of {', '.join(bad)} do not match their checksums (damaged)")
 
     def __getitem__(self, name):
         if name not in self.columns:
@@ -114,7 +127,7 @@ class History:
         frames_at = _align_up(ids_at + 4 * self.n_selected)
         self._frame = np.dtype([("step", "<u8"), ("time_s", "<f8")] + [(f, "<f4", (self.n_selected,)) for f in names])
         expect = 16
-        for name, dtype, offset, len_bytes in h["columns"]:
+        for name, dtype, offset, len_bytes, _ in h["columns"]:
             if dtype != np.dtype("<f4") or offset != expect:
                 raise ValueError(f"{self.path}: field {name!r}: frame offset {offset} (expected {expect})")
             expect += len_bytes

@@ -68,6 +68,20 @@ def main(binary, run_dir, scratch):
         assert "checksum" in str(e) and "damaged.ejs" in str(e), e
     else:
         raise AssertionError("a damaged header was read")
+    # A flipped data byte: verify() names the column, as `inspect --verify` does.
+    snaps[-1].verify()
+    x_at = snaps[-1].columns["x"][1]
+    data = bytearray(snaps[-1].path.read_bytes())
+    data[x_at + 5] ^= 0x10
+    bad.write_bytes(data)
+    try:
+        ejecta_io.Snapshot(bad).verify()
+    except ValueError as e:
+        assert "of x do not match" in str(e), e
+    else:
+        raise AssertionError("a damaged column passed verify()")
+    ejecta_io.Snapshot(bad).verify(["y", "p"])
+    assert "damaged columns: x" in subprocess.run([binary, "inspect", "--verify", bad], capture_output=True, text=True).stdout
     print(f"ejecta_io agrees with ejecta on {len(snaps)} snapshots and {hist.n_frames} history frames")
 
 

@@ -3,7 +3,7 @@
 mod common;
 use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
 use ejecta::io::snapshot::{self, Snapshot};
-use ejecta::particles::Particles;
+use ejecta::particles::{Dtype, Particles};
 use std::path::{Path, PathBuf};
 
 fn run_smoke(out: &Path, extra: &[&str]) {
@@ -81,6 +81,19 @@ fn fixture(dir: &Path) -> PathBuf {
     let run = dir.join("run");
     run_smoke(&run, &["--until-us", "-0.1"]);
     last_snapshot(&run)
+}
+
+/// Writes `bytes` to `path` with every column's CRC-32 and the header checksum made to
+/// match: a file a writer with a bug could produce, which only the value checks catch.
+fn write_resealed(path: &Path, mut bytes: Vec<u8>) {
+    let h = snapshot::parse_header(&bytes, snapshot::MAGIC, bytes.len() as u64).unwrap();
+    let mut cols = h.columns.clone();
+    for c in &mut cols {
+        c.crc32 = Some(snapshot::crc32(&bytes[c.offset as usize..(c.offset + c.len_bytes) as usize]));
+    }
+    let header = snapshot::encode_header(snapshot::MAGIC, h.version, h.n_particles, h.step, h.time_s, &cols);
+    bytes[..header.len()].copy_from_slice(&header);
+    std::fs::write(path, bytes).unwrap();
 }
 
 fn rewrite_checksum(bytes: &mut [u8]) {
@@ -161,7 +174,8 @@ fn mapped_rss_kib(path: &Path) -> Option<u64> {
     None
 }
 
-/// Reading a few particles maps a few pages, not the file: the process's resident
+/// Point reads of a few particles map a few pages, not the file (they do not verify
+/// the column, which would read it whole): the process's resident
 /// pages of the mapping (Linux maps up to 64 KiB around each fault) stay far below
 /// the file size (under a tenth; reading it whole would make it all resident).
 #[test]
@@ -179,7 +193,7 @@ fn reading_a_few_particles_maps_a_few_pages() {
     let s = Snapshot::open(&path).unwrap();
     let mut sum = 0.0;
     for id in [3usize, 150_000, 299_999] {
-        sum += s.f32("vz").unwrap()[id] + s.f32("p").unwrap()[id];
+        sum += s.points::<f32>("vz", Dtype::F32).unwrap()[id] + s.points::<f32>("p", Dtype::F32).unwrap()[id];
     }
     assert_eq!(sum, 3.0 + 150_000.0 + 299_999.0);
     let Some(rss) = mapped_rss_kib(&path) else {
@@ -299,9 +313,9 @@ fn bench_starts_from_a_snapshot_of_the_same_setup_only() {
 }
 
 /// A resume from a snapshot whose ids, materials or values are not a state of the
-/// set-up (a damaged or foreign file: the data columns carry no checksum) stops with
-/// one line naming the snapshot, the particle and the value, instead of indexing out
-/// of bounds or running on from a NaN.
+/// set-up (a foreign file, or one written with matching checksums by a writer with a
+/// bug) stops with one line naming the snapshot, the particle and the value, instead of
+/// indexing out of bounds or running on from a NaN.
 #[test]
 fn resume_refuses_a_snapshot_with_bad_ids_or_materials() {
     let dir = scratch("resume-bad-state");
@@ -324,12 +338,53 @@ fn resume_refuses_a_snapshot_with_bad_ids_or_materials() {
         // The last particle's value: a duplicate of particle 0's id, or out of range.
         let at = (col.offset + col.len_bytes) as usize - bytes.len();
         data[at..at + bytes.len()].copy_from_slice(&bytes);
-        std::fs::write(&snap, data).unwrap();
+        write_resealed(&snap, data);
         let out = ejecta(&["run", "configs/smoke.toml", "--out", run.to_str().unwrap(), "--resume"]);
         let mut want = vec!["cannot resume", "snap_00001.ejs"];
         want.extend(needles);
         assert_one_line_error(&out, &want);
     }
+}
+
+/// One flipped bit in a snapshot's `z` column: every reader of the whole column
+/// refuses the file naming it and the field (resume, bench, statistics, the analysis,
+/// the export), `inspect --verify` names the column and exits with an error, and the
+/// other snapshots and columns stay readable.
+#[test]
+fn a_damaged_column_is_refused_by_every_reader_of_it() {
+    let dir = scratch("damaged-column");
+    let run = dir.join("run");
+    run_smoke(&run, &["--until-us", "0.6"]);
+    let r = run.to_str().unwrap();
+    let snap = last_snapshot(&run);
+    let s = snap.to_str().unwrap();
+    ejecta_ok(&["inspect", "--verify", r]);
+    let col = Snapshot::open(&snap).unwrap().column("z").unwrap().clone();
+    let mut data = std::fs::read(&snap).unwrap();
+    data[col.offset as usize + 4 * 1000 + 2] ^= 0x04;
+    std::fs::write(&snap, data).unwrap();
+    let damaged = [s, "field 'z'", "checksum"];
+    let resume = ejecta(&["run", "configs/smoke.toml", "--out", r, "--resume"]);
+    assert_one_line_error(&resume, &["cannot resume", s, "field 'z'", "checksum"]);
+    assert_one_line_error(&ejecta(&["bench", "configs/smoke.toml", "--from", s, "--steps", "1"]), &damaged);
+    assert_one_line_error(&ejecta(&["inspect", s, "--stats"]), &damaged);
+    assert_one_line_error(&ejecta(&["analyze", "peak-pressure", r]), &damaged);
+    assert_one_line_error(&ejecta(&["export", r, "--t-us", "0.6"]), &damaged);
+    let verify = ejecta(&["inspect", "--verify", s]);
+    let text = String::from_utf8_lossy(&verify.stdout);
+    assert!(text.lines().any(|l| l.starts_with("z ") && l.ends_with("DAMAGED")), "{text}");
+    assert_eq!(text.lines().filter(|l| l.ends_with(" good")).count(), col_count(&snap) - 1, "{text}");
+    assert_one_line_error(&verify, &["1 of 1 files damaged", s]);
+    let verify_run = ejecta(&["inspect", "--verify", r]);
+    assert!(String::from_utf8_lossy(&verify_run.stdout).contains("damaged columns: z"));
+    assert_one_line_error(&verify_run, &["1 of ", "files damaged", s]);
+    // The damaged snapshot's other columns, and the earlier snapshots, still read.
+    ejecta_ok(&["export", r, "--t-us", "0.4"]);
+    assert!(Snapshot::open(&snap).unwrap().f32("p").is_ok());
+}
+
+fn col_count(snap: &Path) -> usize {
+    Snapshot::open(snap).unwrap().header.columns.len()
 }
 
 /// A run records its bodies (names, materials, id ranges) in `RUN/bodies.toml`, so

@@ -44,6 +44,65 @@ pub fn inspect(out: &mut impl Write, file: &Path, json: bool, stats: bool, ids: 
     Ok(())
 }
 
+/// `inspect --verify FILE|RUN`: each snapshot's columns against their checksums, one line
+/// per snapshot (per column for one file), the bytes read and the rate; an error when
+/// any column is damaged.
+pub fn verify(out: &mut impl Write, path: &Path) -> Result<()> {
+    let files: Vec<std::path::PathBuf> = if path.is_dir() {
+        let mut files: Vec<_> = snapshot::list_snapshots(path)?.into_iter().map(|(_, p)| p).collect();
+        files.extend(Some(path.join(ejecta::run::RESTART_FILE)).filter(|p| p.exists()));
+        files
+    } else if show::is_history(path) {
+        History::open(path)?;
+        writeln!(out, "{}: header good; a history's frames carry no checksums", path.display())?;
+        return Ok(());
+    } else {
+        vec![path.to_owned()]
+    };
+    let start = std::time::Instant::now();
+    let (mut bytes, mut damaged) = (0u64, Vec::new());
+    for file in &files {
+        let s = match Snapshot::open(file) {
+            Ok(s) => s,
+            Err(e) => {
+                writeln!(out, "{}: damaged: {e}", file.display())?;
+                damaged.push(file.display().to_string());
+                continue;
+            }
+        };
+        let checks = s.verify();
+        bytes += s.header.columns.iter().map(|c| c.len_bytes).sum::<u64>();
+        let bad: Vec<&str> =
+            checks.iter().filter(|(_, c)| matches!(c, snapshot::ColumnCheck::Damaged(_))).map(|(n, _)| *n).collect();
+        if files.len() == 1 {
+            for (name, check) in &checks {
+                writeln!(out, "{name:<10} {}", show::check_word(check))?;
+            }
+        }
+        let unchecked = checks.iter().all(|(_, c)| *c == snapshot::ColumnCheck::Unchecked);
+        let state = match (bad.is_empty(), unchecked) {
+            (true, true) => "format version 1: no column checksums".to_string(),
+            (true, false) => format!("{} columns good", checks.len()),
+            (false, _) => format!("damaged columns: {}", bad.join(", ")),
+        };
+        writeln!(out, "{}: {state}", file.display())?;
+        if !bad.is_empty() {
+            damaged.push(file.display().to_string());
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    writeln!(
+        out,
+        "verified {} files, {bytes} bytes in {secs:.2} s ({:.2} GB/s)",
+        files.len(),
+        bytes as f64 / secs.max(1e-9) / 1e9
+    )?;
+    if !damaged.is_empty() {
+        bail!("{} of {} files damaged: {}", damaged.len(), files.len(), damaged.join(", "));
+    }
+    Ok(())
+}
+
 /// `track RUN`: the `fields` of the particles `ids` across the snapshots, or every
 /// frame of the history.
 pub fn track(out: &mut impl Write, run: &Path, ids: &[u32], fields: &[String], from_history: bool) -> Result<()> {

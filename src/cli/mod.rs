@@ -116,6 +116,10 @@ enum Command {
         /// Print these particles (ids, comma-separated).
         #[arg(long, value_delimiter = ',')]
         ids: Vec<u32>,
+        /// Compare every column with its checksum (of the snapshot, or of every snapshot
+        /// of a run directory); exits with an error naming each damaged column.
+        #[arg(long)]
+        verify: bool,
     },
     /// Time series of particles across every snapshot of a run (CSV).
     Track {
@@ -278,7 +282,13 @@ fn run(cli: Cli) -> Result<()> {
             let opts = RunOptions { out: dir, force, until_us, resume, force_disk, force_memory };
             progress::run_with_progress(&cfg, &lib, opts)
         }
-        Command::Inspect { file, json, stats, ids } => inspect::inspect(&mut out, &file, json, stats, &ids),
+        Command::Inspect { file, json, stats, ids, verify } => {
+            if verify {
+                inspect::verify(&mut out, &file)
+            } else {
+                inspect::inspect(&mut out, &file, json, stats, &ids)
+            }
+        }
         Command::Track { run, ids, fields, history } => inspect::track(&mut out, &run, &ids, &fields, history),
         Command::Validate { case, quick, out: dir, runs, t_us } => {
             let dir = validate::report_dir(dir)?;

@@ -9,7 +9,7 @@
 //! A partial last frame (a crash mid-write) is ignored by the reader.
 
 use crate::config::HistorySection;
-use crate::io::snapshot::{ALIGN, Header, SnapshotError, encode_header, map_file, parse_header_with};
+use crate::io::snapshot::{ALIGN, Header, SnapshotError, encode_header, layout, map_file, parse_header_with};
 use crate::particles::{Dtype, Particles};
 use crate::setup::Setup;
 use memmap2::Mmap;
@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 
 /// History magic.
 pub const MAGIC: &[u8; 8] = b"EJECTHST";
+/// History format version: the snapshot header layout, without column checksums (a
+/// history grows by frames; a partial last frame is dropped by every reader).
+pub const HISTORY_VERSION: u32 = 1;
 
 /// The fields of a frame: position, velocity, acceleration, density, pressure, energy.
 pub const FIELDS: [&str; 12] = ["x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "rho", "p", "u"];
@@ -89,7 +92,7 @@ impl HistoryWriter {
     pub fn create(path: &Path, ids: Vec<u32>, every_steps: u64) -> Result<Self, SnapshotError> {
         let n = ids.len() as u64;
         let fields: Vec<(&str, Dtype, u64)> = FIELDS.iter().map(|&f| (f, Dtype::F32, 4 * n)).collect();
-        let (mut header, _) = encode_header(MAGIC, n, every_steps, 0.0, &fields);
+        let mut header = encode_header(MAGIC, HISTORY_VERSION, n, every_steps, 0.0, &layout(&fields));
         // Frame-relative offsets: step and time first, then the fields in order.
         let mut off = 16u64;
         let n_fields = FIELDS.len();
@@ -196,6 +199,12 @@ impl History {
         let map = map_file(path)?;
         let bad = |problem: String| SnapshotError::Format { path: path.to_owned(), problem };
         let header = parse_header_with(&map, MAGIC, None).map_err(bad)?;
+        if header.version != HISTORY_VERSION {
+            return Err(bad(format!(
+                "unsupported history format version {} (this build reads {HISTORY_VERSION})",
+                header.version
+            )));
+        }
         let n = header.n_particles;
         let mut expect = 16u64;
         for c in &header.columns {

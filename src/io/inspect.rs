@@ -17,6 +17,7 @@ fn fields_json(columns: &[crate::io::snapshot::Column]) -> Vec<serde_json::Value
                 "components": c.components,
                 "offset": c.offset,
                 "len_bytes": c.len_bytes,
+                "crc32": c.crc32,
             })
         })
         .collect()
@@ -39,14 +40,24 @@ pub fn header_json(s: &Snapshot) -> serde_json::Value {
     })
 }
 
+/// One word for a column's check: `good`, `unchecked` (format version 1) or `DAMAGED`.
+pub fn check_word(c: &snapshot::ColumnCheck) -> &'static str {
+    match c {
+        snapshot::ColumnCheck::Good => "good",
+        snapshot::ColumnCheck::Unchecked => "unchecked",
+        snapshot::ColumnCheck::Damaged(_) => "DAMAGED",
+    }
+}
+
 /// Human-readable header.
 pub fn print_header(out: &mut impl Write, s: &Snapshot) -> std::io::Result<()> {
     let h = &s.header;
     writeln!(out, "{}: ejecta snapshot, format version {}", s.path.display(), h.version)?;
     writeln!(out, "step {}, t = {:.6} us, {} particles", h.step, h.time_s * 1e6, h.n_particles)?;
-    writeln!(out, "{:<10} {:<5} {:>12} {:>14}", "field", "type", "offset", "bytes")?;
+    writeln!(out, "{:<10} {:<5} {:>12} {:>14} {:>10}", "field", "type", "offset", "bytes", "crc32")?;
     for c in &h.columns {
-        writeln!(out, "{:<10} {:<5} {:>12} {:>14}", c.name, c.dtype.name(), c.offset, c.len_bytes)?;
+        let crc = c.crc32.map_or("-".to_string(), |v| format!("{v:08x}"));
+        writeln!(out, "{:<10} {:<5} {:>12} {:>14} {crc:>10}", c.name, c.dtype.name(), c.offset, c.len_bytes)?;
     }
     Ok(())
 }
@@ -61,7 +72,7 @@ pub fn print_stats(out: &mut impl Write, s: &Snapshot) -> Result<(), SnapshotErr
         for m in 0..n_mat {
             let (mut lo, mut hi, mut sum, mut cnt) = (f64::MAX, f64::MIN, 0.0, 0u64);
             for k in (0..mat.len()).filter(|&k| mat[k] as usize == m) {
-                let v = s.value(&c.name, k)?;
+                let v = number(s, &c.name, c.dtype, k)?;
                 lo = lo.min(v);
                 hi = hi.max(v);
                 sum += v;
@@ -103,11 +114,21 @@ fn check_id(s: &Snapshot, id: u32) -> Result<(), SnapshotError> {
     Ok(())
 }
 
+/// Value `k` of a column as `f64`, from the verified column (statistics read them all).
+fn number(s: &Snapshot, name: &str, dtype: Dtype, k: usize) -> Result<f64, SnapshotError> {
+    Ok(match dtype {
+        Dtype::F32 => s.f32(name)?[k] as f64,
+        Dtype::U32 => s.u32(name)?[k] as f64,
+        Dtype::U8 => s.u8(name)?[k] as f64,
+    })
+}
+
+/// Value `k` of a column, a point read (see [`Snapshot::points`]).
 fn format_value(s: &Snapshot, name: &str, dtype: Dtype, k: usize) -> Result<String, SnapshotError> {
     Ok(match dtype {
-        Dtype::F32 => format!("{:e}", s.f32(name)?[k]),
-        Dtype::U32 => s.u32(name)?[k].to_string(),
-        Dtype::U8 => s.u8(name)?[k].to_string(),
+        Dtype::F32 => format!("{:e}", s.points::<f32>(name, dtype)?[k]),
+        Dtype::U32 => s.points::<u32>(name, dtype)?[k].to_string(),
+        Dtype::U8 => s.points::<u8>(name, dtype)?[k].to_string(),
     })
 }
 

@@ -12,9 +12,12 @@
 //! 40   n_fields     u32
 //! 44   reserved     u32
 //! 48   n_fields x { name [u8; 16] (NUL-padded), dtype u8 (0 f32, 1 u32, 2 u8),
-//!                   components u8, pad [u8; 6], offset u64, len_bytes u64 }   (40 bytes)
+//!                   components u8, pad [u8; 2], crc32 u32, offset u64, len_bytes u64 }
+//!                   (40 bytes; crc32 is the CRC-32 of the column's bytes, version 2 on)
 //! ..   checksum     u64      FNV-1a of every header byte before it
 //! ```
+//!
+//! Version 1 files (no column checksums) stay readable; their columns are not verified.
 //!
 //! Each column starts on a 4096-byte boundary and holds `n_particles` values in
 //! particle **id order**, so particle `k` is at index `k` in every snapshot. A reader maps
@@ -31,8 +34,11 @@ use std::path::{Path, PathBuf};
 
 /// Snapshot magic.
 pub const MAGIC: &[u8; 8] = b"EJECTSNP";
-/// Format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// Format version this build writes; it reads this one and version 1 (the same layout
+/// without column checksums).
+pub const FORMAT_VERSION: u32 = 2;
+/// The first version whose header entries carry a CRC-32 of their column.
+const CHECKSUMMED_FROM: u32 = 2;
 /// Column alignment.
 pub const ALIGN: u64 = 4096;
 const FIXED: usize = 48;
@@ -78,6 +84,12 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// CRC-32 (IEEE 802.3, the polynomial of zlib and PNG) of `bytes`; `crc32fast` uses
+/// the CPU's carry-less multiply where there is one.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32fast::hash(bytes)
+}
+
 /// One column as the header describes it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Column {
@@ -91,6 +103,9 @@ pub struct Column {
     pub offset: u64,
     /// Byte length.
     pub len_bytes: u64,
+    /// CRC-32 (IEEE, as zlib's `crc32`) of the column's bytes; `None` in files of
+    /// version 1 and in history headers, whose offsets are frame-relative.
+    pub crc32: Option<u32>,
 }
 
 /// A parsed header.
@@ -131,43 +146,49 @@ fn align_up(x: u64) -> u64 {
     x.div_ceil(ALIGN) * ALIGN
 }
 
-/// Serializes a header for `fields` of `n` particles; returns the bytes and the columns.
-pub fn encode_header(
-    magic: &[u8; 8],
-    n: u64,
-    step: u64,
-    time_s: f64,
-    fields: &[(&str, Dtype, u64)],
-) -> (Vec<u8>, Vec<Column>) {
-    let header_len = FIXED + ENTRY * fields.len() + 8;
-    let mut offset = align_up(header_len as u64);
+/// Lays out `fields` of `n` particles after a header: each column on a page boundary,
+/// without checksums.
+pub fn layout(fields: &[(&str, Dtype, u64)]) -> Vec<Column> {
+    let mut offset = align_up(header_size(fields.len()) as u64);
     let mut columns = Vec::new();
     for &(name, dtype, len_bytes) in fields {
-        columns.push(Column { name: name.to_string(), dtype, components: 1, offset, len_bytes });
+        columns.push(Column { name: name.to_string(), dtype, components: 1, offset, len_bytes, crc32: None });
         offset = align_up(offset + len_bytes);
     }
+    columns
+}
+
+fn header_size(n_fields: usize) -> usize {
+    FIXED + ENTRY * n_fields + 8
+}
+
+/// Serializes a header of format `version` for `columns` of `n` particles (a column
+/// without a checksum writes 0 there).
+pub fn encode_header(magic: &[u8; 8], version: u32, n: u64, step: u64, time_s: f64, columns: &[Column]) -> Vec<u8> {
+    let header_len = header_size(columns.len());
     let mut h = Vec::with_capacity(header_len);
     h.extend_from_slice(magic);
-    h.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    h.extend_from_slice(&version.to_le_bytes());
     h.extend_from_slice(&(header_len as u32).to_le_bytes());
     h.extend_from_slice(&n.to_le_bytes());
     h.extend_from_slice(&step.to_le_bytes());
     h.extend_from_slice(&time_s.to_le_bytes());
-    h.extend_from_slice(&(fields.len() as u32).to_le_bytes());
+    h.extend_from_slice(&(columns.len() as u32).to_le_bytes());
     h.extend_from_slice(&0u32.to_le_bytes());
-    for c in &columns {
+    for c in columns {
         let mut name = [0u8; NAME_LEN];
         name[..c.name.len()].copy_from_slice(c.name.as_bytes());
         h.extend_from_slice(&name);
         h.push(dtype_code(c.dtype));
         h.push(c.components);
-        h.extend_from_slice(&[0u8; 6]);
+        h.extend_from_slice(&[0u8; 2]);
+        h.extend_from_slice(&c.crc32.unwrap_or(0).to_le_bytes());
         h.extend_from_slice(&c.offset.to_le_bytes());
         h.extend_from_slice(&c.len_bytes.to_le_bytes());
     }
     let sum = fnv1a(&h);
     h.extend_from_slice(&sum.to_le_bytes());
-    (h, columns)
+    h
 }
 
 /// Parses and checks a snapshot header against the file length. Never panics.
@@ -194,12 +215,12 @@ pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -
     let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
     let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().expect("8 bytes"));
     let version = u32_at(8);
-    if version != FORMAT_VERSION {
-        return Err(format!("unsupported format version {version} (this build reads {FORMAT_VERSION})"));
+    if version == 0 || version > FORMAT_VERSION {
+        return Err(format!("unsupported format version {version} (this build reads 1 to {FORMAT_VERSION})"));
     }
     let header_len = u32_at(12) as usize;
     let n_fields = u32_at(40) as usize;
-    if n_fields > 4096 || header_len != FIXED + ENTRY * n_fields + 8 {
+    if n_fields > 4096 || header_len != header_size(n_fields) {
         return Err(format!("inconsistent header length {header_len} for {n_fields} fields"));
     }
     if bytes.len() < header_len {
@@ -219,6 +240,7 @@ pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -
         let dtype = dtype_from(bytes[e + NAME_LEN])
             .ok_or_else(|| format!("field '{name}': unknown dtype code {}", bytes[e + NAME_LEN]))?;
         let components = bytes[e + NAME_LEN + 1];
+        let crc32 = (version >= CHECKSUMMED_FROM).then(|| u32_at(e + 20));
         let offset = u64_at(e + 24);
         let len_bytes = u64_at(e + 32);
         let want = n_particles
@@ -242,7 +264,7 @@ pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -
                 }
             }
         }
-        columns.push(Column { name: name.to_string(), dtype, components, offset, len_bytes });
+        columns.push(Column { name: name.to_string(), dtype, components, offset, len_bytes, crc32 });
     }
     Ok(Header {
         version,
@@ -281,6 +303,19 @@ pub struct Snapshot {
     /// Its header.
     pub header: Header,
     map: Mmap,
+    /// Per column: whether its checksum has been compared yet (and matched).
+    verified: Vec<std::sync::OnceLock<Result<(), String>>>,
+}
+
+/// What `verify` found for one column.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ColumnCheck {
+    /// The CRC-32 of the bytes matches the header's.
+    Good,
+    /// A file of format version 1: no checksum to compare.
+    Unchecked,
+    /// The bytes differ from what was written.
+    Damaged(String),
 }
 
 impl Snapshot {
@@ -289,7 +324,37 @@ impl Snapshot {
         let map = map_file(path)?;
         let header = parse_header(&map, MAGIC, map.len() as u64)
             .map_err(|problem| SnapshotError::Format { path: path.to_owned(), problem })?;
-        Ok(Snapshot { path: path.to_owned(), header, map })
+        let verified = header.columns.iter().map(|_| std::sync::OnceLock::new()).collect();
+        Ok(Snapshot { path: path.to_owned(), header, map, verified })
+    }
+
+    fn raw(&self, c: &Column) -> &[u8] {
+        &self.map[c.offset as usize..(c.offset + c.len_bytes) as usize]
+    }
+
+    /// The bytes of column `k` once its checksum is found to match (computed on the
+    /// first call only).
+    fn checked(&self, k: usize) -> Result<&[u8], SnapshotError> {
+        let c = &self.header.columns[k];
+        let raw = self.raw(c);
+        let outcome = self.verified[k].get_or_init(|| match c.crc32 {
+            Some(want) if crc32(raw) != want => Err(format!(
+                "field '{}': the data do not match their checksum (the file is damaged; `ejecta inspect --verify` checks every column)",
+                c.name
+            )),
+            _ => Ok(()),
+        });
+        outcome.clone().map(|()| raw).map_err(|problem| SnapshotError::Format { path: self.path.clone(), problem })
+    }
+
+    /// Every column compared with its checksum.
+    pub fn verify(&self) -> Vec<(&str, ColumnCheck)> {
+        let check = |k: usize| match (self.header.columns[k].crc32, self.checked(k)) {
+            (None, _) => ColumnCheck::Unchecked,
+            (Some(_), Ok(_)) => ColumnCheck::Good,
+            (Some(_), Err(e)) => ColumnCheck::Damaged(e.to_string()),
+        };
+        (0..self.header.columns.len()).map(|k| (self.header.columns[k].name.as_str(), check(k))).collect()
     }
 
     /// The mapped bytes.
@@ -299,7 +364,11 @@ impl Snapshot {
 
     /// The column called `name`.
     pub fn column(&self, name: &str) -> Result<&Column, SnapshotError> {
-        self.header.columns.iter().find(|c| c.name == name).ok_or_else(|| SnapshotError::Field {
+        Ok(&self.header.columns[self.index(name)?])
+    }
+
+    fn index(&self, name: &str) -> Result<usize, SnapshotError> {
+        self.header.columns.iter().position(|c| c.name == name).ok_or_else(|| SnapshotError::Field {
             path: self.path.clone(),
             problem: format!(
                 "no field '{name}' (fields: {})",
@@ -308,42 +377,47 @@ impl Snapshot {
         })
     }
 
-    fn typed<T: bytemuck::Pod>(&self, name: &str, want: Dtype) -> Result<&[T], SnapshotError> {
-        let c = self.column(name)?;
+    /// Column `name` as `T`s; with `verify`, only once its checksum matches.
+    fn typed<T: bytemuck::Pod>(&self, name: &str, want: Dtype, verify: bool) -> Result<&[T], SnapshotError> {
+        let k = self.index(name)?;
+        let c = &self.header.columns[k];
         if c.dtype != want {
             return Err(SnapshotError::Field {
                 path: self.path.clone(),
                 problem: format!("field '{name}' is {}, not {}", c.dtype.name(), want.name()),
             });
         }
-        let raw = &self.map[c.offset as usize..(c.offset + c.len_bytes) as usize];
+        let raw = if verify { self.checked(k)? } else { self.raw(c) };
         bytemuck::try_cast_slice(raw)
             .map_err(|e| SnapshotError::Field { path: self.path.clone(), problem: format!("field '{name}': {e}") })
     }
 
-    /// A `f32` column, zero-copy (a slice into the map).
+    /// A `f32` column, zero-copy (a slice into the map), once its checksum matches: the
+    /// first call reads the whole column.
     pub fn f32(&self, name: &str) -> Result<&[f32], SnapshotError> {
-        self.typed(name, Dtype::F32)
+        self.typed(name, Dtype::F32, true)
     }
 
-    /// A `u32` column, zero-copy.
+    /// A `u32` column, zero-copy, checked as [`Snapshot::f32`].
     pub fn u32(&self, name: &str) -> Result<&[u32], SnapshotError> {
-        self.typed(name, Dtype::U32)
+        self.typed(name, Dtype::U32, true)
     }
 
-    /// A `u8` column, zero-copy.
+    /// A `u8` column, zero-copy, checked as [`Snapshot::f32`].
     pub fn u8(&self, name: &str) -> Result<&[u8], SnapshotError> {
-        self.typed(name, Dtype::U8)
+        self.typed(name, Dtype::U8, true)
     }
 
-    /// Value `k` of any column as `f64`.
-    pub fn value(&self, name: &str, k: usize) -> Result<f64, SnapshotError> {
-        let c = self.column(name)?;
-        Ok(match c.dtype {
-            Dtype::F32 => self.f32(name)?[k] as f64,
-            Dtype::U32 => self.u32(name)?[k] as f64,
-            Dtype::U8 => self.u8(name)?[k] as f64,
-        })
+    /// Column `name` of type `dtype` for point reads: a read touches only its page, so
+    /// the column is not verified (`inspect --ids` and `track` on a large run read a
+    /// few values from many columns; `inspect --verify` checks them all).
+    pub fn points<T: bytemuck::Pod>(&self, name: &str, dtype: Dtype) -> Result<&[T], SnapshotError> {
+        self.typed(name, dtype, false)
+    }
+
+    /// Checks column `name` against its checksum (once; later calls are free).
+    pub fn check(&self, name: &str) -> Result<(), SnapshotError> {
+        self.checked(self.index(name)?).map(|_| ())
     }
 
     /// Reads every snapshot field back into a particle store (id order).
@@ -351,8 +425,7 @@ impl Snapshot {
         let n = self.header.n_particles as usize;
         let mut p = Particles::zeroed(n);
         for f in FIELDS.iter().filter(|f| f.in_snapshot) {
-            let c = self.column(f.name)?;
-            let src = &self.map[c.offset as usize..(c.offset + c.len_bytes) as usize];
+            let src = self.checked(self.index(f.name)?)?;
             p.field_bytes_mut(f.name).expect("field table names a field").copy_from_slice(src);
         }
         Ok(p)
@@ -419,15 +492,17 @@ pub fn write_deferred(
         .filter(|f| only.is_none_or(|names| names.iter().any(|x| x == f.name)))
         .map(|f| (f.name, f.dtype, (n * f.dtype.size()) as u64))
         .collect();
-    let (header, columns) = encode_header(MAGIC, n as u64, step, time_s, &fields);
+    let mut columns = layout(&fields);
+    let header = encode_header(MAGIC, FORMAT_VERSION, n as u64, step, time_s, &columns);
     let tmp = path.with_extension("ejs.tmp");
     let file = File::create(&tmp).map_err(io)?;
     let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+    // A header without the checksums holds the place of the final one.
     w.write_all(&header).map_err(io)?;
     let mut at = header.len() as u64;
     // One buffer of n words; a column of bytes uses its first n bytes.
     let mut buf = vec![0u32; n];
-    for c in &columns {
+    for c in &mut columns {
         w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
         // In id order: a parallel gather through `slot`.
@@ -437,10 +512,13 @@ pub fn write_deferred(
             }
             Dtype::U8 => gather_into(src, &slot, &mut buf),
         };
+        c.crc32 = Some(crc32(bytes));
         w.write_all(bytes).map_err(io)?;
         at = c.offset + c.len_bytes;
     }
     let file = w.into_inner().map_err(|e| io(e.into_error()))?;
+    let header = encode_header(MAGIC, FORMAT_VERSION, n as u64, step, time_s, &columns);
+    std::os::unix::fs::FileExt::write_all_at(&file, &header, 0).map_err(io)?;
     let path = path.to_owned();
     Ok(PendingSnapshot(Some(std::thread::spawn(move || {
         let io = |source| SnapshotError::Io { path: path.clone(), source };
@@ -566,6 +644,39 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// A flipped data byte is caught by every reader of its column and by `verify`, and
+    /// by no reader of another column; a point read does not verify. A file of version
+    /// 1 (no checksums) reads, unchecked.
+    #[test]
+    fn damaged_columns_are_refused() {
+        let dir = std::env::temp_dir().join(format!("ejecta-snap-crc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.ejs");
+        write(&path, &sample(300), 1, 0.0).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        let p_col = Snapshot::open(&path).unwrap().column("p").unwrap().clone();
+        bytes[p_col.offset as usize + 17] ^= 0x40;
+        std::fs::write(&path, &bytes).unwrap();
+        let s = Snapshot::open(&path).unwrap();
+        let err = s.f32("p").unwrap_err().to_string();
+        assert!(err.contains("field 'p'") && err.contains("checksum"), "{err}");
+        assert!(s.to_particles().unwrap_err().to_string().contains("field 'p'"));
+        assert!(s.f32("x").is_ok() && s.points::<f32>("p", Dtype::F32).is_ok());
+        let report = s.verify();
+        assert_eq!(report.iter().filter(|(_, c)| matches!(c, ColumnCheck::Damaged(_))).count(), 1);
+        assert!(report.iter().all(|(name, c)| (*name == "p") != (*c == ColumnCheck::Good)));
+        // The same file written as version 1: zero checksums, a new header checksum.
+        let mut cols = s.header.columns.clone();
+        cols.iter_mut().for_each(|c| c.crc32 = None);
+        let v1 = encode_header(MAGIC, 1, 300, 1, 0.0, &cols);
+        bytes[..v1.len()].copy_from_slice(&v1);
+        std::fs::write(&path, &bytes).unwrap();
+        let s = Snapshot::open(&path).unwrap();
+        assert!(s.f32("p").is_ok());
+        assert!(s.verify().iter().all(|(_, c)| *c == ColumnCheck::Unchecked));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
         /// The header parser never panics on arbitrary bytes, and rejects any single
@@ -578,7 +689,7 @@ mod tests {
         #[test]
         fn any_flipped_header_byte_is_caught(pos in 0usize..(FIXED + ENTRY * 3 + 8), bit in 0u8..8) {
             let fields = [("x", Dtype::F32, 40u64), ("id", Dtype::U32, 40), ("mat", Dtype::U8, 10)];
-            let (mut h, _) = encode_header(MAGIC, 10, 1, 0.0, &fields);
+            let mut h = encode_header(MAGIC, FORMAT_VERSION, 10, 1, 0.0, &layout(&fields));
             assert!(parse_header(&h, MAGIC, 1 << 20).is_ok());
             h[pos] ^= 1 << bit;
             assert!(parse_header(&h, MAGIC, 1 << 20).is_err());
