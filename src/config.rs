@@ -31,7 +31,7 @@ pub enum ConfigError {
         message: String,
     },
     /// A value out of range.
-    #[error("config key {key}: {reason}")]
+    #[error("key {key}: {reason}")]
     Invalid {
         /// The key, dotted (`impact.angle_deg`).
         key: String,
@@ -41,6 +41,14 @@ pub enum ConfigError {
     /// A material problem.
     #[error(transparent)]
     Material(#[from] crate::physics::materials::MaterialError),
+    /// A value or material problem in the file `path`.
+    #[error("config {path}: {problem}")]
+    In {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong (its message; not a `source`, so that it is printed once).
+        problem: Box<ConfigError>,
+    },
 }
 
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
@@ -55,6 +63,15 @@ fn finite(key: &str, v: f64) -> Result<f64, ConfigError> {
 /// `v` if finite and positive, else the error naming `key`.
 fn positive(key: &str, v: f64) -> Result<f64, ConfigError> {
     if finite(key, v)? > 0.0 { Ok(v) } else { Err(invalid(key, format!("must be positive, got {v}"))) }
+}
+
+/// `v` if finite and in `[lo, hi]`, else the error naming `key` and the range.
+fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+    if (lo..=hi).contains(&finite(key, v)?) {
+        Ok(v)
+    } else {
+        Err(invalid(key, format!("must be in [{lo}, {hi}], got {v}")))
+    }
 }
 
 /// Every component of `v` finite.
@@ -398,9 +415,11 @@ pub struct BodySpec {
 
 impl SphSection {
     fn validate(&self) -> Result<(), ConfigError> {
-        positive("sph.eta", self.eta)?;
+        // The neighbour count grows as eta^3 and as h_max_factor^3: beyond these bounds a
+        // step holds thousands of neighbours per particle and the run does not end.
+        within("sph.eta", self.eta, 0.8, 3.0)?;
         positive("sph.h_min_factor", self.h_min_factor)?;
-        positive("sph.h_max_factor", self.h_max_factor)?;
+        within("sph.h_max_factor", self.h_max_factor, 1.0, 10.0)?;
         if self.h_min_factor > 1.0 || self.h_max_factor < 1.0 {
             return Err(invalid("sph.h_min_factor", "the clamp [h_min_factor, h_max_factor] must contain 1"));
         }
@@ -414,8 +433,11 @@ impl SphSection {
                 return Err(invalid(k, format!("must be >= 0, got {v}")));
             }
         }
+        // A Courant factor above 1 is unstable.
         positive("sph.c_cfl", self.c_cfl)?;
+        within("sph.c_cfl", self.c_cfl, 0.0, 1.0)?;
         positive("sph.c_acc", self.c_acc)?;
+        within("sph.c_acc", self.c_acc, 0.0, 1.0)?;
         finite("sph.pressure_floor_gpa", self.pressure_floor_gpa)?;
         let lanes = ejecta_kernels::simd::LANES;
         let most = lanes * crate::neighbours::MAX_BLOCK_VECTORS;
@@ -552,9 +574,10 @@ impl Config {
                 },
             }
         })?;
+        let in_file = |e: ConfigError| ConfigError::In { path: path.to_owned(), problem: Box::new(e) };
         let mut lib = library.clone();
-        lib.add_specs(&cfg.materials)?;
-        cfg.validate(&lib)?;
+        lib.add_specs(&cfg.materials).map_err(|e| in_file(e.into()))?;
+        cfg.validate(&lib).map_err(in_file)?;
         Ok((cfg, lib))
     }
 

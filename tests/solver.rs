@@ -217,7 +217,14 @@ fn bad_configs_give_one_line_errors() {
             vec!["impact.projectile_radius_mm", "positive"],
         ),
         ("angle_zero", good.replace("angle_deg = 45.0", "angle_deg = 0.0"), vec!["impact.angle_deg", "(0, 90]"]),
-        ("angle_120", good.replace("angle_deg = 45.0", "angle_deg = 120.0"), vec!["impact.angle_deg", "120"]),
+        (
+            "angle_120",
+            good.replace("angle_deg = 45.0", "angle_deg = 120.0"),
+            vec!["angle_120.toml", "impact.angle_deg", "120"],
+        ),
+        // Thousands of neighbours per particle: a run that does not end.
+        ("eta_huge", format!("{good}\n[sph]\neta = 1e300\n"), vec!["eta_huge.toml", "sph.eta", "[0.8, 3]"]),
+        ("cfl_above_one", format!("{good}\n[sph]\nc_cfl = 2.0\n"), vec!["sph.c_cfl", "[0, 1]"]),
         // Refused before anything is counted or written: ids are 32-bit, and 5e9
         // snapshots fit on no disk.
         ("too_many_particles", good.replace("n_imp = 300", "n_imp = 1e12"), vec!["particles", "32-bit", "n_imp"]),
