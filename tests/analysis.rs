@@ -95,6 +95,16 @@ fn bad_requests_give_clear_errors() {
         &["no ejecta faster than"],
     );
     assert_one_line_error(&ejecta(&["analyze", "image", r, "--t-us", "1.0", "--fov-mm", "1,0,0,1"]), &["--fov-mm"]);
+    // The paper's Gamma = 3 finds no edge in the smoke run: every image reader says which
+    // option gives one.
+    for args in [
+        &["analyze", "image", r, "--t-us", "3.0"][..],
+        &["analyze", "velocities", r],
+        &["analyze", "ncc", r, r, "--t-us", "3.0"],
+    ] {
+        assert_one_line_error(&ejecta(args), &["exceeds Gamma = 3", "--gamma"]);
+    }
+    assert_one_line_error(&ejecta(&["analyze", "edges", r]), &["no survey line crosses", "--gamma", "--fov-mm"]);
 }
 
 #[test]

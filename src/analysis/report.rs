@@ -27,6 +27,14 @@ pub fn snapshot_edge(s: &Snapshot, fov: &Fov, gamma: u32) -> Result<(Vec<u32>, E
     Ok((counts, edge))
 }
 
+/// Why an image at `t_us` has no edge, and the option that gives it one.
+pub fn no_edge(t_us: f64, gamma: u32) -> String {
+    format!(
+        "no pixel of the image at t = {t_us} us exceeds Gamma = {gamma}: a coarse or small run has few particles a \
+         pixel, try a lower --gamma (0 keeps every pixel with a particle)"
+    )
+}
+
 /// `analyze image`: counts (CSV, and a PNG for the eye: white where there is no particle,
 /// darker with the count, black at the largest), binary, closed-and-opened and edge PNGs.
 pub fn image(run: &Run, t_us: f64, fov: &Fov, gamma: u32) -> Result<Vec<PathBuf>, AnalysisError> {
@@ -67,11 +75,7 @@ pub fn image(run: &Run, t_us: f64, fov: &Fov, gamma: u32) -> Result<Vec<PathBuf>
     plot::raster(&p, &title, &overlay(&counts, fov.nx, fov.nz, scale, &edge), extent)?;
     files.push(p);
     if edge.contour.is_empty() {
-        return Err(AnalysisError::Empty(format!(
-            "no pixel of the image at t = {t_us} us exceeds Gamma = {gamma} (images written to {}): a coarse or \
-             small run has few particles a pixel, try a lower --gamma (0 keeps every pixel with a particle)",
-            out.display()
-        )));
+        return Err(AnalysisError::Empty(format!("{} (images written to {})", no_edge(t_us, gamma), out.display())));
     }
     Ok(files)
 }
@@ -221,6 +225,9 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
     let s = run.at(t_us)?;
     let s0 = Snapshot::open(&run.snapshots[0].1)?;
     let (_, edge) = snapshot_edge(&s, fov, gamma)?;
+    if edge.contour.is_empty() {
+        return Err(AnalysisError::Empty(no_edge(t_us, gamma)));
+    }
     let on: std::collections::HashSet<(u32, u32)> = edge.contour.iter().copied().collect();
     let (x, y, z) = (s.f32("x")?, s.f32("y")?, s.f32("z")?);
     let (vx, vy, vz) = (s.f32("vx")?, s.f32("vy")?, s.f32("vz")?);
@@ -255,7 +262,9 @@ pub fn velocities(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Re
         origin.push((x0[k] as f64 * 1e3, z0[k] as f64 * 1e3, v / vi));
     }
     if xz.is_empty() {
-        return Err(AnalysisError::Empty(format!("no particle on the apparent edge at t = {t_us} us")));
+        return Err(AnalysisError::Empty(format!(
+            "no particle on the apparent edge at t = {t_us} us: try another --t-us or a --fov-mm that holds the ejecta"
+        )));
     }
     let t = tag(t_us);
     let vmax = xz.iter().map(|p| p.2).fold(1.0, f64::max);

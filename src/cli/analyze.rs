@@ -176,7 +176,11 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
                     let fov = img.fov()?;
                     let edge = |dir: &PathBuf| -> Result<::image::GrayImage> {
                         let s = open_run(dir, lib)?.at(t)?;
-                        Ok(report::snapshot_edge(&s, &fov, img.gamma)?.1.processed)
+                        let edge = report::snapshot_edge(&s, &fov, img.gamma)?.1;
+                        if edge.contour.is_empty() {
+                            bail!("{}: {}", dir.display(), report::no_edge(t, img.gamma));
+                        }
+                        Ok(edge.processed)
                     };
                     report::ncc_of(&edge(&a)?, &edge(&b)?, "ncc")?
                 }
