@@ -84,6 +84,20 @@ pub fn available_disk(path: &Path) -> Option<f64> {
     Some(s.f_bavail as f64 * s.f_frsize as f64)
 }
 
+/// Bytes of the regular files under `dir`, recursively (links not followed; what cannot
+/// be read counts as 0): a run directory's disk use.
+pub fn bytes_under(dir: &Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => bytes_under(&e.path()),
+            Ok(t) if t.is_file() => e.metadata().map_or(0, |m| m.len()),
+            _ => 0,
+        })
+        .sum()
+}
+
 /// Memory for messages, in binary units (`120 MiB`, `9.3 GiB`).
 pub fn gib(bytes: f64) -> String {
     let gib = bytes / (1u64 << 30) as f64;

@@ -199,6 +199,10 @@ pub struct RunSummary {
     pub first: Diagnostics,
     /// Diagnostics at the end.
     pub last: Diagnostics,
+    /// Simulated time at the end (s).
+    pub t: f64,
+    /// Largest EOS pressure over the steps of this call (Pa).
+    pub p_max: f64,
 }
 
 struct Log {
@@ -647,6 +651,7 @@ pub fn run(
     let t_end = end_time(&setup, opts);
     let n = solver.p.len();
     let mut last = first;
+    let mut p_max = first.p_max;
     let loop_start = Instant::now();
     let mut steps_done = 0u64;
     // Times within a relative 1e-9 of the span count as reached, so round-off cannot
@@ -666,6 +671,7 @@ pub fn run(
             }
         };
         last = solver.diagnostics();
+        p_max = p_max.max(last.p_max);
         log.row(solver.step, solver.t, dt, &last, start.elapsed().as_secs_f64())?;
         history_frame(&solver, Some(prev), &mut history)?;
         wrote_last = false;
@@ -695,5 +701,14 @@ pub fn run(
     finish_snapshot(&mut pending)?;
     log.flush()?;
     let wall_s = start.elapsed().as_secs_f64();
-    Ok(RunSummary { particles: n, steps: solver.step, steps_run: solver.step - step0, wall_s, first, last })
+    Ok(RunSummary {
+        particles: n,
+        steps: solver.step,
+        steps_run: solver.step - step0,
+        wall_s,
+        first,
+        last,
+        t: solver.t,
+        p_max,
+    })
 }

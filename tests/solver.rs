@@ -137,7 +137,8 @@ fn run_command_writes_config_and_log_and_guards_output() {
     let dir = scratch("run_command");
     let out = dir.join("smoke");
     let o = out.to_str().unwrap();
-    ejecta_ok(&["run", "configs/smoke.toml", "--out", o, "--until-us", "0.3"]);
+    let ran = ejecta(&["run", "configs/smoke.toml", "--out", o, "--until-us", "0.3"]);
+    assert!(ran.status.success());
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
     let mut lines = log.lines();
     assert_eq!(lines.next().unwrap(), "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz,p_max_gpa,n_ejecta,wall_s");
@@ -147,6 +148,20 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert!((rows.last().unwrap()[1] - 0.3).abs() < 1e-6, "stopped at --until-us");
     // A row per step, or per two-level cycle of two or three fine steps.
     assert!(rows.windows(2).all(|w| [1.0, 2.0, 3.0].contains(&(w[1][0] - w[0][0])) && w[1][1] > w[0][1]));
+    // The closing summary says what the run did: its snapshots (-0.2, 0, 0.2 and the
+    // stop at 0.3 us), disk, the largest pressure and the ejecta of the log.
+    let stderr = String::from_utf8_lossy(&ran.stderr);
+    let summary = stderr.lines().last().unwrap();
+    let p_max = rows.iter().map(|r| r[9]).fold(0.0, f64::max);
+    let disk: u64 = walk(&out).iter().map(|f| std::fs::metadata(f).unwrap().len()).sum();
+    for needle in [
+        "run: t = 0.3000 us, 4 snapshots".to_string(),
+        format!("{} MB on disk", (disk as f64 / 1e6).round()),
+        format!("max P {p_max:.3} GPa"),
+        format!("{} ejecta particles", rows.last().unwrap()[10]),
+    ] {
+        assert!(summary.contains(&needle), "{needle:?} not in {summary:?}");
+    }
     // The resolved config is a valid config equal to the original after resolution.
     let lib = MaterialLibrary::builtin();
     let (resolved, _) = Config::load(&out.join("config.toml"), &lib).unwrap();
@@ -158,6 +173,15 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert_eq!(std::fs::read_to_string(out.join("log.csv")).unwrap(), log);
     let forced = ejecta(&["run", "configs/smoke.toml", "--out", o, "--until-us", "-0.1", "--force"]);
     assert!(forced.status.success());
+}
+
+/// The files under `dir`, recursively.
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        if e.file_type().unwrap().is_dir() { files.extend(walk(&e.path())) } else { files.push(e.path()) }
+    }
+    files
 }
 
 /// `--force` replaces only a run directory this program wrote (or an empty one), and of

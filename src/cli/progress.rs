@@ -97,5 +97,16 @@ pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) 
         drift,
         opts.out.join("log.csv").display()
     );
+    let snapshots = ejecta::io::snapshot::list_snapshots(&opts.out).map_or(0, |l| l.len());
+    eprintln!(
+        "run: t = {:.4} us, {snapshots} snapshots, {} on disk in {}; max P {:.3} GPa over these steps; {} ejecta \
+         particles (above z = 0, rising faster than {} km/s)",
+        s.t * 1e6,
+        footprint::gb(footprint::bytes_under(&opts.out) as f64),
+        opts.out.display(),
+        s.p_max * 1e-9,
+        s.last.n_ejecta,
+        cfg.sph.ejecta_speed_km_s
+    );
     Ok(())
 }
