@@ -1,7 +1,7 @@
 //! Snapshots as a user meets them: resume, bad files, zero-copy tracking.
 
 mod common;
-use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
+use common::{assert_one_line_error, disk_mb, ejecta, ejecta_ok, scratch};
 use ejecta::io::snapshot::{self, Snapshot};
 use ejecta::particles::{Dtype, Particles};
 use std::path::{Path, PathBuf};
@@ -420,6 +420,7 @@ fn inspect_of_a_run_directory_tells_its_state() {
     let state = ejecta_ok(&["inspect", r]);
     assert!(state.contains("body projectile: polycarbonate, 321 particles, ids 0 to 320"), "{state}");
     assert!(state.contains("stopped at t = 0.5000 us of 4.8") && state.contains("--resume"), "{state}");
+    assert!(state.contains(&format!("disk: {} MB in all", disk_mb(&run))), "{state}");
     let snaps = snapshot::list_snapshots(&run).unwrap();
     let last = &snaps.last().unwrap().1;
     let bytes = std::fs::read(last).unwrap();

@@ -2,7 +2,7 @@
 //! against the Tillotson Hugoniot, and the `run` command as a user drives it.
 
 mod common;
-use common::{assert_one_line_error, ejecta, ejecta_ok, scratch};
+use common::{assert_one_line_error, disk_mb, ejecta, ejecta_ok, scratch};
 use ejecta::config::Config;
 use ejecta::physics::hugoniot;
 use ejecta::physics::materials::MaterialLibrary;
@@ -153,10 +153,9 @@ fn run_command_writes_config_and_log_and_guards_output() {
     let stderr = String::from_utf8_lossy(&ran.stderr);
     let summary = stderr.lines().last().unwrap();
     let p_max = rows.iter().map(|r| r[9]).fold(0.0, f64::max);
-    let disk: u64 = walk(&out).iter().map(|f| std::fs::metadata(f).unwrap().len()).sum();
     for needle in [
         "run: t = 0.3000 us, 4 snapshots".to_string(),
-        format!("{} MB on disk", (disk as f64 / 1e6).round()),
+        format!("{} MB on disk", disk_mb(&out)),
         format!("max P {p_max:.3} GPa"),
         format!("{} ejecta particles", rows.last().unwrap()[10]),
     ] {
@@ -173,15 +172,6 @@ fn run_command_writes_config_and_log_and_guards_output() {
     assert_eq!(std::fs::read_to_string(out.join("log.csv")).unwrap(), log);
     let forced = ejecta(&["run", "configs/smoke.toml", "--out", o, "--until-us", "-0.1", "--force"]);
     assert!(forced.status.success());
-}
-
-/// The files under `dir`, recursively.
-fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
-    let mut files = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        if e.file_type().unwrap().is_dir() { files.extend(walk(&e.path())) } else { files.push(e.path()) }
-    }
-    files
 }
 
 /// `--force` replaces only a run directory this program wrote (or an empty one), and of

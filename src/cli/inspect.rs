@@ -184,5 +184,6 @@ fn run_state(out: &mut impl Write, dir: &Path) -> Result<()> {
         (Some((_, t)), None) => format!("last complete snapshot at t = {t:.4} us"),
     };
     writeln!(out, "{state}")?;
+    writeln!(out, "disk: {} in all", ejecta::footprint::gb(ejecta::footprint::bytes_under(dir) as f64))?;
     Ok(())
 }

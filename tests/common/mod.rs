@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests that drive the `ejecta` binary.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs the binary with `args`.
@@ -33,4 +33,16 @@ pub fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// Bytes of the files under `dir`, recursively, as a run's disk use in MB (rounded).
+pub fn disk_mb(dir: &Path) -> f64 {
+    fn bytes(dir: &Path) -> u64 {
+        let sizes = std::fs::read_dir(dir)
+            .unwrap()
+            .flatten()
+            .map(|e| if e.file_type().unwrap().is_dir() { bytes(&e.path()) } else { e.metadata().unwrap().len() });
+        sizes.sum()
+    }
+    (bytes(dir) as f64 / 1e6).round()
 }
