@@ -120,10 +120,14 @@ pub fn bench(
     let timings = minus(s.timings, before);
     let (pairs, slots) = s.count_pairs();
     let n = s.p.len();
-    let store = Particles::bytes_per_particle() + Orderer::bytes_per_particle();
+    // A sort's buffers take the place of the step scratch it frees.
+    let sorting = Orderer::bytes_per_particle().saturating_sub(Particles::step_scratch_bytes_per_particle());
+    let store = Particles::bytes_per_particle() + sorting;
     let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
-    crate::io::snapshot::write(&snap, &s.p, s.step, s.t).expect("temp dir is writable");
+    crate::io::snapshot::write_deferred(&snap, &s.p, s.real_count(), s.step, s.t, None)
+        .and_then(|w| w.finish())
+        .expect("temp dir is writable");
     let snapshot_write_s = clock.elapsed().as_secs_f64();
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);

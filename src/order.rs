@@ -127,7 +127,14 @@ impl Orderer {
         radix_sort(&mut self.keys, &mut self.perm, &mut self.keys_tmp, &mut self.perm_tmp, 63);
     }
 
-    /// Bytes held per particle by the sort buffers.
+    /// Frees the sort buffers: a sort allocates them in the place of the store's step
+    /// scratch ([`Particles::release_step_scratch`]), so that a run holds one or the
+    /// other, never both.
+    pub fn release(&mut self) {
+        *self = Orderer::default();
+    }
+
+    /// Bytes per particle of the sort buffers while a sort runs.
     pub fn bytes_per_particle() -> usize {
         2 * 8 + 3 * 4
     }

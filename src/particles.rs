@@ -72,6 +72,17 @@ pub struct FieldInfo {
     pub in_snapshot: bool,
 }
 
+/// The speed (m/s) of a particle at height `z` (m) with velocity `v` (m/s) if it is
+/// ejecta, `None` otherwise: above the pre-impact surface `z = 0`, moving up
+/// (`v_z > 0`, so that the incoming projectile is not counted) and faster than `v_min`
+/// (m/s). The one definition behind the log's `n_ejecta` and every analysis.
+#[inline]
+pub fn ejecta_speed(z: f32, v: [f32; 3], v_min: f64) -> Option<f64> {
+    let [vx, vy, vz] = v.map(|c| c as f64);
+    let v2 = vx * vx + vy * vy + vz * vz;
+    (z > 0.0 && vz > 0.0 && v2 > v_min * v_min).then(|| v2.sqrt())
+}
+
 macro_rules! particle_fields {
     ($( $name:ident : $ty:ty, $unit:literal, $snap:literal, $doc:literal; )*) => {
         /// All particles, one `Vec` per field (see [`FIELDS`]).
@@ -85,27 +96,53 @@ macro_rules! particle_fields {
             $( FieldInfo { name: stringify!($name), dtype: <$ty as FieldType>::DTYPE, unit: $unit, in_snapshot: $snap }, )*
         ];
 
-        /// The speed (m/s) of a particle at height `z` (m) with velocity `v` (m/s) if it is
-/// ejecta, `None` otherwise: above the pre-impact surface `z = 0`, moving up
-/// (`v_z > 0`, so that the incoming projectile is not counted) and faster than `v_min`
-/// (m/s). The one definition behind the log's `n_ejecta` and every analysis.
-#[inline]
-pub fn ejecta_speed(z: f32, v: [f32; 3], v_min: f64) -> Option<f64> {
-    let [vx, vy, vz] = v.map(|c| c as f64);
-    let v2 = vx * vx + vy * vy + vz * vz;
-    (z > 0.0 && vz > 0.0 && v2 > v_min * v_min).then(|| v2.sqrt())
-}
-
-impl Particles {
+        impl Particles {
             /// `n` particles with every field zero.
             pub fn zeroed(n: usize) -> Self {
                 Self { $( $name: vec![<$ty>::default(); n], )* }
             }
 
             /// Reorders every field so that new index `k` holds old index `perm[k]`,
-            /// through one reusable scratch buffer.
+            /// through one reusable scratch buffer; released scratch fields
+            /// ([`Particles::release_step_scratch`]) are left out.
             pub fn permute(&mut self, perm: &[u32], scratch: &mut Vec<u32>) {
-                $( permute_field(&mut self.$name, perm, scratch); )*
+                $( if !self.$name.is_empty() { permute_field(&mut self.$name, perm, scratch); } )*
+            }
+
+            /// Frees the fields snapshots do not carry: the integrator's half-step
+            /// values and `p_rho2`, written by each step before it reads them and dead
+            /// between steps. A re-sort runs in their place
+            /// ([`Particles::restore_step_scratch`] gives them back).
+            pub fn release_step_scratch(&mut self) {
+                $( if !$snap { self.$name = Vec::new(); } )*
+            }
+
+            /// The fields [`Particles::release_step_scratch`] freed, zero, for `n`
+            /// particles (zeroed pages: memory is touched only where a step writes).
+            pub fn restore_step_scratch(&mut self) {
+                let n = self.len();
+                $( if !$snap { self.$name = vec![<$ty>::default(); n]; } )*
+            }
+
+            /// Keeps the particles `idx`, in that order (released fields stay empty).
+            pub fn select(&mut self, idx: &[u32]) {
+                $( if !self.$name.is_empty() {
+                    self.$name = idx.par_iter().map(|&k| self.$name[k as usize]).collect();
+                } )*
+            }
+
+            /// Appends a copy of each particle of `idx` (released fields stay empty).
+            pub fn append_copies(&mut self, idx: &[u32]) {
+                $( if !self.$name.is_empty() {
+                    let copies: Vec<$ty> = idx.iter().map(|&k| self.$name[k as usize]).collect();
+                    self.$name.extend(copies);
+                } )*
+            }
+
+            /// Copies every field of particle `from` onto particle `to`.
+            #[inline]
+            pub fn copy_particle(&mut self, from: usize, to: usize) {
+                $( if !self.$name.is_empty() { self.$name[to] = self.$name[from]; } )*
             }
 
             /// The bytes of field `name`, in the store's current order.
@@ -214,6 +251,11 @@ impl Particles {
     pub fn bytes_per_particle() -> usize {
         FIELDS.iter().map(|f| f.dtype.size()).sum()
     }
+
+    /// Bytes per particle of the step's scratch fields ([`Particles::release_step_scratch`]).
+    pub fn step_scratch_bytes_per_particle() -> usize {
+        FIELDS.iter().filter(|f| !f.in_snapshot).map(|f| f.dtype.size()).sum()
+    }
 }
 
 #[cfg(test)]
@@ -235,5 +277,22 @@ mod tests {
         assert_eq!(p.mat, vec![4, 2, 0, 1, 3]);
         assert_eq!(FIELDS.len(), 29);
         assert!(FIELDS.iter().all(|f| p.field_bytes(f.name).is_some()));
+    }
+
+    /// A sort without the step scratch moves every snapshot field and frees the rest.
+    #[test]
+    fn the_step_scratch_is_released_and_restored() {
+        let mut p = Particles::zeroed(3);
+        p.x = vec![1.0, 2.0, 3.0];
+        p.vx_half = vec![7.0; 3];
+        p.release_step_scratch();
+        for f in FIELDS {
+            assert_eq!(p.field_bytes(f.name).unwrap().is_empty(), !f.in_snapshot, "{}", f.name);
+        }
+        p.permute(&[2, 0, 1], &mut Vec::new());
+        assert_eq!(p.x, vec![3.0, 1.0, 2.0]);
+        p.restore_step_scratch();
+        assert_eq!((p.vx_half.clone(), p.p_rho2.len()), (vec![0.0; 3], 3));
+        assert_eq!(Particles::step_scratch_bytes_per_particle(), 28);
     }
 }

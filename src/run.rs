@@ -153,7 +153,7 @@ fn write_snapshot(
 ) -> Result<(), RunError> {
     finish_snapshot(pending)?;
     let snap = |path: &Path, only| {
-        snapshot::write_deferred(path, &solver.p, solver.step, solver.t, only)
+        snapshot::write_deferred(path, &solver.p, solver.real_count(), solver.step, solver.t, only)
             .map_err(|e| RunError::Snapshot(e.to_string()))
     };
     let path = out.join("snapshots").join(snapshot::snapshot_name(k));

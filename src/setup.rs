@@ -11,6 +11,7 @@
 use crate::config::{Config, Shape};
 use crate::particles::Particles;
 use crate::physics::materials::{Material, MaterialLibrary};
+use crate::solver::Planes;
 use ejecta_kernels::kernel::{SUPPORT, w};
 use glam::DVec3;
 
@@ -56,6 +57,9 @@ pub struct Setup {
     pub impact_speed: Option<f64>,
     /// Projectile direction `d` when the run is an `[impact]`.
     pub impact_direction: Option<DVec3>,
+    /// Mirror planes: only the sites with `x >= 0` (plane x) and `y >= 0` (plane y) are
+    /// particles, the rest their images ([`Planes`]).
+    pub planes: Planes,
 }
 
 impl Body {
@@ -151,7 +155,10 @@ impl Setup {
             let rp = imp.projectile_radius_mm * 1e-3;
             let v = imp.speed_km_s * 1e3;
             let theta = imp.angle_deg.to_radians();
-            let d = DVec3::new(-theta.cos(), 0.0, -theta.sin());
+            // cos(pi/2) is 6e-17 in f64: a vertical impact is made exactly vertical, so
+            // that its lattice is its own mirror image about x = 0 to the bit.
+            let cos = if imp.angle_deg == 90.0 { 0.0 } else { theta.cos() };
+            let d = DVec3::new(-cos, 0.0, -theta.sin());
             let vp = 4.0 / 3.0 * std::f64::consts::PI * rp.powi(3);
             let a = (4.0 * vp / imp.n_imp).cbrt();
             spacing = Some(a);
@@ -220,7 +227,16 @@ impl Setup {
                 rho,
             });
         }
-        Setup { spacing: a, materials, bodies, t_start, t_end: cfg.run.t_end_us * 1e-6, impact_speed, impact_direction }
+        Setup {
+            spacing: a,
+            materials,
+            bodies,
+            t_start,
+            t_end: cfg.run.t_end_us * 1e-6,
+            impact_speed,
+            impact_direction,
+            planes: Planes::NONE,
+        }
     }
 
     /// The particle count the bodies' volumes give (four sites per lattice cube),
@@ -228,7 +244,8 @@ impl Setup {
     /// and finite and quick however fine the lattice.
     pub fn volume_count(&self) -> f64 {
         let per_site = self.spacing.powi(3) / 4.0;
-        self.bodies.iter().map(|b| b.volume() / per_site).sum()
+        let kept = 0.5f64.powi(self.planes.0.count_ones() as i32);
+        self.bodies.iter().map(|b| kept * b.volume() / per_site).sum()
     }
 
     /// Particles per body, without building them.
@@ -237,10 +254,15 @@ impl Setup {
             .iter()
             .map(|b| {
                 let mut n = 0;
-                b.for_each_site(self.spacing, |_| n += 1);
+                b.for_each_site(self.spacing, |s| n += self.kept(s) as usize);
                 n
             })
             .collect()
+    }
+
+    /// Whether the site `s` is a particle: on the kept side of every mirror plane.
+    fn kept(&self, s: DVec3) -> bool {
+        !(self.planes.has(0) && s.x < 0.0 || self.planes.has(1) && s.y < 0.0)
     }
 
     /// Builds the particles in id order (body by body), with `h0 = eta (m/rho)^(1/3)`.
@@ -253,6 +275,9 @@ impl Setup {
             let m = b.rho * a * a * a / 4.0;
             let h = eta * (m / b.rho).cbrt();
             b.for_each_site(a, |s| {
+                if !self.kept(s) {
+                    return;
+                }
                 p.x[k] = s.x as f32;
                 p.y[k] = s.y as f32;
                 p.z[k] = s.z as f32;

@@ -308,3 +308,86 @@ fn a_run_keeps_the_materials_it_was_given() {
     std::fs::copy(&stored, &copy).unwrap();
     ejecta_ok(&["run", copy.to_str().unwrap(), "--out", r, "--resume", "--until-us", "0.4"]);
 }
+
+/// The smoke impact simulated on the kept side of mirror `planes` (bit 0 x = 0, bit 1
+/// y = 0) against the full domain, `steps` steps each with `two_level` as given:
+/// the largest difference of each field over the kept particles, as a share of the
+/// field's range in the full domain.
+fn mirror_against_full(angle: f64, planes: u8, steps: usize, two_level: bool) -> Vec<(&'static str, f64)> {
+    use ejecta::solver::Planes;
+    let text = std::fs::read_to_string("configs/smoke.toml").unwrap().replace("45.0", &format!("{angle:.1}"));
+    let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+    let full_setup = Setup::from_config(&cfg, &lib);
+    let mut half_setup = full_setup.clone();
+    half_setup.planes = Planes(planes);
+    let (mut full, mut half) = (Solver::new(&full_setup, &cfg.sph), Solver::new(&half_setup, &cfg.sph));
+    full.params.two_level = two_level;
+    half.params.two_level = two_level;
+    assert!(half.ghost_count() > 0);
+    // A kept particle's full-domain twin: the one built at the same site.
+    let key = |p: &ejecta::particles::Particles, k: usize| [p.x[k], p.y[k], p.z[k]].map(f32::to_bits);
+    let built = full_setup.build(cfg.sph.eta);
+    let site: std::collections::HashMap<[u32; 3], u32> =
+        (0..built.len()).map(|k| (key(&built, k), built.id[k])).collect();
+    let kept = half_setup.build(cfg.sph.eta);
+    let twin: Vec<u32> = (0..kept.len()).map(|k| site[&key(&kept, k)]).collect();
+    if two_level {
+        // Each its own cycles (their blocks differ), to the same time.
+        let t_end = full.t + steps as f64 * 2e-8;
+        for s in [&mut full, &mut half] {
+            while s.t < t_end - 1e-15 {
+                s.advance(t_end - s.t).unwrap();
+            }
+        }
+    } else {
+        for _ in 0..steps {
+            let (a, b) = (full.advance(1.0).unwrap(), half.advance(1.0).unwrap());
+            assert!((a / b - 1.0).abs() < 1e-6, "steps of {a} and {b} s");
+        }
+    }
+    assert!((full.t / half.t - 1.0).abs() < 1e-6);
+    let (f, h) = (&full.p, &half.p);
+    let mut at = vec![0usize; f.len()];
+    f.id.iter().enumerate().for_each(|(k, &id)| at[id as usize] = k);
+    let fields: [(&str, &[f32], &[f32]); 10] = [
+        ("x", &f.x, &h.x),
+        ("y", &f.y, &h.y),
+        ("z", &f.z, &h.z),
+        ("vx", &f.vx, &h.vx),
+        ("vy", &f.vy, &h.vy),
+        ("vz", &f.vz, &h.vz),
+        ("rho", &f.rho, &h.rho),
+        ("u", &f.u, &h.u),
+        ("p", &f.p, &h.p),
+        ("h", &f.h, &h.h),
+    ];
+    fields
+        .iter()
+        .map(|&(name, fv, hv)| {
+            let range = fv.iter().fold(0.0f32, |m, v| m.max(v.abs())) as f64;
+            let worst = (0..h.len())
+                .filter(|&k| (h.id[k] as usize) < twin.len())
+                .map(|k| (fv[at[twin[h.id[k] as usize] as usize]] as f64 - hv[k] as f64).abs())
+                .fold(0.0, f64::max);
+            (name, worst / range.max(f64::MIN_POSITIVE))
+        })
+        .collect()
+}
+
+/// The half-domain smoke impact (mirror plane y = 0) and the quarter-domain vertical
+/// one (planes x = 0 and y = 0) equal the full domain field by field for every kept
+/// particle: with global steps to f32 round-off (the same sums in another order) over
+/// 100 steps, through the contact at t = 0 to 1.9 us (measured at most 2.3e-6 of a
+/// field's range); with two-level steps each run takes the cycles of its own blocks,
+/// and the two schedules differ by up to 9e-4 of a range over 40 steps' time (within
+/// the resume test's 1e-3, the same kind of difference).
+#[test]
+fn a_half_and_a_quarter_domain_with_mirror_planes_equal_the_full_domain() {
+    for (angle, planes) in [(45.0, 2u8), (90.0, 3)] {
+        for (two_level, steps, bound) in [(false, 100, 1e-5), (true, 40, 1e-3)] {
+            for (field, d) in mirror_against_full(angle, planes, steps, two_level) {
+                assert!(d < bound, "{angle} deg, planes {planes}, two-level {two_level}: {field} differs by {d:e}");
+            }
+        }
+    }
+}

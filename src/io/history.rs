@@ -139,9 +139,13 @@ impl HistoryWriter {
         let current = self.at.len() == self.ids.len()
             && self.ids.iter().zip(&self.at).all(|(&id, &k)| p.id.get(k as usize) == Some(&id));
         if !current {
+            // Mirror ghosts (ids past the store's count of real particles) are never
+            // selected; their slots are left out.
             let mut slot = vec![0u32; p.len()];
             for (k, &id) in p.id.iter().enumerate() {
-                slot[id as usize] = k as u32;
+                if let Some(s) = slot.get_mut(id as usize) {
+                    *s = k as u32;
+                }
             }
             // A selected id the store does not hold (a damaged id list) is an error here,
             // where it would index past the store.

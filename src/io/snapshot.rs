@@ -440,7 +440,7 @@ pub fn snapshot_fields() -> impl Iterator<Item = &'static FieldInfo> {
 /// Writes `p` (any order) as a snapshot of every field in id order at `path`, through
 /// `path.tmp`.
 pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
-    write_deferred(path, p, step, time_s, None)?.finish()
+    write_deferred(path, p, p.len(), step, time_s, None)?.finish()
 }
 
 /// A snapshot whose bytes are written (to `path.tmp`) while another thread waits for
@@ -472,21 +472,24 @@ impl Drop for PendingSnapshot {
     }
 }
 
-/// [`write`] of the snapshot fields named in `only` (all without), up to the disk sync
-/// and rename, which a [`PendingSnapshot`] completes.
+/// [`write`] of the particles with ids `0..n` (the store may hold mirror ghosts
+/// besides, with higher ids) and the snapshot fields named in `only` (all without), up
+/// to the disk sync and rename, which a [`PendingSnapshot`] completes.
 pub fn write_deferred(
     path: &Path,
     p: &Particles,
+    n: usize,
     step: u64,
     time_s: f64,
     only: Option<&[String]>,
 ) -> Result<PendingSnapshot, SnapshotError> {
-    let n = p.len();
     let io = |source| SnapshotError::Io { path: path.to_owned(), source };
     // where[id] = storage index
     let mut slot = vec![0u32; n];
     for (k, &id) in p.id.iter().enumerate() {
-        slot[id as usize] = k as u32;
+        if let Some(s) = slot.get_mut(id as usize) {
+            *s = k as u32;
+        }
     }
     let fields: Vec<(&str, Dtype, u64)> = snapshot_fields()
         .filter(|f| only.is_none_or(|names| names.iter().any(|x| x == f.name)))
@@ -598,13 +601,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("ejecta-snap-deferred-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let (path, p) = (dir.join("a.ejs"), sample(500));
-        drop(write_deferred(&path, &p, 3, 1e-6, None).unwrap());
+        drop(write_deferred(&path, &p, p.len(), 3, 1e-6, None).unwrap());
         assert!(!dir.join("a.ejs.tmp").exists());
         assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
         // A non-empty directory under the final name: the rename must fail.
         let blocked = dir.join("b.ejs");
         std::fs::create_dir_all(blocked.join("keep")).unwrap();
-        let err = write_deferred(&blocked, &p, 4, 2e-6, None).unwrap().finish().unwrap_err();
+        let err = write_deferred(&blocked, &p, p.len(), 4, 2e-6, None).unwrap().finish().unwrap_err();
         assert!(err.to_string().contains("b.ejs"), "{err}");
         assert!(blocked.join("keep").is_dir());
         std::fs::remove_dir_all(&dir).unwrap();

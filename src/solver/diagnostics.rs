@@ -74,27 +74,35 @@ impl Solver {
     /// Global sums (f64) over the particles: over fixed runs of particles in parallel,
     /// then the runs' sums in order, so that they come out the same bit for bit at
     /// any thread count and from run to run (rayon's adaptive splits sum in another
-    /// order each run, which changes the log's last digits).
+    /// order each run, which changes the log's last digits). With mirror planes, of the
+    /// full domain: ghosts left out, each particle counted with its images
+    /// ([`super::Planes::weight`]), and the momentum normal to a plane zero (an image's
+    /// cancels its source's).
     pub fn diagnostics(&self) -> Diagnostics {
         const RUN: usize = 4096;
         let p = &self.p;
         let v_ej = self.params.ejecta_speed;
+        let (planes, n_real) = (self.planes(), self.real_count() as u32);
         let zero = Diagnostics { finite: true, p_max: f64::MIN, ..Default::default() };
         let runs: Vec<Diagnostics> = (0..p.len().div_ceil(RUN))
             .into_par_iter()
             .map(|r| {
                 (r * RUN..p.len().min((r + 1) * RUN)).fold(zero, |mut d, k| {
-                    let m = p.m[k] as f64;
-                    let (vx, vy, vz) = (p.vx[k] as f64, p.vy[k] as f64, p.vz[k] as f64);
-                    let v2 = vx * vx + vy * vy + vz * vz;
-                    d.e_kin += 0.5 * m * v2;
+                    if p.id[k] >= n_real {
+                        return d;
+                    }
+                    let w = planes.weight(p.x[k], p.y[k]);
+                    let m = p.m[k] as f64 * w;
+                    let v = [p.vx[k] as f64, p.vy[k] as f64, p.vz[k] as f64];
+                    d.e_kin += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
                     d.e_int += m * p.u[k] as f64;
-                    d.momentum[0] += m * vx;
-                    d.momentum[1] += m * vy;
-                    d.momentum[2] += m * vz;
+                    for (axis, v) in v.into_iter().enumerate() {
+                        d.momentum[axis] += if planes.has(axis) { 0.0 } else { m * v };
+                    }
                     d.mass += m;
                     d.p_max = d.p_max.max(p.p[k] as f64);
-                    d.n_ejecta += ejecta_speed(p.z[k], [p.vx[k], p.vy[k], p.vz[k]], v_ej).is_some() as u64;
+                    let ejecta = ejecta_speed(p.z[k], [p.vx[k], p.vy[k], p.vz[k]], v_ej).is_some();
+                    d.n_ejecta += ejecta as u64 * w as u64;
                     d
                 })
             })

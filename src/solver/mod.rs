@@ -20,6 +20,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 mod diagnostics;
+mod mirror;
 mod pairs;
 mod passes;
 mod reach;
@@ -36,6 +37,8 @@ use ejecta_kernels::eos::Eos;
 use ejecta_kernels::pair::{PairParams, Viscosity, balsara_factor};
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use ejecta_kernels::timestep::Timestep;
+use mirror::Mirror;
+pub use mirror::Planes;
 use pairs::{PairScratch, PairSource, for_each_pair, pair_source};
 use passes::{DensityPass, DivCurlPass, rates_pass};
 use rayon::prelude::*;
@@ -174,6 +177,8 @@ pub struct Solver {
     /// With the Balsara switch, each particle's factor (store order, made before every
     /// rates pass) and the divergence and curl sums it comes from; empty without.
     balsara: BalsaraFactors,
+    /// With mirror planes, the ghosts of the particles near them.
+    mirror: Option<Mirror>,
 }
 
 /// The Balsara switch's per-particle state ([`Solver::update_balsara`]).
@@ -266,11 +271,12 @@ impl Solver {
     pub fn from_setup(setup: &Setup, sph: &SphSection, start: Start) -> Result<Self, StartError> {
         let eos = setup.materials.iter().map(|m| m.eos).collect();
         let params = Params::from_config(sph);
+        let mirror = (!setup.planes.is_empty()).then(|| Mirror::new(setup.planes, setup.count().iter().sum()));
         match start {
-            Start::Initial(p) => Ok(Self::start(p, eos, params, setup.t_start)),
+            Start::Initial(p) => Ok(Self::start(p, eos, params, setup.t_start, mirror)),
             Start::Resume { p, t, step } => {
                 check_state(&p, setup)?;
-                let mut s = Self::wrap(p, eos, params, t, step);
+                let mut s = Self::wrap(p, eos, params, t, step, mirror);
                 s.sort();
                 // The pair list weighs a first two-level cycle, as in the uninterrupted run.
                 s.build_blocks();
@@ -280,7 +286,7 @@ impl Solver {
         }
     }
 
-    fn wrap(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64) -> Self {
+    fn wrap(p: Particles, eos: Vec<Eos>, params: Params, t: f64, step: u64, mirror: Option<Mirror>) -> Self {
         Solver {
             p,
             eos,
@@ -298,12 +304,13 @@ impl Solver {
             last_dt: 0.0,
             pair_scratch: PairScratch::default(),
             balsara: BalsaraFactors::default(),
+            mirror,
         }
     }
 
     /// An initial state at time `t`, step 0: its starting density, EOS and rates.
-    fn start(p: Particles, eos: Vec<Eos>, params: Params, t: f64) -> Self {
-        let mut s = Self::wrap(p, eos, params, t, 0);
+    fn start(p: Particles, eos: Vec<Eos>, params: Params, t: f64, mirror: Option<Mirror>) -> Self {
+        let mut s = Self::wrap(p, eos, params, t, 0, mirror);
         s.sort();
         match (s.params.density, s.params.initial_density) {
             (DensityMethod::Summation, _) => s.compute_density(),
@@ -321,14 +328,53 @@ impl Solver {
     fn update_eos(&mut self, peak: bool) {
         let clock = Instant::now();
         integrate::eos(&mut self.p, &self.eos, self.params.pressure_floor, peak);
+        self.refresh_ghosts();
         self.timings.eos += clock.elapsed().as_secs_f64();
+    }
+
+    /// With mirror planes, makes every ghost its source's image again: after every
+    /// pass that changes particles, before anything reads them.
+    fn refresh_ghosts(&mut self) {
+        if let Some(m) = &self.mirror {
+            m.refresh(&mut self.p);
+        }
+    }
+
+    /// Whether a particle has come near a plane without a ghost ([`Mirror::stale`]).
+    fn ghosts_stale(&self) -> bool {
+        self.mirror.as_ref().is_some_and(|m| m.stale(&self.p))
+    }
+
+    /// Particles of the simulated domain (ids `0..n`), ghosts left out.
+    pub fn real_count(&self) -> usize {
+        self.mirror.as_ref().map_or(self.p.len(), Mirror::n_real)
+    }
+
+    /// Mirror ghosts held now.
+    pub fn ghost_count(&self) -> usize {
+        self.mirror.as_ref().map_or(0, Mirror::n_ghosts)
+    }
+
+    /// The mirror planes.
+    pub fn planes(&self) -> Planes {
+        self.mirror.as_ref().map_or(Planes::NONE, Mirror::planes)
     }
 
     /// Re-sorts the store in Morton order and re-partitions the neighbour blocks.
     fn sort(&mut self) {
         let clock = Instant::now();
         self.resort = Resort::default();
+        // Between steps the step scratch is dead: the sort's buffers take its place.
+        self.p.release_step_scratch();
+        if let Some(m) = &mut self.mirror {
+            m.remake(&mut self.p);
+        }
         self.orderer.sort_in_blocks(&mut self.p, &mut self.blocks, self.params.block_size);
+        self.orderer.release();
+        self.p.restore_step_scratch();
+        if let Some(m) = &mut self.mirror {
+            m.index(&self.p);
+        }
         self.timings.sort += clock.elapsed().as_secs_f64();
     }
 
@@ -359,6 +405,7 @@ impl Solver {
             None => p.len() as u64,
             Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
         };
+        self.refresh_ghosts();
         self.timings.rates += clock.elapsed().as_secs_f64();
         calls
     }
@@ -379,6 +426,9 @@ impl Solver {
         b.factor.par_iter_mut().enumerate().with_min_len(CH).for_each(|(k, f)| {
             *f = balsara_factor([dc[0][k], dc[1][k], dc[2][k], dc[3][k]], p.c[k], p.h[k]);
         });
+        if let Some(m) = &self.mirror {
+            m.refresh_values(&mut b.factor);
+        }
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -420,6 +470,7 @@ impl Solver {
                     h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(hmin * h0[k], hmax * h0[k]);
                 }
             });
+        self.refresh_ghosts();
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
@@ -454,6 +505,7 @@ impl Solver {
                 p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin * p.h0[k], hmax * p.h0[k]);
             }
         }
+        self.refresh_ghosts();
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 

@@ -27,7 +27,7 @@ impl Solver {
     /// everybody. Otherwise (no threshold that saves work), one global step as in
     /// docs/physics.md.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
-        if self.resort.due(self.params.sort_interval) {
+        if self.resort.due(self.params.sort_interval) || self.ghosts_stale() {
             self.sort();
             if self.params.two_level {
                 // The new partition's list, to weigh a two-level cycle.
@@ -54,6 +54,7 @@ impl Solver {
         }
         self.last_dt = dt;
         integrate::predict(&mut self.p, &k);
+        self.refresh_ghosts();
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
             self.compute_density();
@@ -62,6 +63,7 @@ impl Solver {
         self.compute_rates();
         let clock = Instant::now();
         let finite = integrate::close(&mut self.p, &k);
+        self.refresh_ghosts();
         self.end_fine_step(dt, finite, clock)?;
         Ok(dt)
     }
@@ -73,6 +75,7 @@ impl Solver {
         let slow = SlowStep::new(first, steps, d1);
         let stages = runs(&self.blocks, fast, (None, Some(first)), (None, Some(slow.start(d1))));
         integrate::pass(&mut self.p, &stages);
+        self.refresh_ghosts();
         self.timings.integrate += clock.elapsed().as_secs_f64();
         let (mut before, mut d, mut step) = (0.0, d1, first);
         for fine in 2..=steps {
@@ -85,6 +88,7 @@ impl Solver {
             let slow_kick = slow.then(before, next_d, fine == steps);
             let stages = runs(&self.blocks, fast, (Some(step), Some(next)), (None, Some(slow_kick)));
             let finite = integrate::pass(&mut self.p, &stages);
+            self.refresh_ghosts();
             self.end_fine_step(d, finite, clock)?;
             (d, step) = (next_d, next);
         }
@@ -93,6 +97,7 @@ impl Solver {
         let tau = before + d;
         let stages = runs(&self.blocks, fast, (Some(step), None), (Some(first.step(tau)), None));
         let finite = integrate::pass(&mut self.p, &stages);
+        self.refresh_ghosts();
         self.end_fine_step(d, finite, clock)?;
         Ok(tau)
     }

@@ -1,0 +1,274 @@
+//! Mirror symmetry about the planes `x = 0` and `y = 0` (docs/physics.md section 5).
+//!
+//! A run with mirror planes holds the particles of one side (`x >= 0`, `y >= 0`), ids
+//! `0..n_real`. Each one near a plane gets a ghost per image (about `y = 0`, about
+//! `x = 0`, and about both where both are planes): a copy with the position, velocity,
+//! acceleration and half-step velocity components normal to the plane reflected, and
+//! the id `n_real * image + id`. Ghosts are ordinary particles of the store for the
+//! pair passes (the symmetric loop adds a pair's terms to both particles; what a ghost
+//! gathers is thrown away), and after every pass that changes a particle they are
+//! copied again from their sources, so a ghost is at every moment its source's mirror
+//! image. The set of ghosts is made at each re-sort, for the particles within
+//! [`BAND`] largest smoothing lengths of a plane; a particle that comes within
+//! [`ALARM`] of one without a ghost asks for the next re-sort.
+//!
+//! A particle on a plane (its coordinate exactly 0, as lattice sites on it are made)
+//! is its own image: it has no ghost there, and its velocity and acceleration normal
+//! to the plane are held at zero, the symmetric solution that f32 sums in another order
+//! would leave by round-off.
+
+use crate::particles::Particles;
+use rayon::prelude::*;
+
+/// Ghosts are made for particles closer to a plane than this many largest `h`: a pair
+/// with a ghost reaches `h_i + h_j <= 2 h_max`, and one more `h_max` of skin covers
+/// the motion until the next re-sort.
+const BAND: f32 = 3.0;
+
+/// A particle without a ghost closer than this many largest `h` asks for a re-sort;
+/// it is still more than a step's motion (`c_cfl h`) from where pairs are missed.
+const ALARM: f32 = 2.5;
+
+/// Mirror planes: bit 0 the plane `x = 0`, bit 1 the plane `y = 0`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Planes(pub u8);
+
+impl Planes {
+    /// No plane: the full domain.
+    pub const NONE: Planes = Planes(0);
+
+    /// Whether there is no plane.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// Whether `axis` (0 = x, 1 = y) is normal to a plane.
+    pub fn has(self, axis: usize) -> bool {
+        (self.0 >> axis) & 1 == 1
+    }
+
+    /// The images: each non-empty set of planes, as a bit mask.
+    pub fn images(self) -> impl Iterator<Item = u8> {
+        (1..=3u8).filter(move |k| k & !self.0 == 0)
+    }
+
+    /// How many particles of the full domain a particle at `(x, y)` stands for: itself
+    /// and its images off the planes it does not lie on.
+    pub fn weight(self, x: f32, y: f32) -> f64 {
+        let side = |axis: usize, c: f32| if self.has(axis) && c != 0.0 { 2.0 } else { 1.0 };
+        side(0, x) * side(1, y)
+    }
+}
+
+/// The fields of `p` with a component along `axis`: position, velocity, acceleration
+/// and half-step velocity (empty while released for a sort).
+fn components(p: &mut Particles, axis: usize) -> [&mut Vec<f32>; 4] {
+    match axis {
+        0 => [&mut p.x, &mut p.vx, &mut p.ax, &mut p.vx_half],
+        _ => [&mut p.y, &mut p.vy, &mut p.ay, &mut p.vy_half],
+    }
+}
+
+/// Reflects particle `k` of `p` in the planes of `image`.
+fn reflect(p: &mut Particles, k: usize, image: u8) {
+    for axis in 0..2 {
+        if (image >> axis) & 1 == 1 {
+            for f in components(p, axis) {
+                if let Some(v) = f.get_mut(k) {
+                    *v = -*v;
+                }
+            }
+        }
+    }
+}
+
+/// The ghosts of a run with mirror planes ([`Planes`]).
+#[derive(Debug)]
+pub(super) struct Mirror {
+    planes: Planes,
+    /// Particles of the kept side: ids `0..n_real`.
+    n_real: u32,
+    /// (ghost, source, ghost id), store indices of the current order.
+    ghosts: Vec<(u32, u32, u32)>,
+    /// Store indices of particles on a plane, with the axes of the planes they lie on.
+    on_plane: Vec<(u32, u8)>,
+}
+
+impl Mirror {
+    /// The ghosts for the planes of `planes` of a store of `n_real` particles.
+    pub(super) fn new(planes: Planes, n_real: usize) -> Self {
+        Mirror { planes, n_real: n_real as u32, ghosts: Vec::new(), on_plane: Vec::new() }
+    }
+
+    /// Particles of the kept side.
+    pub(super) fn n_real(&self) -> usize {
+        self.n_real as usize
+    }
+
+    /// The planes.
+    pub(super) fn planes(&self) -> Planes {
+        self.planes
+    }
+
+    /// Ghosts held now.
+    pub(super) fn n_ghosts(&self) -> usize {
+        self.ghosts.len()
+    }
+
+    /// Before a sort: drops the ghosts, brings a particle that round-off put on the
+    /// far side back (reflected, as its image would come), and makes a ghost for each
+    /// image of a particle within [`BAND`] largest `h` of the image's planes.
+    pub(super) fn remake(&mut self, p: &mut Particles) {
+        let keep: Vec<u32> = (0..p.len() as u32).filter(|&k| p.id[k as usize] < self.n_real).collect();
+        if keep.len() < p.len() {
+            p.select(&keep);
+        }
+        for k in 0..p.len() {
+            let far = (0..2).filter(|&a| self.planes.has(a) && coord(p, k, a) < 0.0);
+            let image = far.fold(0u8, |m, a| m | 1 << a);
+            if image != 0 {
+                reflect(p, k, image);
+            }
+        }
+        let band = BAND * p.h.par_iter().copied().reduce(|| 0.0, f32::max);
+        let mut sources = Vec::new();
+        let mut ids = Vec::new();
+        for image in self.planes.images() {
+            for k in 0..p.len() {
+                if near(p, k, image, band) {
+                    sources.push(k as u32);
+                    ids.push(self.n_real * image as u32 + p.id[k]);
+                }
+            }
+        }
+        let first = p.len();
+        p.append_copies(&sources);
+        for (g, &id) in (first..p.len()).zip(&ids) {
+            reflect(p, g, (id / self.n_real) as u8);
+            p.id[g] = id;
+        }
+    }
+
+    /// After a sort: where each ghost's source is, and which particles lie on a plane.
+    pub(super) fn index(&mut self, p: &Particles) {
+        let mut slot = vec![0u32; self.n_real as usize];
+        for (k, &id) in p.id.iter().enumerate() {
+            if id < self.n_real {
+                slot[id as usize] = k as u32;
+            }
+        }
+        self.ghosts.clear();
+        self.on_plane.clear();
+        for (k, &id) in p.id.iter().enumerate() {
+            if id >= self.n_real {
+                self.ghosts.push((k as u32, slot[(id % self.n_real) as usize], id));
+            } else {
+                let on = (0..2).filter(|&a| self.planes.has(a) && coord(p, k, a) == 0.0);
+                let axes = on.fold(0u8, |m, a| m | 1 << a);
+                if axes != 0 {
+                    self.on_plane.push((k as u32, axes));
+                }
+            }
+        }
+    }
+
+    /// Makes every ghost its source's image again, after holding the particles on a
+    /// plane there.
+    pub(super) fn refresh(&self, p: &mut Particles) {
+        for &(k, axes) in &self.on_plane {
+            for axis in 0..2 {
+                if (axes >> axis) & 1 == 1 {
+                    let [_, v, a, vh] = components(p, axis);
+                    for f in [v, a, vh] {
+                        if let Some(x) = f.get_mut(k as usize) {
+                            *x = 0.0;
+                        }
+                    }
+                }
+            }
+        }
+        for &(g, s, id) in &self.ghosts {
+            p.copy_particle(s as usize, g as usize);
+            reflect(p, g as usize, (id / self.n_real) as u8);
+            p.id[g as usize] = id;
+        }
+    }
+
+    /// Copies a per-particle value of the store (the Balsara factor) from each source
+    /// to its ghosts.
+    pub(super) fn refresh_values(&self, values: &mut [f32]) {
+        for &(g, s, _) in &self.ghosts {
+            values[g as usize] = values[s as usize];
+        }
+    }
+
+    /// Whether a particle without a ghost has come within [`ALARM`] largest `h` of a
+    /// plane: the particles that close need as many ghosts of each image as they have.
+    pub(super) fn stale(&self, p: &Particles) -> bool {
+        let alarm = ALARM * p.h.par_iter().copied().reduce(|| 0.0, f32::max);
+        self.planes.images().any(|image| {
+            let need = (0..p.len()).filter(|&k| p.id[k] < self.n_real && near(p, k, image, alarm)).count();
+            let have = self
+                .ghosts
+                .iter()
+                .filter(|&&(_, s, id)| (id / self.n_real) as u8 == image && near(p, s as usize, image, alarm));
+            need > have.count()
+        })
+    }
+}
+
+/// Coordinate `axis` (0 = x, 1 = y) of particle `k`.
+#[inline]
+fn coord(p: &Particles, k: usize, axis: usize) -> f32 {
+    if axis == 0 { p.x[k] } else { p.y[k] }
+}
+
+/// Whether particle `k` is off every plane of `image` and within `band` of each.
+fn near(p: &Particles, k: usize, image: u8, band: f32) -> bool {
+    (0..2).all(|a| (image >> a) & 1 == 0 || (coord(p, k, a) > 0.0 && coord(p, k, a) < band))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A particle near the plane y = 0 gets one ghost, its mirror image; one far from
+    /// it and one on it get none; a refresh makes the ghost the image of the changed
+    /// source again.
+    #[test]
+    fn ghosts_are_images_of_their_sources() {
+        let mut p = Particles::zeroed(3);
+        p.h.fill(1.0);
+        for (k, y) in [0.5f32, 10.0, 0.0].into_iter().enumerate() {
+            p.y[k] = y;
+            p.x[k] = k as f32;
+            p.vy[k] = 2.0;
+            p.id[k] = k as u32;
+        }
+        let mut m = Mirror::new(Planes(2), 3);
+        m.remake(&mut p);
+        assert_eq!(p.len(), 4);
+        assert_eq!((p.y[3], p.vy[3], p.x[3], p.id[3]), (-0.5, -2.0, 0.0, 2 * 3));
+        m.index(&p);
+        assert_eq!(m.n_ghosts(), 1);
+        p.u[0] = 7.0;
+        p.y[0] = 0.25;
+        m.refresh(&mut p);
+        assert_eq!((p.u[3], p.y[3], p.id[3]), (7.0, -0.25, 6));
+        assert_eq!(p.vy[2], 0.0, "a particle on the plane moves along it");
+        assert!(!m.stale(&p));
+        p.y[1] = 1.0;
+        assert!(m.stale(&p), "a particle near the plane without a ghost");
+        m.remake(&mut p);
+        assert_eq!(p.len(), 5);
+    }
+
+    #[test]
+    fn weights_count_the_images_off_the_planes() {
+        let both = Planes(3);
+        assert_eq!([both.weight(1.0, 1.0), both.weight(0.0, 1.0), both.weight(0.0, 0.0)], [4.0, 2.0, 1.0]);
+        assert_eq!(Planes(2).weight(1.0, 0.0), 1.0);
+        assert_eq!(both.images().collect::<Vec<_>>(), vec![1, 2, 3]);
+        assert_eq!(Planes(2).images().collect::<Vec<_>>(), vec![2]);
+    }
+}
