@@ -472,6 +472,9 @@ impl Drop for PendingSnapshot {
     }
 }
 
+/// Particles a snapshot's writer gathers at a time (4 MiB of a 4-byte column).
+const WRITE_CHUNK: usize = 1 << 20;
+
 /// [`write`] of the particles with ids `0..n` (the store may hold mirror ghosts
 /// besides, with higher ids) and the snapshot fields named in `only` (all without), up
 /// to the disk sync and rename, which a [`PendingSnapshot`] completes.
@@ -503,20 +506,25 @@ pub fn write_deferred(
     // A header without the checksums holds the place of the final one.
     w.write_all(&header).map_err(io)?;
     let mut at = header.len() as u64;
-    // One buffer of n words; a column of bytes uses its first n bytes.
-    let mut buf = vec![0u32; n];
+    // One buffer of WRITE_CHUNK words, reused: a column goes out a chunk at a time
+    // (a whole column's buffer was 4 bytes a particle more at the run's peak).
+    let mut buf = Vec::with_capacity(WRITE_CHUNK.min(n));
     for c in &mut columns {
         w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
-        // In id order: a parallel gather through `slot`.
-        let bytes: &[u8] = match c.dtype {
-            Dtype::F32 | Dtype::U32 => {
-                bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), &slot, &mut buf))
-            }
-            Dtype::U8 => gather_into(src, &slot, &mut buf),
-        };
-        c.crc32 = Some(crc32(bytes));
-        w.write_all(bytes).map_err(io)?;
+        let mut crc = crc32fast::Hasher::new();
+        for ids in slot.chunks(WRITE_CHUNK) {
+            // In id order: a parallel gather through `slot`.
+            let bytes: &[u8] = match c.dtype {
+                Dtype::F32 | Dtype::U32 => {
+                    bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), ids, &mut buf))
+                }
+                Dtype::U8 => gather_into(src, ids, &mut buf),
+            };
+            crc.update(bytes);
+            w.write_all(bytes).map_err(io)?;
+        }
+        c.crc32 = Some(crc.finalize());
         at = c.offset + c.len_bytes;
     }
     let file = w.into_inner().map_err(|e| io(e.into_error()))?;

@@ -1,4 +1,4 @@
-//! Mirror symmetry about the planes `x = 0` and `y = 0` (docs/physics.md section 5).
+//! Mirror symmetry about the planes `x = 0` and `y = 0` (docs/physics.md section 4).
 //!
 //! A run with mirror planes holds the particles of one side (`x >= 0`, `y >= 0`), ids
 //! `0..n_real`. Each one near a plane gets a ghost per image (about `y = 0`, about
