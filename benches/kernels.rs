@@ -77,7 +77,7 @@ fn pair(c: &mut Criterion) {
     };
     let is: Vec<PairParticle> = (0..LANES).map(part).collect();
     let js: Vec<PairParticle> = (100..228).map(part).collect();
-    let visc = ejecta::solver::Params::from_config(&ejecta::config::SphSection::default()).pair;
+    let visc = ejecta::solver::Params::from_config(&ejecta::config::SphSection::default(), 1.0).pair;
     // Both sides of each of the LANES x 128 pairs: the scalar reference evaluates every
     // pair twice (i from j, j from i), the symmetric SIMD kernel once, with the partner
     // sums of each j reduced once per j (as the pair loop does).

@@ -10,8 +10,8 @@ use std::path::Path;
 /// n_imp = 1e6 to 1e4, late in the run (longer pair lists); docs/performance.md.
 pub const HELD_BYTES_PER_PARTICLE: f64 = 180.0;
 
-/// Bytes a full snapshot takes per particle (20 f32 fields, a u32 id and a u8 material).
-pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 85.0;
+/// Bytes a full snapshot takes per particle (19 f32 fields, a u32 id and a u8 material).
+pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 81.0;
 
 /// The largest particle count: ids are 32-bit.
 pub const MAX_PARTICLES: f64 = u32::MAX as f64;

@@ -41,9 +41,9 @@ pub struct Kick<'a> {
     /// Whether the rates are kept for a later kick: `drho` is re-expressed at the
     /// predicted `rho`, so that its log rate `drho/rho` stays the one it was computed with.
     pub keep_rates: bool,
-    /// `h` clamp relative to `h0`.
+    /// Lower clamp of `h` (m).
     pub hmin: f32,
-    /// `h` clamp relative to `h0`.
+    /// Upper clamp of `h` (m).
     pub hmax: f32,
     /// Whether `rho` and `h` follow the continuity equation (else the kernel sum sets them).
     pub continuity: bool,
@@ -160,10 +160,10 @@ fn p_rho2(p: Vf, rho: Vf, floor: f32) -> Vf {
     p.max(Vf::splat(floor)) / (rho * rho)
 }
 
-/// `h` within `[hmin h0, hmax h0]`.
+/// `h` within `[hmin, hmax]`.
 #[inline]
-fn clamp_h(h: Vf, h0: Vf, hmin: f32, hmax: f32) -> Vf {
-    h.max(Vf::splat(hmin) * h0).min(Vf::splat(hmax) * h0)
+fn clamp_h(h: Vf, hmin: f32, hmax: f32) -> Vf {
+    h.max(Vf::splat(hmin)).min(Vf::splat(hmax))
 }
 
 /// One chunk of every field the element-wise passes touch.
@@ -180,7 +180,6 @@ struct Chunk<'a> {
     h: &'a mut [f32],
     h_half: &'a mut [f32],
     drho: &'a mut [f32],
-    h0: &'a [f32],
     p: &'a mut [f32],
     c: &'a mut [f32],
     p_rho2: &'a mut [f32],
@@ -199,7 +198,7 @@ fn chunks_at<'a>(p: &'a mut Particles, starts: &[u32]) -> Vec<Chunk<'a>> {
     let (mut u, mut uh, mut du) = (cut(&mut p.u), cut(&mut p.u_half), cut(&mut p.du));
     let (mut rho, mut rh) = (cut(&mut p.rho), cut(&mut p.rho_half));
     let (mut h, mut hh) = (cut(&mut p.h), cut(&mut p.h_half));
-    let (mut drho, mut h0) = (cut(&mut p.drho), cut(&mut p.h0));
+    let mut drho = cut(&mut p.drho);
     let mut mat = split_at_starts(&mut p.mat, starts).into_iter();
     let (mut pp, mut c) = (cut(&mut p.p), cut(&mut p.c));
     let (mut pr, mut pk) = (cut(&mut p.p_rho2), cut(&mut p.p_peak));
@@ -220,7 +219,6 @@ fn chunks_at<'a>(p: &'a mut Particles, starts: &[u32]) -> Vec<Chunk<'a>> {
             h: next(&mut h),
             h_half: next(&mut hh),
             drho: next(&mut drho),
-            h0: &*next(&mut h0),
             p: next(&mut pp),
             c: next(&mut c),
             p_rho2: next(&mut pr),
@@ -260,7 +258,7 @@ impl Chunk<'_> {
                     store(load(self.drho, s, 0.0) * r / r_now, self.drho, s);
                 }
                 store(r, self.rho, s);
-                store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h, s);
+                store(clamp_h(hk, k.hmin, k.hmax), self.h, s);
             }
         }
     }
@@ -317,7 +315,7 @@ impl Chunk<'_> {
                 false => log_density_step_simd(rho, load(self.h, s, 1.0), drho, Vf::splat(hdt)),
             };
             store(r, self.rho_half, s);
-            store(clamp_h(hk, load(self.h0, s, 1.0), k.hmin, k.hmax), self.h_half, s);
+            store(clamp_h(hk, k.hmin, k.hmax), self.h_half, s);
         }
         self.kick_from_half(k);
         if k.continuity {
@@ -401,7 +399,7 @@ mod tests {
             (p.ax[k], p.ay[k], p.az[k]) = (f(k, -1e12, 2e12), f(k + 5, -1e11, 2e11), f(k + 6, -1e12, 1e12));
             (p.u[k], p.du[k]) = (f(k, 0.0, 1e6), f(k + 7, -1e13, 3e13));
             (p.rho[k], p.drho[k]) = (f(k, 1000.0, 800.0), f(k + 8, -1e11, 2e11));
-            (p.h0[k], p.h[k]) = (1e-4, f(k, 0.8e-4, 0.4e-4));
+            p.h[k] = f(k, 0.8e-4, 0.4e-4);
             p.mat[k] = (k % 3 == 0) as u8;
             p.p_peak[k] = f(k, 0.0, 1e9);
         }
@@ -510,7 +508,7 @@ mod tests {
 
     /// A kick with the tests' physics and no step yet.
     fn test_kick(eos: &[Eos]) -> Kick<'_> {
-        Kick::new(0.5, 1.5, true, eos, 0.0)
+        Kick::new(0.5e-4, 1.5e-4, true, eos, 0.0)
     }
 
     /// The two passes against the leapfrog written out particle by particle (f32, the
@@ -527,7 +525,7 @@ mod tests {
         let mut q = p.clone();
         predict(&mut q, &k);
         assert!(close(&mut q, &k));
-        let clamp = |h: f32, h0: f32| h.max(k.hmin * h0).min(k.hmax * h0);
+        let clamp = |h: f32| h.max(k.hmin).min(k.hmax);
         // The log step's exp is the SIMD one in both (the scalar exp rounds differently).
         let log_density_step = |rho: f32, h: f32, drho: f32, dt: f32| {
             let (r, h) = log_density_step_simd(Vf::splat(rho), Vf::splat(h), Vf::splat(drho), Vf::splat(dt));
@@ -546,11 +544,11 @@ mod tests {
             }
             let uh = r.u[i] + r.du[i] * k.hdt;
             let (rh, hh) = log_density_step(r.rho[i], r.h[i], r.drho[i], k.hdt);
-            let hh = clamp(hh, r.h0[i]);
+            let hh = clamp(hh);
             let (mut rho, mut h) = (r.rho[i], r.h[i]);
             for _ in 0..2 {
                 let (rn, hn) = log_density_step(rh, hh, r.drho[i] * rh / rho, k.hdt);
-                (rho, h) = (rn, clamp(hn, r.h0[i]));
+                (rho, h) = (rn, clamp(hn));
             }
             let u = uh + r.du[i] * k.hdt;
             let (pv, cv) = eos[r.mat[i] as usize].pressure_and_sound_speed_simd(Vf::splat(rho), Vf::splat(u));
@@ -572,7 +570,6 @@ mod tests {
         p.rho_half.fill(1000.0);
         p.h.fill(1e-4);
         p.h_half.fill(1e-4);
-        p.h0.fill(1e-4);
         let eos = [Eos::IdealGas(IdealGas { gamma: 1.4 })];
         let k = test_kick(&eos).step(1e-9);
         assert!(close(&mut p.clone(), &k));

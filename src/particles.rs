@@ -183,7 +183,6 @@ particle_fields! {
     c: f32, "m/s", true, "Sound speed (m/s).";
     p_peak: f32, "Pa", true, "Highest pressure reached so far (Pa).";
     m: f32, "kg", true, "Mass (kg).";
-    h0: f32, "m", true, "Initial smoothing length; the clamp of h is relative to it (m).";
     mu_max: f32, "m/s", true, "max_j |mu_ij| of the last force evaluation (m/s).";
     vx_half: f32, "m/s", false, "Half-step velocity x of the integrator (m/s).";
     vy_half: f32, "m/s", false, "Half-step velocity y (m/s).";
@@ -275,7 +274,7 @@ mod tests {
         assert_eq!(p.x, vec![4.0, 2.0, 0.0, 1.0, 3.0]);
         assert_eq!(p.id, vec![14, 12, 10, 11, 13]);
         assert_eq!(p.mat, vec![4, 2, 0, 1, 3]);
-        assert_eq!(FIELDS.len(), 29);
+        assert_eq!(FIELDS.len(), 28);
         assert!(FIELDS.iter().all(|f| p.field_bytes(f.name).is_some()));
     }
 

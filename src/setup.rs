@@ -260,20 +260,27 @@ impl Setup {
             .collect()
     }
 
+    /// The initial smoothing length `h0 = eta (m/rho)^(1/3)` of every particle (m): with
+    /// `m = rho a^3/4` on the lattice it is `eta (a^3/4)^(1/3)` in every body.
+    pub fn h0(&self, eta: f64) -> f32 {
+        let a = self.spacing;
+        (eta * (a * a * a / 4.0).cbrt()) as f32
+    }
+
     /// Whether the site `s` is a particle: on the kept side of every mirror plane.
     fn kept(&self, s: DVec3) -> bool {
         !(self.planes.has(0) && s.x < 0.0 || self.planes.has(1) && s.y < 0.0)
     }
 
-    /// Builds the particles in id order (body by body), with `h0 = eta (m/rho)^(1/3)`.
+    /// Builds the particles in id order (body by body), with `h = h0` ([`Setup::h0`]).
     pub fn build(&self, eta: f64) -> Particles {
         let n: usize = self.count().iter().sum();
         let mut p = Particles::zeroed(n);
         let a = self.spacing;
+        let h = self.h0(eta);
         let mut k = 0;
         for b in &self.bodies {
             let m = b.rho * a * a * a / 4.0;
-            let h = eta * (m / b.rho).cbrt();
             b.for_each_site(a, |s| {
                 if !self.kept(s) {
                     return;
@@ -287,8 +294,7 @@ impl Setup {
                 p.rho[k] = b.rho as f32;
                 p.u[k] = b.u as f32;
                 p.m[k] = m as f32;
-                p.h[k] = h as f32;
-                p.h0[k] = h as f32;
+                p.h[k] = h;
                 p.id[k] = k as u32;
                 p.mat[k] = b.mat;
                 k += 1;

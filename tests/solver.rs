@@ -113,7 +113,7 @@ fn planar_impact_matches_hugoniot() {
     run_to_end(&mut s, setup.t_end);
     let v = 2000.0;
     let target_ids = setup.count()[0] as u32;
-    let m = measure_planar_shock(&s.p, target_ids, 3e-4, v / 2.0).expect("a shocked plateau");
+    let m = measure_planar_shock(&s.p, s.params.h0, target_ids, 3e-4, v / 2.0).expect("a shocked plateau");
     assert!(m.n >= 20, "only {} particles in the measured region", m.n);
     let (p_sph, up_sph, front) = (m.p, m.up, m.front_z);
     let mat = &setup.materials[0];

@@ -351,9 +351,10 @@ fn pressures(run: &Run) -> Result<(Triple, Triple), AnalysisError> {
         .p;
     let ts = 2.0 * run.setup.bodies[0].radius / vi;
     let s = crate::io::snapshot::Snapshot::open(nearest_snapshot(run, 1.9 * ts))?;
-    let (z, p, h0) = (s.f32("z")?, s.f32("p")?, s.f32("h0")?);
+    let (z, p) = (s.f32("z")?, s.f32("p")?);
+    let h0 = run.setup.h0(run.cfg.sph.eta);
     let n_proj = run.n_projectile();
-    let root: Vec<f32> = (n_proj..z.len()).filter(|&k| z[k] > 0.0 && z[k] < 2.0 * h0[k]).map(|k| p[k]).collect();
+    let root: Vec<f32> = (n_proj..z.len()).filter(|&k| z[k] > 0.0 && z[k] < 2.0 * h0).map(|k| p[k]).collect();
     let (rmax, r99) = top_and_quantile(root, 0.99);
     Ok(((top, q, planar), (s.header.time_s / ts, rmax, r99)))
 }

@@ -14,7 +14,7 @@
 //!
 //! (the element-wise parts in two passes over the particles, [`crate::integrate`]),
 //! with `dh/dt = -(h / (3 rho)) drho/dt` and `h` clamped to `[h_min, h_max]` times each
-//! particle's `h0`. Where blocks of particles allow two or three times the smallest
+//! the run's `h0`. Where blocks of particles allow two or three times the smallest
 //! step, a two-level cycle replaces two or three such steps: those blocks take one
 //! step, the others two or three ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
@@ -77,6 +77,9 @@ pub struct Params {
     pub eta: f32,
     /// Time-step criterion.
     pub timestep: Timestep,
+    /// Initial smoothing length of every particle (m): `eta (m/rho)^(1/3)` of the
+    /// lattice, the same in every body ([`Setup::h0`]).
+    pub h0: f32,
     /// `h` clamp relative to `h0`.
     pub h_min_factor: f32,
     /// `h` clamp relative to `h0`.
@@ -94,8 +97,8 @@ pub struct Params {
 }
 
 impl Params {
-    /// From the `[sph]` section.
-    pub fn from_config(s: &SphSection) -> Self {
+    /// From the `[sph]` section, for particles of initial smoothing length `h0` (m).
+    pub fn from_config(s: &SphSection, h0: f32) -> Self {
         // `eps` keeps `mu` finite for particles at one place (Monaghan 1992).
         let visc = Viscosity { alpha: s.alpha as f32, beta: s.beta as f32, eps: 0.01 };
         Params {
@@ -115,6 +118,7 @@ impl Params {
             density: s.density,
             initial_density: s.initial_density,
             eta: s.eta as f32,
+            h0,
             timestep: Timestep { c_cfl: s.c_cfl as f32, c_acc: s.c_acc as f32, visc },
             h_min_factor: s.h_min_factor as f32,
             h_max_factor: s.h_max_factor as f32,
@@ -270,7 +274,7 @@ impl Solver {
     /// file, so it is checked against the set-up first (count, materials, ids).
     pub fn from_setup(setup: &Setup, sph: &SphSection, start: Start) -> Result<Self, StartError> {
         let eos = setup.materials.iter().map(|m| m.eos).collect();
-        let params = Params::from_config(sph);
+        let params = Params::from_config(sph, setup.h0(sph.eta));
         let mirror = (!setup.planes.is_empty()).then(|| Mirror::new(setup.planes, setup.count().iter().sum()));
         match start {
             Start::Initial(p) => Ok(Self::start(p, eos, params, setup.t_start, mirror)),
@@ -463,13 +467,12 @@ impl Solver {
         // `rho_half` is the integrator's, and a kernel-sum density does not read it.
         std::mem::swap(&mut p.rho, &mut p.rho_half);
         let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
-        (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH), p.h0.par_chunks(CH))
-            .into_par_iter()
-            .for_each(|(h, rho, m, h0)| {
-                for k in 0..h.len() {
-                    h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(hmin * h0[k], hmax * h0[k]);
-                }
-            });
+        let (lo, hi) = (hmin * self.params.h0, hmax * self.params.h0);
+        (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH)).into_par_iter().for_each(|(h, rho, m)| {
+            for k in 0..h.len() {
+                h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(lo, hi);
+            }
+        });
         self.refresh_ghosts();
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
@@ -486,15 +489,16 @@ impl Solver {
         self.kernel_sums();
         let clock = Instant::now();
         let p = &mut self.p;
-        // Kinds of particles (mass, density, h0) are few: one full sum each.
-        let mut full: Vec<([u32; 3], f32)> = Vec::new();
-        let (hmin, hmax) = (self.params.h_min_factor, self.params.h_max_factor);
+        // Kinds of particles (mass, density) are few: one full sum each.
+        let mut full: Vec<([u32; 2], f32)> = Vec::new();
+        let h0 = self.params.h0;
+        let (hmin, hmax) = (self.params.h_min_factor * h0, self.params.h_max_factor * h0);
         for k in 0..p.len() {
-            let key = [p.m[k], p.rho[k], p.h0[k]].map(f32::to_bits);
+            let key = [p.m[k], p.rho[k]].map(f32::to_bits);
             let s_full = match full.iter().find(|(c, _)| *c == key) {
                 Some(&(_, s)) => s,
                 None => {
-                    let s = crate::setup::fcc_kernel_sum(p.m[k] as f64, p.rho[k] as f64, p.h0[k] as f64) as f32;
+                    let s = crate::setup::fcc_kernel_sum(p.m[k] as f64, p.rho[k] as f64, h0 as f64) as f32;
                     full.push((key, s));
                     s
                 }
@@ -502,7 +506,7 @@ impl Solver {
             let share = p.rho_half[k] / s_full;
             if share < 1.0 - FULL_SHARE_TOLERANCE {
                 p.rho[k] *= share;
-                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin * p.h0[k], hmax * p.h0[k]);
+                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin, hmax);
             }
         }
         self.refresh_ghosts();
@@ -570,7 +574,7 @@ fn check_state(p: &Particles, setup: &Setup) -> Result<(), StartError> {
     }
     // The evolved fields and the stored rates the next kick uses must be finite, and
     // mass, density and smoothing lengths positive (p and c are recomputed).
-    let fields: [(&'static str, &[f32], bool); 16] = [
+    let fields: [(&'static str, &[f32], bool); 15] = [
         ("x", &p.x, false),
         ("y", &p.y, false),
         ("z", &p.z, false),
@@ -586,7 +590,6 @@ fn check_state(p: &Particles, setup: &Setup) -> Result<(), StartError> {
         ("rho", &p.rho, true),
         ("h", &p.h, true),
         ("m", &p.m, true),
-        ("h0", &p.h0, true),
     ];
     for (field, values, positive) in fields {
         if let Some(k) = values.iter().position(|&v| !v.is_finite() || (positive && v <= 0.0)) {
@@ -631,7 +634,7 @@ mod tests {
         let setup = Setup::from_config(&cfg, &lib);
         let s = Solver::new(&setup, &cfg.sph);
         let (a, p) = (setup.spacing, &s.p);
-        let (rho0, h0) = (p.rho.iter().copied().fold(0.0, f32::max), p.h0[0]);
+        let (rho0, h0) = (p.rho.iter().copied().fold(0.0, f32::max), s.params.h0);
         let reach = 2.0 * h0 as f64;
         // The lattice share of a site on a free plane (f64): sites at or below it.
         let half = 0.5 * a;

@@ -205,7 +205,8 @@ pub(super) fn choose_cycle(
 /// The integrator's parameters for a step of `dt` (s).
 pub(super) fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
     let continuity = params.density == DensityMethod::Continuity;
-    Kick::new(params.h_min_factor, params.h_max_factor, continuity, eos, params.pressure_floor).step(dt)
+    let (hmin, hmax) = (params.h_min_factor * params.h0, params.h_max_factor * params.h0);
+    Kick::new(hmin, hmax, continuity, eos, params.pressure_floor).step(dt)
 }
 
 /// When to re-sort: once the pair loop's extra work since the last sort, summed over

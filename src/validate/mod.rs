@@ -75,9 +75,11 @@ pub struct ShockMeasurement {
 /// ramp's half-width is about the kernel support) and 1 h0 below the contact. SPH rings
 /// behind a planar shock on a lattice (+-10% in `u_p`), so the plateau mean is the
 /// shocked state; a thin slice can land in a trough. The front is located from the
-/// velocity field alone (`up_expected = v/2` holds by symmetry for any EOS).
+/// velocity field alone (`up_expected = v/2` holds by symmetry for any EOS). `h0` is the
+/// particles' initial smoothing length.
 pub fn measure_planar_shock(
     p: &Particles,
+    h0: f32,
     target_ids: u32,
     half_width: f32,
     up_expected: f64,
@@ -85,7 +87,6 @@ pub fn measure_planar_shock(
     let column = central_column(p, target_ids, half_width);
     let front = front_z(p, &column, up_expected)? as f32;
     let contact = column.iter().map(|&k| p.z[k]).fold(f32::MIN, f32::max);
-    let h0 = p.h0[*column.first()?];
     let (lo, hi) = (front + 2.0 * h0, contact - h0);
     let mid: Vec<usize> = column.iter().copied().filter(|&k| p.z[k] > lo && p.z[k] < hi).collect();
     if mid.is_empty() {
@@ -188,7 +189,7 @@ pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<Plana
             zs.push(z);
         }
     }
-    let end = measure_planar_shock(&s.p, target_ids, half_width, 0.5 * v)
+    let end = measure_planar_shock(&s.p, s.params.h0, target_ids, half_width, 0.5 * v)
         .ok_or_else(|| ValidateError::Case("no shocked plateau at the end".into()))?;
     let fit = crate::analysis::edges::weighted_fit(&ts, &zs, &vec![1.0; ts.len()])
         .ok_or_else(|| ValidateError::Case("too few steps to fit U_s".into()))?;
@@ -424,7 +425,8 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
     let clock = std::time::Instant::now();
     let mut deposited = Ok(());
     let mut s = gas_solver(case, |p| {
-        let h0 = p.h0[0];
+        // Built, every particle's h is h0.
+        let h0 = p.h[0];
         let w: Vec<f32> = (0..p.len())
             .map(|k| ejecta_kernels::kernel::w((p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt(), h0))
             .collect();
@@ -439,7 +441,7 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
     })?;
     deposited?;
     let e0 = s.diagnostics().e_tot();
-    let h0 = s.p.h0[0] as f64;
+    let h0 = s.params.h0 as f64;
     let mut points = Vec::new();
     let mut profile = Vec::new();
     for r in [0.2, 0.275, 0.35] {
