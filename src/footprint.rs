@@ -6,9 +6,10 @@ use crate::config::Config;
 use crate::setup::Setup;
 use std::path::Path;
 
-/// Bytes a run holds per particle, at most: 147.6-178.7 measured by `ejecta bench` from
-/// n_imp = 1e6 to 1e4, late in the run (longer pair lists); docs/performance.md.
-pub const HELD_BYTES_PER_PARTICLE: f64 = 180.0;
+/// Bytes a run holds per particle, at most: 117.9 at n_imp = 1e6 (peak RSS 123.1) to
+/// 146.7 at 1e4 late in the run (longer pair lists), measured by `ejecta bench`;
+/// docs/performance.md.
+pub const HELD_BYTES_PER_PARTICLE: f64 = 150.0;
 
 /// Bytes a full snapshot takes per particle (19 f32 fields, a u32 id and a u8 material).
 pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 81.0;
