@@ -8,7 +8,6 @@
 use crate::config::Config;
 use crate::order::Orderer;
 use crate::particles::Particles;
-use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
 use crate::solver::{Solver, Start, StartError, StepTimings};
 use std::time::Instant;
@@ -16,8 +15,10 @@ use std::time::Instant;
 /// The figures of one benchmark.
 #[derive(Clone, Debug)]
 pub struct BenchReport {
-    /// Particles.
+    /// Particles of the simulated domain.
     pub particles: usize,
+    /// Mirror ghosts held beside them at the end (0 without mirror planes).
+    pub ghosts: usize,
     /// Timed steps.
     pub steps: u64,
     /// Worker threads.
@@ -84,22 +85,22 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
     }
 }
 
-/// Runs the benchmark on the current rayon pool, from the initial state of `cfg` or
-/// from `start` (particles, time in s and step of a snapshot of a run of `cfg`); with
-/// `all_pairs`, the pairs of still blocks are evaluated too ([`Solver::skip_still`]).
+/// Runs the benchmark on the current rayon pool, from the initial state of `setup` (of
+/// `cfg`, possibly with mirror planes) or from `start` (particles, time in s and step of
+/// a snapshot of a run of `cfg`); with `all_pairs`, the pairs of still blocks are
+/// evaluated too ([`Solver::skip_still`]).
 pub fn bench(
     cfg: &Config,
-    lib: &MaterialLibrary,
+    setup: &Setup,
     warmup: u64,
     steps: u64,
     start: Option<(Particles, f64, u64)>,
     all_pairs: bool,
 ) -> Result<BenchReport, StartError> {
-    let setup = Setup::from_config(cfg, lib);
     let clock = Instant::now();
     let mut s = match start {
-        None => Solver::new(&setup, &cfg.sph),
-        Some((p, t, step)) => Solver::from_setup(&setup, &cfg.sph, Start::Resume { p, t, step })?,
+        None => Solver::new(setup, &cfg.sph),
+        Some((p, t, step)) => Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step })?,
     };
     let setup_s = clock.elapsed().as_secs_f64();
     s.skip_still = !all_pairs;
@@ -119,7 +120,8 @@ pub fn bench(
     let steps = s.step - step0;
     let timings = minus(s.timings, before);
     let (pairs, slots) = s.count_pairs();
-    let n = s.p.len();
+    // Per particle of the simulated domain: with mirror planes the ghosts are held too.
+    let (n, stored) = (s.real_count(), s.p.len());
     // A sort's buffers take the place of the step scratch it frees.
     let sorting = Orderer::bytes_per_particle().saturating_sub(Particles::step_scratch_bytes_per_particle());
     let store = Particles::bytes_per_particle() + sorting;
@@ -134,6 +136,7 @@ pub fn bench(
     let blocks = s.blocks.bytes();
     Ok(BenchReport {
         particles: n,
+        ghosts: s.ghost_count(),
         steps,
         threads: rayon::current_num_threads(),
         setup_s,
@@ -149,7 +152,7 @@ pub fn bench(
         still_call_share: (s.still_calls - still0) as f64 / (s.kernel_calls - calls0).max(1) as f64,
         list_builds_per_step: (s.blocks.builds - builds0) as f64 / steps as f64,
         block_pairs_per_block: s.blocks.list.len() as f64 / s.blocks.n_blocks() as f64,
-        bytes_per_particle: store as f64 + (blocks + s.pair_loop_bytes()) as f64 / n as f64,
+        bytes_per_particle: (store * stored + blocks + s.pair_loop_bytes()) as f64 / n as f64,
         peak_rss_mib: peak_rss_mib(),
         timings,
         snapshot_write_s,
@@ -164,6 +167,7 @@ impl BenchReport {
         let per_step = |x: f64| format!("{:.6}", x / self.steps as f64);
         vec![
             ("particles".into(), self.particles.to_string()),
+            ("ghosts".into(), self.ghosts.to_string()),
             ("steps".into(), self.steps.to_string()),
             ("threads".into(), self.threads.to_string()),
             ("setup_s".into(), format!("{:.3}", self.setup_s)),
@@ -271,6 +275,7 @@ mod tests {
     fn report(particles: usize, threads: usize, step_s: f64) -> BenchReport {
         BenchReport {
             particles,
+            ghosts: 0,
             steps: 1,
             threads,
             setup_s: 0.0,

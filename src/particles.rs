@@ -139,10 +139,17 @@ macro_rules! particle_fields {
                 } )*
             }
 
-            /// Copies every field of particle `from` onto particle `to`.
-            #[inline]
-            pub fn copy_particle(&mut self, from: usize, to: usize) {
-                $( if !self.$name.is_empty() { self.$name[to] = self.$name[from]; } )*
+            /// Copies every field of particle `from[k]` onto particle `to[k]`, the
+            /// fields in parallel.
+            pub fn copy_particles(&mut self, from: &[u32], to: &[u32]) {
+                rayon::scope(|sc| {
+                    $( let f = &mut self.$name;
+                    sc.spawn(move |_| {
+                        if !f.is_empty() {
+                            from.iter().zip(to).for_each(|(&s, &d)| f[d as usize] = f[s as usize]);
+                        }
+                    }); )*
+                });
             }
 
             /// The bytes of field `name`, in the store's current order.

@@ -267,6 +267,36 @@ impl Setup {
         (eta * (a * a * a / 4.0).cbrt()) as f32
     }
 
+    /// This set-up on the kept side of the mirror `planes`, or what makes it not its own
+    /// mirror image about one of them: a body's centre or faces, its lattice origin (a
+    /// site on the plane makes the lattice its own image) or its velocity off the plane.
+    pub fn with_planes(mut self, planes: Planes) -> Result<Setup, String> {
+        for axis in (0..2).filter(|&a| planes.has(a)) {
+            let c = ["x", "y"][axis];
+            for b in &self.bodies {
+                let why = if b.lo[axis] != -b.hi[axis] {
+                    let (lo, hi) = (b.lo[axis] * 1e3, b.hi[axis] * 1e3);
+                    match b.shape {
+                        Shape::Box => Some(format!("its faces are at {c} = {lo} and {hi} mm")),
+                        _ => Some(format!("its centre is at {c} = {lo} mm")),
+                    }
+                } else if b.origin[axis] != 0.0 {
+                    let at = b.origin[axis] * 1e3;
+                    Some(format!("its lattice has a site at {c} = {at} mm, none at {c} = 0 (set lattice_origin_mm)"))
+                } else if b.velocity[axis] != 0.0 {
+                    Some(format!("it moves at v_{c} = {} km/s", b.velocity[axis] * 1e-3))
+                } else {
+                    None
+                };
+                if let Some(why) = why {
+                    return Err(format!("body '{}' is not symmetric about the plane {c} = 0: {why}", b.name));
+                }
+            }
+        }
+        self.planes = planes;
+        Ok(self)
+    }
+
     /// Whether the site `s` is a particle: on the kept side of every mirror plane.
     fn kept(&self, s: DVec3) -> bool {
         !(self.planes.has(0) && s.x < 0.0 || self.planes.has(1) && s.y < 0.0)
@@ -316,6 +346,32 @@ mod tests {
         let lib = MaterialLibrary::builtin();
         let (cfg, lib) = Config::parse(&text, Path::new("t.toml"), &lib).unwrap();
         Setup::from_config(&cfg, &lib)
+    }
+
+    /// A box needs a lattice site on the plane and no speed across it to be its own
+    /// mirror image; each lack is named.
+    #[test]
+    fn mirror_planes_need_a_symmetric_set_up() {
+        let body = |extra: &str| {
+            let text = format!(
+                "[run]\nt_start_us = 0.0\nt_end_us = 0.1\n[lattice]\nspacing_mm = 0.1\n[[body]]\nname = \"slab\"\n\
+                 shape = \"box\"\nmaterial = \"polycarbonate\"\nmin_mm = [-1.0, -1.0, -1.0]\nmax_mm = [1.0, 1.0, 0.0]\n{extra}"
+            );
+            let (cfg, lib) = Config::parse(&text, Path::new("t.toml"), &MaterialLibrary::builtin()).unwrap();
+            Setup::from_config(&cfg, &lib)
+        };
+        let y = Planes(2);
+        let err = body("").with_planes(y).unwrap_err();
+        assert!(err.contains("'slab'") && err.contains("lattice_origin_mm"), "{err}");
+        let on_plane = "lattice_origin_mm = [-0.975, 0.0, -0.975]\n";
+        let kept = body(on_plane).with_planes(y).unwrap();
+        let full = body(on_plane);
+        let (k, f) = (kept.count()[0], full.count()[0]);
+        // The lattice planes y = 0, +-a/2, ...: the kept side holds the plane y = 0 once.
+        assert!(2 * k > f && 2 * k < f + f / 10, "{k} of {f}");
+        assert!(kept.build(1.2).y.iter().all(|&y| y >= 0.0));
+        let err = body(&format!("{on_plane}velocity_km_s = [0.0, 1.0, 0.0]\n")).with_planes(y).unwrap_err();
+        assert!(err.contains("v_y = 1 km/s"), "{err}");
     }
 
     /// Table 2 of the paper: 640,490 particles at n_imp = 1e4, 6,375,728 at 1e5.

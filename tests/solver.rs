@@ -391,3 +391,32 @@ fn a_half_and_a_quarter_domain_with_mirror_planes_equal_the_full_domain() {
         }
     }
 }
+
+/// `bench --planes` simulates the kept side of mirror planes with ghosts beside it, and
+/// refuses a set-up that is not its own mirror image, naming the body and why.
+#[test]
+fn bench_with_mirror_planes_holds_half_the_particles_and_refuses_asymmetry() {
+    let lines = |out: &str| -> std::collections::HashMap<String, f64> {
+        out.lines().filter_map(|l| l.split_once('=')).map(|(k, v)| (k.to_string(), v.parse().unwrap())).collect()
+    };
+    let args = |extra: &[&'static str]| {
+        [&["bench", "configs/smoke.toml", "--steps", "1", "--warmup", "0"][..], extra].concat()
+    };
+    let full = lines(&ejecta_ok(&args(&[])));
+    let half = lines(&ejecta_ok(&args(&["--planes", "y"])));
+    // The kept side: y > 0 and the plane y = 0 once.
+    assert!(half["particles"] > 0.5 * full["particles"] && half["particles"] < 0.6 * full["particles"], "{half:?}");
+    assert!(full["ghosts"] == 0.0 && half["ghosts"] > 0.0);
+    assert_one_line_error(
+        &ejecta(&args(&["--planes", "x"])),
+        &["--planes", "body 'projectile' is not symmetric about the plane x = 0", "centre"],
+    );
+    assert_one_line_error(&ejecta(&args(&["--planes", "z"])), &["--planes", "\"x\"", "\"z\""]);
+    let vertical = std::fs::read_to_string("configs/smoke.toml").unwrap().replace("45.0", "90.0");
+    let dir = scratch("bench_planes");
+    let path = dir.join("vertical.toml");
+    std::fs::write(&path, vertical).unwrap();
+    let p = path.to_str().unwrap();
+    let quarter = lines(&ejecta_ok(&["bench", p, "--steps", "1", "--warmup", "0", "--planes", "x,y"]));
+    assert!(quarter["particles"] > 0.25 * full["particles"] && quarter["particles"] < 0.33 * full["particles"]);
+}

@@ -4,6 +4,8 @@ use anyhow::{Context, Result, bail};
 use ejecta::config::Config;
 use ejecta::io::snapshot::Snapshot;
 use ejecta::physics::materials::MaterialLibrary;
+use ejecta::setup::Setup;
+use ejecta::solver::Planes;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -15,6 +17,7 @@ pub struct Options {
     pub record: Option<PathBuf>,
     pub from: Option<PathBuf>,
     pub all_pairs: bool,
+    pub planes: Vec<String>,
 }
 
 /// Benchmarks `cfg` (read from `config`) and prints the report.
@@ -30,10 +33,15 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
         }
         None => None,
     };
-    let report = ejecta::bench::bench(cfg, lib, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match &o.from {
-        Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),
-        None => anyhow::anyhow!(e),
-    })?;
+    let planes = Planes::parse(&o.planes).map_err(|e| anyhow::anyhow!("--planes: {e}"))?;
+    let setup = Setup::from_config(cfg, lib)
+        .with_planes(planes)
+        .map_err(|e| anyhow::anyhow!("--planes: {}: {e}", config.display()))?;
+    let report =
+        ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match &o.from {
+            Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),
+            None => anyhow::anyhow!(e),
+        })?;
     let lines = report.lines();
     if o.json {
         let body: Vec<String> = lines.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();

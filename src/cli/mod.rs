@@ -203,6 +203,10 @@ enum Command {
         /// loop where most pairs are still and skipped, such as at the start.
         #[arg(long)]
         all_pairs: bool,
+        /// Simulate the kept side of these mirror planes only (x, y; comma-separated), with
+        /// ghosts beside them: what a half (y) or quarter (x,y) domain holds and costs.
+        #[arg(long, value_delimiter = ',', value_name = "PLANE[,PLANE]")]
+        planes: Vec<String>,
     },
 }
 
@@ -300,10 +304,10 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("wrote {}", pvd.display());
             Ok(())
         }
-        Command::Bench { config, steps, warmup, threads, json, record, from, all_pairs } => {
+        Command::Bench { config, steps, warmup, threads, json, record, from, all_pairs, planes } => {
             set_threads(threads)?;
             let (cfg, lib) = Config::load(&config, &lib)?;
-            let opts = bench::Options { steps, warmup, json, record, from, all_pairs };
+            let opts = bench::Options { steps, warmup, json, record, from, all_pairs, planes };
             bench::bench(&mut out, &config, &cfg, &lib, opts)
         }
     }

@@ -37,6 +37,15 @@ impl Planes {
     /// No plane: the full domain.
     pub const NONE: Planes = Planes(0);
 
+    /// The planes named in `names` ("x", "y"), or the name that is not one.
+    pub fn parse(names: &[String]) -> Result<Planes, String> {
+        names.iter().try_fold(Planes::NONE, |p, n| match n.as_str() {
+            "x" => Ok(Planes(p.0 | 1)),
+            "y" => Ok(Planes(p.0 | 2)),
+            _ => Err(format!("a mirror plane is \"x\" (x = 0) or \"y\" (y = 0), got \"{n}\"")),
+        })
+    }
+
     /// Whether there is no plane.
     pub fn is_empty(self) -> bool {
         self.0 == 0
@@ -88,8 +97,11 @@ pub(super) struct Mirror {
     planes: Planes,
     /// Particles of the kept side: ids `0..n_real`.
     n_real: u32,
-    /// (ghost, source, ghost id), store indices of the current order.
-    ghosts: Vec<(u32, u32, u32)>,
+    /// Store indices of the ghosts and of their sources in the current order, and the
+    /// ghosts' ids.
+    ghosts: Vec<u32>,
+    sources: Vec<u32>,
+    ghost_ids: Vec<u32>,
     /// Store indices of particles on a plane, with the axes of the planes they lie on.
     on_plane: Vec<(u32, u8)>,
 }
@@ -97,7 +109,8 @@ pub(super) struct Mirror {
 impl Mirror {
     /// The ghosts for the planes of `planes` of a store of `n_real` particles.
     pub(super) fn new(planes: Planes, n_real: usize) -> Self {
-        Mirror { planes, n_real: n_real as u32, ghosts: Vec::new(), on_plane: Vec::new() }
+        let (ghosts, sources, ghost_ids, on_plane) = Default::default();
+        Mirror { planes, n_real: n_real as u32, ghosts, sources, ghost_ids, on_plane }
     }
 
     /// Particles of the kept side.
@@ -158,10 +171,14 @@ impl Mirror {
             }
         }
         self.ghosts.clear();
+        self.sources.clear();
+        self.ghost_ids.clear();
         self.on_plane.clear();
         for (k, &id) in p.id.iter().enumerate() {
             if id >= self.n_real {
-                self.ghosts.push((k as u32, slot[(id % self.n_real) as usize], id));
+                self.ghosts.push(k as u32);
+                self.sources.push(slot[(id % self.n_real) as usize]);
+                self.ghost_ids.push(id);
             } else {
                 let on = (0..2).filter(|&a| self.planes.has(a) && coord(p, k, a) == 0.0);
                 let axes = on.fold(0u8, |m, a| m | 1 << a);
@@ -187,8 +204,8 @@ impl Mirror {
                 }
             }
         }
-        for &(g, s, id) in &self.ghosts {
-            p.copy_particle(s as usize, g as usize);
+        p.copy_particles(&self.sources, &self.ghosts);
+        for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
             reflect(p, g as usize, (id / self.n_real) as u8);
             p.id[g as usize] = id;
         }
@@ -197,7 +214,7 @@ impl Mirror {
     /// Copies a per-particle value of the store (the Balsara factor) from each source
     /// to its ghosts.
     pub(super) fn refresh_values(&self, values: &mut [f32]) {
-        for &(g, s, _) in &self.ghosts {
+        for (&g, &s) in self.ghosts.iter().zip(&self.sources) {
             values[g as usize] = values[s as usize];
         }
     }
@@ -209,9 +226,10 @@ impl Mirror {
         self.planes.images().any(|image| {
             let need = (0..p.len()).filter(|&k| p.id[k] < self.n_real && near(p, k, image, alarm)).count();
             let have = self
-                .ghosts
+                .sources
                 .iter()
-                .filter(|&&(_, s, id)| (id / self.n_real) as u8 == image && near(p, s as usize, image, alarm));
+                .zip(&self.ghost_ids)
+                .filter(|&(&s, &id)| (id / self.n_real) as u8 == image && near(p, s as usize, image, alarm));
             need > have.count()
         })
     }
