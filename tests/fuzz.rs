@@ -247,20 +247,34 @@ fn snapshot_bytes() {
     let good = dir.join("good.ejs");
     snapshot::write(&good, &setup.build(cfg.sph.eta), 0, setup.t_start).unwrap();
     let base = std::fs::read(&good).unwrap();
-    let tally = std::sync::Arc::new(Tally::default());
     let (setup, sph) = (std::sync::Arc::new(setup), std::sync::Arc::new(cfg.sph.clone()));
+    fuzz_bytes("snapshot bytes", &dir, &base, snapshot::MAGIC, "ejs", move |p| read_snapshot(p, &setup, &sph));
+}
+
+/// The cases of one kind of file: `base` with edits (in its first 4096 bytes or
+/// anywhere), half of them resealed with `magic`, each written to `dir/caseN.ext` and
+/// handed to `read` on a bounded thread; a refusal must be a clear error naming the file.
+fn fuzz_bytes(
+    kind: &'static str,
+    dir: &Path,
+    base: &[u8],
+    magic: &'static [u8; 8],
+    ext: &str,
+    read: impl Fn(&Path) -> Result<(), String> + Clone + Send + 'static,
+) {
+    let tally = std::sync::Arc::new(Tally::default());
     let case = AtomicUsize::new(0);
     runner()
         .run(&(edits(base.len(), 4096), any::<bool>()), |(edits, sealed)| {
-            let mut bytes = apply(&base, &edits);
+            let mut bytes = apply(base, &edits);
             if sealed {
-                reseal(&mut bytes, snapshot::MAGIC);
+                reseal(&mut bytes, magic);
             }
-            let path = dir.join(format!("case{}.ejs", case.fetch_add(1, Ordering::Relaxed)));
+            let path = dir.join(format!("case{}.{ext}", case.fetch_add(1, Ordering::Relaxed)));
             std::fs::write(&path, &bytes).unwrap();
-            let (tally, setup, sph, p) = (tally.clone(), setup.clone(), sph.clone(), path.clone());
-            bounded(format!("snapshot edits {edits:?} sealed {sealed}"), move || {
-                let r = read_snapshot(&p, &setup, &sph);
+            let (tally, p, read) = (tally.clone(), path.clone(), read.clone());
+            bounded(format!("{kind}: edits {edits:?} sealed {sealed}"), move || {
+                let r = read(&p);
                 if let Err(e) = &r {
                     assert_clear(e, p.to_str().unwrap());
                 }
@@ -270,7 +284,7 @@ fn snapshot_bytes() {
             Ok(())
         })
         .unwrap();
-    tally.report("snapshot bytes");
+    tally.report(kind);
 }
 
 fn read_snapshot(path: &Path, setup: &Setup, sph: &ejecta::config::SphSection) -> Result<(), String> {
@@ -310,29 +324,7 @@ fn history_bytes() {
     w.flush().unwrap();
     drop(w);
     let base = std::fs::read(&good).unwrap();
-    let tally = std::sync::Arc::new(Tally::default());
-    let case = AtomicUsize::new(0);
-    runner()
-        .run(&(edits(base.len(), 4096), any::<bool>()), |(edits, sealed)| {
-            let mut bytes = apply(&base, &edits);
-            if sealed {
-                reseal(&mut bytes, ejecta::io::history::MAGIC);
-            }
-            let path = dir.join(format!("case{}.ejh", case.fetch_add(1, Ordering::Relaxed)));
-            std::fs::write(&path, &bytes).unwrap();
-            let (tally, p) = (tally.clone(), path.clone());
-            bounded(format!("history edits {edits:?} sealed {sealed}"), move || {
-                let r = read_history(&p, n);
-                if let Err(e) = &r {
-                    assert_clear(e, p.to_str().unwrap());
-                }
-                tally.count(&r);
-            });
-            std::fs::remove_file(&path).unwrap();
-            Ok(())
-        })
-        .unwrap();
-    tally.report("history bytes");
+    fuzz_bytes("history bytes", &dir, &base, ejecta::io::history::MAGIC, "ejh", move |p| read_history(p, n));
 }
 
 fn read_history(path: &Path, n: usize) -> Result<(), String> {
