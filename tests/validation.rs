@@ -59,13 +59,16 @@ fn csv_rows(out: &str, header_start: &str) -> Vec<Vec<f64>> {
 /// (5% at R = 0.2 m, 2.9% at 0.35 m); the peak compression can approach but not pass the
 /// strong-shock limit 4 (+10% for f32 and summation noise); energy conserved to 2e-3 (the
 /// kernel-sum density is not exactly consistent with the P dV work of the energy
-/// equation: -5e-4 measured at two resolutions).
+/// equation: -5e-4 measured at two resolutions). The same bounds hold for the impact
+/// configs' formulation (continuity density: measured -0.1 to -5.6% in R, peak 1.6-2.2,
+/// energy -3.7e-4).
 #[test]
 fn quick_sedov_blast_follows_the_similarity_solution() {
     let dir = scratch("validate_sedov");
     let out = ejecta_ok(&["validate", "sedov", "--quick", "--out", dir.to_str().unwrap()]);
     let rows = csv_rows(&out, "sedov_t_ms");
-    assert_eq!(rows.len(), 3);
+    // Three times each of the case's formulation and of the impact configs'.
+    assert_eq!(rows.iter().map(|r| r[6]).collect::<Vec<_>>(), [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
     for row in rows {
         let (r_exact, r_sph, peak, drift) = (row[1], row[2], row[3], row[4]);
         let bound = 0.03 + 0.25 * 0.04 / r_exact;

@@ -102,10 +102,11 @@ impl CsvRow for &ContactResult {
 
 /// A time of the Sedov run, with the run's energy drift and wall time.
 impl CsvRow for (&SedovPoint, &SedovResult) {
-    const HEADER: &'static str = "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s";
+    const HEADER: &'static str = "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s,impact_formulation";
     fn row(&self) -> String {
         let (p, r) = self;
-        format!("{:.3},{:.5},{:.5},{:.3},{:.3e},{:.1}", p.t * 1e3, p.r_exact, p.r_sph, p.peak, r.energy_drift, r.wall_s)
+        let (t, impact) = (p.t * 1e3, r.impact_formulation as u8);
+        format!("{t:.3},{:.5},{:.5},{:.3},{:.3e},{:.1},{impact}", p.r_exact, p.r_sph, p.peak, r.energy_drift, r.wall_s)
     }
 }
 

@@ -59,8 +59,8 @@ pub fn validate(out: &mut impl Write, case: &str, quick: bool, dir: &Path, runs:
         wrote(path);
     }
     if all || case == "sedov" {
-        let (path, r) = validate::sedov_report(dir, quick)?;
-        csv::write(out, r.points.iter().map(|p| (p, &r)))?;
+        let (path, runs) = validate::sedov_report(dir, quick)?;
+        csv::write(out, runs.iter().flat_map(|r| r.points.iter().map(move |p| (p, r))))?;
         wrote(path);
     }
     if all || case == "noh" {

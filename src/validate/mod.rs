@@ -410,18 +410,26 @@ pub struct SedovResult {
     pub h0: f64,
     /// Wall time (s).
     pub wall_s: f64,
+    /// Whether the run used the impact configs' `[sph]` (continuity density from a
+    /// kernel-sum start, symmetric energy equation) instead of the case's own.
+    pub impact_formulation: bool,
 }
 
 /// Sedov-Taylor blast: `E = 1 J` in a unit cube of gas (`rho1 = 1 kg/m^3`, cold:
 /// `u = 1e-6 J/kg`), deposited with kernel weights `W(r, h0)` over the particles within
 /// `2 h0` of the centre; measured when the exact shock is at 0.2, 0.275 and 0.35 m
 /// (inside the cube's half-width 0.5 m).
-pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
+pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, ValidateError> {
     let (e, rho1) = (1.0, 1.0);
     let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let time_at = |r: f64| ((r / sedov.xi0).powi(5) * rho1 / e).sqrt();
     let t_end = time_at(0.35);
-    let case = gas_config("sedov", include_str!("../../configs/verify/sedov.toml"), t_end, a_m)?;
+    let mut case = gas_config("sedov", include_str!("../../configs/verify/sedov.toml"), t_end, a_m)?;
+    if impact_formulation {
+        // The impact configs' `[sph]`: continuity density from a kernel-sum start, the
+        // symmetric energy equation.
+        case.0.sph = crate::config::SphSection::default();
+    }
     let clock = std::time::Instant::now();
     let mut deposited = Ok(());
     let mut s = gas_solver(case, |p| {
@@ -454,15 +462,39 @@ pub fn run_sedov(a_m: f64) -> Result<SedovResult, ValidateError> {
         points.push(SedovPoint { t, r_exact: sedov.shock_radius(e, rho1, t), r_sph, peak });
     }
     let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
-    Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s: clock.elapsed().as_secs_f64() })
+    let wall_s = clock.elapsed().as_secs_f64();
+    Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s, impact_formulation })
+}
+
+/// The Sedov table of `r` (a row per time with pass or fail), its energy change and
+/// wall time, into `md`.
+fn sedov_table(md: &mut String, r: &SedovResult) {
+    let _ = writeln!(md, "| t (ms) | R exact (m) | R SPH (m) | difference | peak rho/rho1 (exact 4) | pass |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for p in &r.points {
+        let d = p.r_sph / p.r_exact - 1.0;
+        let _ = writeln!(
+            md,
+            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.2} | {} |",
+            p.t * 1e3,
+            p.r_exact,
+            p.r_sph,
+            100.0 * d,
+            p.peak,
+            if d.abs() < 0.03 { "pass" } else { "**fail**" }
+        );
+    }
+    let _ = writeln!(md, "\nTotal energy change over the run: {:+.2e}. Wall time {:.0} s.\n", r.energy_drift, r.wall_s);
 }
 
 /// Runs the Sedov case and writes `sedov.md` and its profile plots into `out`.
-/// `quick`: lattice a = 40 mm (62,500 particles), otherwise 20 mm (500,000).
-pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), ValidateError> {
+/// `quick`: lattice a = 40 mm (62,500 particles), otherwise 20 mm (500,000). Runs the
+/// case's own formulation and the impact configs'; returns both.
+pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 2]), ValidateError> {
     let a = if quick { 0.04 } else { 0.02 };
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let r = run_sedov(a)?;
+    let r = run_sedov(a, false)?;
+    let impact = run_sedov(a, true)?;
     let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let mut md = String::new();
     let _ = writeln!(md, "# Sedov-Taylor point blast, 3D, gamma = 5/3\n");
@@ -480,22 +512,13 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), V
         sedov.xi0,
         if quick { " --quick" } else { "" }
     );
-    let _ = writeln!(md, "| t (ms) | R exact (m) | R SPH (m) | difference | peak rho/rho1 (exact 4) | pass |");
-    let _ = writeln!(md, "|---|---|---|---|---|---|");
-    for p in &r.points {
-        let d = p.r_sph / p.r_exact - 1.0;
-        let _ = writeln!(
-            md,
-            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.2} | {} |",
-            p.t * 1e3,
-            p.r_exact,
-            p.r_sph,
-            100.0 * d,
-            p.peak,
-            if d.abs() < 0.03 { "pass" } else { "**fail**" }
-        );
-    }
-    let _ = writeln!(md, "\nTotal energy change over the run: {:+.2e}. Wall time {:.0} s.\n", r.energy_drift, r.wall_s);
+    sedov_table(&mut md, &r);
+    let _ = writeln!(
+        md,
+        "With the impact configs' formulation (`[sph]` defaults: continuity density from a kernel-sum start, the \
+         symmetric energy equation), the same case and criterion:\n"
+    );
+    sedov_table(&mut md, &impact);
     let t = r.points.last().expect("three points").t;
     let exact: Vec<[f64; 4]> = (1..=400)
         .map(|k| {
@@ -529,7 +552,7 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, SedovResult), V
     write_profile(&out.join("sedov_profile.csv"), &r.profile, |rr| sedov.state(1.0, 1.0, t, rr))?;
     let path = out.join("sedov.md");
     std::fs::write(&path, md).map_err(io(&path))?;
-    Ok((path, r))
+    Ok((path, [r, impact]))
 }
 
 /// One measurement time of the Noh case.
