@@ -271,6 +271,14 @@ impl Setup {
     /// mirror image about one of them: a body's centre or faces, its lattice origin (a
     /// site on the plane makes the lattice its own image) or its velocity off the plane.
     pub fn with_planes(mut self, planes: Planes) -> Result<Setup, String> {
+        // A ghost's id is `n * image + id` with `image` up to 3: 4 n must fit in 32 bits.
+        let kept = self.volume_count() * 0.5f64.powi(planes.0.count_ones() as i32);
+        if !planes.is_empty() && kept * 4.0 > u32::MAX as f64 {
+            let most = u32::MAX / 4;
+            return Err(format!(
+                "about {kept:.3e} particles, and with mirror planes at most {most} (32-bit ghost ids)"
+            ));
+        }
         for axis in (0..2).filter(|&a| planes.has(a)) {
             let c = ["x", "y"][axis];
             for b in &self.bodies {
@@ -372,6 +380,10 @@ mod tests {
         assert!(kept.build(1.2).y.iter().all(|&y| y >= 0.0));
         let err = body(&format!("{on_plane}velocity_km_s = [0.0, 1.0, 0.0]\n")).with_planes(y).unwrap_err();
         assert!(err.contains("v_y = 1 km/s"), "{err}");
+        let mut huge = body(on_plane);
+        huge.spacing = 1e-6;
+        let err = huge.with_planes(y).unwrap_err();
+        assert!(err.contains("32-bit ghost ids"), "{err}");
     }
 
     /// Table 2 of the paper: 640,490 particles at n_imp = 1e4, 6,375,728 at 1e5.
