@@ -224,6 +224,18 @@ fn permute_field<T: FieldType>(field: &mut Vec<T>, perm: &[u32], scratch: &mut V
     }
 }
 
+/// The store index of each id `0..n` in `ids` (0 for an id the store lacks; ids `n` and
+/// above, such as mirror ghosts', left out).
+pub fn slots(ids: &[u32], n: usize) -> Vec<u32> {
+    let mut slot = vec![0u32; n];
+    for (k, &id) in ids.iter().enumerate() {
+        if let Some(s) = slot.get_mut(id as usize) {
+            *s = k as u32;
+        }
+    }
+    slot
+}
+
 /// `src[idx[k]]` for every `k`, gathered in parallel into the front of `buf` (resized to
 /// `idx.len()` words), which holds any field type: each is at most 4 bytes with
 /// alignment at most 4.

@@ -244,8 +244,7 @@ impl Setup {
     /// and finite and quick however fine the lattice.
     pub fn volume_count(&self) -> f64 {
         let per_site = self.spacing.powi(3) / 4.0;
-        let kept = 0.5f64.powi(self.planes.0.count_ones() as i32);
-        self.bodies.iter().map(|b| kept * b.volume() / per_site).sum()
+        self.bodies.iter().map(|b| self.planes.share() * b.volume() / per_site).sum()
     }
 
     /// Particles per body, without building them.
@@ -272,7 +271,7 @@ impl Setup {
     /// site on the plane makes the lattice its own image) or its velocity off the plane.
     pub fn with_planes(mut self, planes: Planes) -> Result<Setup, String> {
         // A ghost's id is `n * image + id` with `image` up to 3: 4 n must fit in 32 bits.
-        let kept = self.volume_count() * 0.5f64.powi(planes.0.count_ones() as i32);
+        let kept = self.volume_count() * planes.share();
         if !planes.is_empty() && kept * 4.0 > u32::MAX as f64 {
             let most = u32::MAX / 4;
             return Err(format!(

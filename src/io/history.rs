@@ -141,12 +141,7 @@ impl HistoryWriter {
         if !current {
             // Mirror ghosts (ids past the store's count of real particles) are never
             // selected; their slots are left out.
-            let mut slot = vec![0u32; p.len()];
-            for (k, &id) in p.id.iter().enumerate() {
-                if let Some(s) = slot.get_mut(id as usize) {
-                    *s = k as u32;
-                }
-            }
+            let slot = crate::particles::slots(&p.id, p.len());
             // A selected id the store does not hold (a damaged id list) is an error here,
             // where it would index past the store.
             let n = p.len();

@@ -488,12 +488,7 @@ pub fn write_deferred(
 ) -> Result<PendingSnapshot, SnapshotError> {
     let io = |source| SnapshotError::Io { path: path.to_owned(), source };
     // where[id] = storage index
-    let mut slot = vec![0u32; n];
-    for (k, &id) in p.id.iter().enumerate() {
-        if let Some(s) = slot.get_mut(id as usize) {
-            *s = k as u32;
-        }
-    }
+    let slot = crate::particles::slots(&p.id, n);
     let fields: Vec<(&str, Dtype, u64)> = snapshot_fields()
         .filter(|f| only.is_none_or(|names| names.iter().any(|x| x == f.name)))
         .map(|f| (f.name, f.dtype, (n * f.dtype.size()) as u64))

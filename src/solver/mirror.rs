@@ -46,6 +46,11 @@ impl Planes {
         })
     }
 
+    /// The share of a body's sites on the kept side of the planes: a half per plane.
+    pub fn share(self) -> f64 {
+        0.5f64.powi(self.0.count_ones() as i32)
+    }
+
     /// Whether there is no plane.
     pub fn is_empty(self) -> bool {
         self.0 == 0
@@ -81,7 +86,7 @@ fn components(p: &mut Particles, axis: usize) -> [&mut Vec<f32>; 4] {
 /// Reflects particle `k` of `p` in the planes of `image`.
 fn reflect(p: &mut Particles, k: usize, image: u8) {
     for axis in 0..2 {
-        if (image >> axis) & 1 == 1 {
+        if Planes(image).has(axis) {
             for f in components(p, axis) {
                 if let Some(v) = f.get_mut(k) {
                     *v = -*v;
@@ -123,6 +128,11 @@ impl Mirror {
         self.planes
     }
 
+    /// The image a ghost's id stands for (its planes, as a bit mask).
+    fn image_of(&self, id: u32) -> u8 {
+        (id / self.n_real) as u8
+    }
+
     /// Ghosts held now.
     pub(super) fn n_ghosts(&self) -> usize {
         self.ghosts.len()
@@ -143,7 +153,7 @@ impl Mirror {
                 reflect(p, k, image);
             }
         }
-        let band = BAND * p.h.par_iter().copied().reduce(|| 0.0, f32::max);
+        let band = BAND * largest_h(p);
         let mut sources = Vec::new();
         let mut ids = Vec::new();
         for image in self.planes.images() {
@@ -157,19 +167,14 @@ impl Mirror {
         let first = p.len();
         p.append_copies(&sources);
         for (g, &id) in (first..p.len()).zip(&ids) {
-            reflect(p, g, (id / self.n_real) as u8);
+            reflect(p, g, self.image_of(id));
             p.id[g] = id;
         }
     }
 
     /// After a sort: where each ghost's source is, and which particles lie on a plane.
     pub(super) fn index(&mut self, p: &Particles) {
-        let mut slot = vec![0u32; self.n_real as usize];
-        for (k, &id) in p.id.iter().enumerate() {
-            if id < self.n_real {
-                slot[id as usize] = k as u32;
-            }
-        }
+        let slot = crate::particles::slots(&p.id, self.n_real as usize);
         self.ghosts.clear();
         self.sources.clear();
         self.ghost_ids.clear();
@@ -194,7 +199,7 @@ impl Mirror {
     pub(super) fn refresh(&self, p: &mut Particles) {
         for &(k, axes) in &self.on_plane {
             for axis in 0..2 {
-                if (axes >> axis) & 1 == 1 {
+                if Planes(axes).has(axis) {
                     let [_, v, a, vh] = components(p, axis);
                     for f in [v, a, vh] {
                         if let Some(x) = f.get_mut(k as usize) {
@@ -206,7 +211,7 @@ impl Mirror {
         }
         p.copy_particles(&self.sources, &self.ghosts);
         for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
-            reflect(p, g as usize, (id / self.n_real) as u8);
+            reflect(p, g as usize, self.image_of(id));
             p.id[g as usize] = id;
         }
     }
@@ -222,17 +227,22 @@ impl Mirror {
     /// Whether a particle without a ghost has come within [`ALARM`] largest `h` of a
     /// plane: the particles that close need as many ghosts of each image as they have.
     pub(super) fn stale(&self, p: &Particles) -> bool {
-        let alarm = ALARM * p.h.par_iter().copied().reduce(|| 0.0, f32::max);
+        let alarm = ALARM * largest_h(p);
         self.planes.images().any(|image| {
             let need = (0..p.len()).filter(|&k| p.id[k] < self.n_real && near(p, k, image, alarm)).count();
             let have = self
                 .sources
                 .iter()
                 .zip(&self.ghost_ids)
-                .filter(|&(&s, &id)| (id / self.n_real) as u8 == image && near(p, s as usize, image, alarm));
+                .filter(|&(&s, &id)| self.image_of(id) == image && near(p, s as usize, image, alarm));
             need > have.count()
         })
     }
+}
+
+/// The largest smoothing length of the store (m), which the bands are measured in.
+fn largest_h(p: &Particles) -> f32 {
+    p.h.par_iter().copied().reduce(|| 0.0, f32::max)
 }
 
 /// Coordinate `axis` (0 = x, 1 = y) of particle `k`.
@@ -243,7 +253,7 @@ fn coord(p: &Particles, k: usize, axis: usize) -> f32 {
 
 /// Whether particle `k` is off every plane of `image` and within `band` of each.
 fn near(p: &Particles, k: usize, image: u8, band: f32) -> bool {
-    (0..2).all(|a| (image >> a) & 1 == 0 || (coord(p, k, a) > 0.0 && coord(p, k, a) < band))
+    (0..2).all(|a| !Planes(image).has(a) || (coord(p, k, a) > 0.0 && coord(p, k, a) < band))
 }
 
 #[cfg(test)]

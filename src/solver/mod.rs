@@ -97,6 +97,11 @@ pub struct Params {
 }
 
 impl Params {
+    /// The clamp of `h` (m): `[h_min_factor, h_max_factor] h0`.
+    pub fn h_clamp(&self) -> (f32, f32) {
+        (self.h_min_factor * self.h0, self.h_max_factor * self.h0)
+    }
+
     /// From the `[sph]` section, for particles of initial smoothing length `h0` (m).
     pub fn from_config(s: &SphSection, h0: f32) -> Self {
         // `eps` keeps `mu` finite for particles at one place (Monaghan 1992).
@@ -466,8 +471,8 @@ impl Solver {
         let p = &mut self.p;
         // `rho_half` is the integrator's, and a kernel-sum density does not read it.
         std::mem::swap(&mut p.rho, &mut p.rho_half);
-        let (eta, hmin, hmax) = (self.params.eta, self.params.h_min_factor, self.params.h_max_factor);
-        let (lo, hi) = (hmin * self.params.h0, hmax * self.params.h0);
+        let eta = self.params.eta;
+        let (lo, hi) = self.params.h_clamp();
         (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH)).into_par_iter().for_each(|(h, rho, m)| {
             for k in 0..h.len() {
                 h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(lo, hi);
@@ -492,7 +497,7 @@ impl Solver {
         // Kinds of particles (mass, density) are few: one full sum each.
         let mut full: Vec<([u32; 2], f32)> = Vec::new();
         let h0 = self.params.h0;
-        let (hmin, hmax) = (self.params.h_min_factor * h0, self.params.h_max_factor * h0);
+        let (hmin, hmax) = self.params.h_clamp();
         for k in 0..p.len() {
             let key = [p.m[k], p.rho[k]].map(f32::to_bits);
             let s_full = match full.iter().find(|(c, _)| *c == key) {

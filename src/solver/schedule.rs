@@ -205,7 +205,7 @@ pub(super) fn choose_cycle(
 /// The integrator's parameters for a step of `dt` (s).
 pub(super) fn kick<'a>(params: &Params, eos: &'a [Eos], dt: f64) -> Kick<'a> {
     let continuity = params.density == DensityMethod::Continuity;
-    let (hmin, hmax) = (params.h_min_factor * params.h0, params.h_max_factor * params.h0);
+    let (hmin, hmax) = params.h_clamp();
     Kick::new(hmin, hmax, continuity, eos, params.pressure_floor).step(dt)
 }
 
