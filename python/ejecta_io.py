@@ -79,17 +79,20 @@ def _header(path, magic, file_len):
         if file_len is not None and (offset % ALIGN or offset < header_len or offset + len_bytes > file_len):
             raise ValueError(f"{path}: field {name!r}: column at {offset}+{len_bytes} is not inside the file")
         columns.append((name, dtype, offset, len_bytes, crc32))
-    return {"n": n, "step": step, "time_s": time_s, "header_len": int(header_len), "columns": columns}
+    planes = int(np.frombuffer(head[44:48], "<u4")[0])
+    return {"n": n, "step": step, "time_s": time_s, "planes": planes, "header_len": int(header_len), "columns": columns}
 
 
 class Snapshot:
     """A snapshot (.ejs): `s["p"]` is the pressure column, a read-only numpy.memmap of
-    `n_particles` values in particle id order (particle k at index k)."""
+    `n_particles` values in particle id order (particle k at index k). `planes` is the
+    writer's mirror planes (bit 0 x = 0, bit 1 y = 0); the rows hold the full domain
+    either way."""
 
     def __init__(self, path):
         self.path = pathlib.Path(path)
         h = _header(self.path, SNAPSHOT_MAGIC, self.path.stat().st_size)
-        self.n_particles, self.step, self.time_s = h["n"], h["step"], h["time_s"]
+        self.n_particles, self.step, self.time_s, self.planes = h["n"], h["step"], h["time_s"], h["planes"]
         self.columns = {name: (dtype, offset) for name, dtype, offset, _, _ in h["columns"]}
         self._crc32 = {name: crc for name, _, _, _, crc in h["columns"]}
 

@@ -127,7 +127,8 @@ pub fn bench(
     let store = Particles::bytes_per_particle() + sorting;
     let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
-    crate::io::snapshot::write_deferred(&snap, &s.p, s.real_count(), s.step, s.t, None)
+    let domain = crate::io::full_domain::FullDomain::of_store(s.planes(), &[n], &s.p);
+    crate::io::snapshot::write_deferred(&snap, &s.p, &domain, s.step, s.t, None)
         .and_then(|w| w.finish())
         .expect("temp dir is writable");
     let snapshot_write_s = clock.elapsed().as_secs_f64();

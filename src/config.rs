@@ -103,9 +103,27 @@ pub struct Config {
     /// General bodies.
     #[serde(default, rename = "body", skip_serializing_if = "Vec::is_empty")]
     pub bodies: Vec<BodySpec>,
+    /// Mirror planes: simulate one side of them.
+    #[serde(default, skip_serializing_if = "SymmetrySection::is_empty")]
+    pub symmetry: SymmetrySection,
     /// Inline materials (added to the built-in library; a name already taken must keep its definition).
     #[serde(default, rename = "material", skip_serializing_if = "Vec::is_empty")]
     pub materials: Vec<MaterialSpec>,
+}
+
+/// `[symmetry]`: mirror planes (docs/physics.md section 4).
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SymmetrySection {
+    /// `"x"` (the plane x = 0) and/or `"y"` (y = 0): the run simulates the side
+    /// `x >= 0` / `y >= 0` and its files hold the full domain.
+    pub planes: Vec<String>,
+}
+
+impl SymmetrySection {
+    fn is_empty(&self) -> bool {
+        self.planes.is_empty()
+    }
 }
 
 /// `[run]`.
@@ -592,6 +610,10 @@ impl Config {
             ));
         }
         self.sph.validate()?;
+        let planes = crate::solver::Planes::parse(&self.symmetry.planes).map_err(|e| invalid("symmetry.planes", e))?;
+        if self.symmetry.planes.len() > planes.0.count_ones() as usize {
+            return Err(invalid("symmetry.planes", "a plane is named twice"));
+        }
         positive("output.snapshot_interval_us", self.output.snapshot_interval_us)?;
         positive("output.restart_interval_us", self.output.restart_interval_us)?;
         if let Some(fields) = &self.output.fields {
@@ -664,6 +686,11 @@ impl Config {
             }
         }
         cfg
+    }
+
+    /// The mirror planes of `[symmetry]`.
+    pub fn planes(&self) -> crate::solver::Planes {
+        crate::solver::Planes::parse(&self.symmetry.planes).expect("validated planes")
     }
 
     /// The resolved config as TOML (every default written out).

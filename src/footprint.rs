@@ -11,6 +11,13 @@ use std::path::Path;
 /// docs/performance.md.
 pub const HELD_BYTES_PER_PARTICLE: f64 = 150.0;
 
+/// Bytes a run with one and with two mirror planes holds per simulated particle, at
+/// most, its ghosts included: 164.6 (half domain, ghosts 17% of the particles at
+/// 4.8 us) and 207.9 (quarter, 25% at 2.0 us) at n_imp = 1e4, 127.6 at the start of the
+/// 1e6 half domain (ghosts 1.6%), measured by `ejecta bench` (docs/performance.md): the
+/// ghosts' band follows the largest `h`, which grows in the ejecta.
+pub const HELD_BYTES_PER_SIMULATED_PARTICLE_WITH_PLANES: [f64; 2] = [170.0, 210.0];
+
 /// Bytes a full snapshot takes per particle (19 f32 fields, a u32 id and a u8 material).
 pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 81.0;
 
@@ -20,8 +27,12 @@ pub const MAX_PARTICLES: f64 = u32::MAX as f64;
 /// A run's estimated size.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Footprint {
-    /// Particles (from the bodies' volumes: within a few lattice layers of the count).
+    /// Particles of the full domain, which its files hold (from the bodies' volumes:
+    /// within a few lattice layers of the count).
     pub particles: f64,
+    /// Particles it simulates: the full domain's share on the kept side of its mirror
+    /// planes (all without).
+    pub simulated: f64,
     /// Bytes held while it runs.
     pub memory: f64,
     /// Snapshots it writes, the last at the end.
@@ -32,7 +43,8 @@ pub struct Footprint {
 
 /// The footprint of `cfg` with `setup`, from `t_start` or, resumed, from `t_from` (s).
 pub fn estimate(cfg: &Config, setup: &Setup, t_from: f64, t_end: f64) -> Footprint {
-    let particles = setup.volume_count();
+    let simulated = setup.volume_count();
+    let particles = simulated / setup.planes.share();
     let interval = cfg.output.snapshot_interval_us * 1e-6;
     let snapshots = (((t_end - t_from) / interval).max(0.0).ceil() as usize).saturating_add(1);
     // A history frame per step is at most 48 bytes a selected particle; the default
@@ -50,7 +62,11 @@ pub fn estimate(cfg: &Config, setup: &Setup, t_from: f64, t_end: f64) -> Footpri
         }
     };
     let disk = (snapshots as f64 * per_snapshot + restart) * particles;
-    Footprint { particles, memory: particles * HELD_BYTES_PER_PARTICLE, snapshots, disk }
+    let held = match setup.planes.0.count_ones() {
+        0 => HELD_BYTES_PER_PARTICLE,
+        k => HELD_BYTES_PER_SIMULATED_PARTICLE_WITH_PLANES[k as usize - 1],
+    };
+    Footprint { particles, simulated, memory: simulated * held, snapshots, disk }
 }
 
 /// Memory the system can give a new process (bytes): `MemAvailable` of `/proc/meminfo`;

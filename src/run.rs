@@ -9,6 +9,7 @@
 
 use crate::config::Config;
 use crate::footprint::{self, Footprint};
+use crate::io::full_domain::FullDomain;
 use crate::io::history::{self, History, HistoryWriter};
 use crate::io::snapshot::{self, Snapshot};
 use crate::physics::materials::MaterialLibrary;
@@ -64,6 +65,13 @@ pub enum RunError {
         /// Particles in the setup.
         count: usize,
     },
+    /// `[output.history] ids` names a mirror image, which a run with mirror planes
+    /// does not simulate.
+    #[error("[output.history] ids: {0}")]
+    HistoryImage(String),
+    /// `[symmetry] planes` that the set-up is not symmetric about.
+    #[error("[symmetry] planes: {0}")]
+    Symmetry(String),
     /// More particles than 32-bit ids can name.
     #[error(
         "the set-up has about {particles:.3e} particles, more than 32-bit particle ids can name ({max:.3e}): use a coarser lattice (a smaller n_imp)"
@@ -147,13 +155,13 @@ fn write_snapshot(
     cfg: &Config,
     out: &Path,
     k: usize,
-    solver: &Solver,
+    (solver, domain): (&Solver, &FullDomain),
     pending: &mut Pending,
     restart: bool,
 ) -> Result<(), RunError> {
     finish_snapshot(pending)?;
     let snap = |path: &Path, only| {
-        snapshot::write_deferred(path, &solver.p, solver.real_count(), solver.step, solver.t, only)
+        snapshot::write_deferred(path, &solver.p, domain, solver.step, solver.t, only)
             .map_err(|e| RunError::Snapshot(e.to_string()))
     };
     let path = out.join("snapshots").join(snapshot::snapshot_name(k));
@@ -457,9 +465,9 @@ fn truncate_log(path: &Path, step: u64) -> Result<(), RunError> {
 
 /// Receives a run's progress (a progress bar, a log, or nothing).
 pub trait Reporter {
-    /// The run directory is ready and the setup resolved; `counts` per body, and what
-    /// the run will hold and write.
-    fn start(&mut self, _setup: &Setup, _counts: &[usize], _size: &Footprint) {}
+    /// The run directory is ready and the setup resolved; its particles per body
+    /// (`domain`, simulated and full), and what the run will hold and write.
+    fn start(&mut self, _setup: &Setup, _domain: &FullDomain, _size: &Footprint) {}
     /// After every step.
     fn step(&mut self, _progress: &Progress) {}
 }
@@ -468,6 +476,8 @@ pub trait Reporter {
 struct Opened {
     _lock: RunLock,
     solver: Solver,
+    /// The full domain its files hold.
+    domain: FullDomain,
     /// Index of the next snapshot.
     next_out: usize,
     log: Log,
@@ -518,10 +528,21 @@ fn open_resumed(
     let snap = resume_point(cfg, lib, opts)?;
     let size = check_footprint(cfg, setup, opts, snap.header.time_s)?;
     let lock = lock_run_dir(&opts.out)?;
-    let p = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
+    let resume_err = |e: String| RunError::Resume(format!("{}: {e}", snap.path.display()));
+    if snap.header.planes != setup.planes.0 {
+        let written = crate::solver::Planes(snap.header.planes).names();
+        return Err(resume_err(format!(
+            "written with mirror planes {written}, the config has {}",
+            setup.planes.names()
+        )));
+    }
+    let full = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
+    // The snapshot holds the full domain: each body's simulated particles are its first rows.
+    let domain = FullDomain::of_rows(setup.planes, &setup.count(), &full).map_err(resume_err)?;
+    let p = domain.fold(full).map_err(resume_err)?;
     let (t, step) = (snap.header.time_s, snap.header.step);
-    let solver = Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step })
-        .map_err(|e| RunError::Resume(format!("{}: {e}", snap.path.display())))?;
+    let solver =
+        Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| resume_err(e.to_string()))?;
     // The next output time after the snapshot (a stop between output times wrote its
     // state under the index of the time it did not reach).
     let interval = cfg.output.snapshot_interval_us * 1e-6;
@@ -529,12 +550,8 @@ fn open_resumed(
     let next_out = if (done - done.round()).abs() < 1e-6 { done.round() as usize + 1 } else { done.ceil() as usize };
     // Checked before anything is changed: the frames to keep, or why the history
     // cannot continue.
-    let keep = kept_frames(cfg, &hist_path, solver.step, solver.p.len())?;
-    let counts = match read_bodies(&opts.out).map_err(RunError::Resume)? {
-        Some(bodies) => bodies.iter().map(|b| b.count as usize).collect(),
-        None => setup.count(),
-    };
-    reporter.start(setup, &counts, &size);
+    let keep = kept_frames(cfg, &hist_path, solver.step, domain.n_full())?;
+    reporter.start(setup, &domain, &size);
     // A new end (the one difference resume_point allows) is the run's from now on.
     let (saved, text) = (opts.out.join("config.toml"), cfg.to_toml());
     if std::fs::read_to_string(&saved).ok().as_deref() != Some(text.as_str()) {
@@ -545,10 +562,12 @@ fn open_resumed(
     truncate_log(&log_path, solver.step)?;
     let file = OpenOptions::new().append(true).open(&log_path).map_err(io(&log_path))?;
     let history = match keep {
-        Some(keep) => Some(HistoryWriter::reopen(&hist_path, keep).map_err(|e| RunError::Resume(e.to_string()))?),
+        Some(keep) => {
+            Some(HistoryWriter::reopen(&hist_path, keep, &domain).map_err(|e| RunError::Resume(e.to_string()))?)
+        }
         None => None,
     };
-    Ok(Opened { _lock: lock, solver, next_out, log: Log { w: BufWriter::new(file), path: log_path }, history })
+    Ok(Opened { _lock: lock, solver, domain, next_out, log: Log { w: BufWriter::new(file), path: log_path }, history })
 }
 
 /// The history frames a run of `n` particles resumed at `step` keeps (`None` without a
@@ -589,19 +608,28 @@ fn open_fresh(
     // Checked before the output directory is touched, so that a run that cannot fit or a
     // bad id loses nothing.
     let size = check_footprint(cfg, setup, opts, setup.t_start)?;
-    let counts = setup.count();
-    let count: usize = counts.iter().sum();
+    let p0 = setup.build(cfg.sph.eta);
+    let domain = FullDomain::of_store(setup.planes, &setup.count(), &p0);
+    let count = domain.n_full();
     if let Some(&id) = cfg.output.history.ids.iter().find(|&&id| id as usize >= count) {
         return Err(RunError::HistoryId { id, count });
     }
-    let lock = prepare_dir(cfg, opts)?;
-    write_bodies(&opts.out, body_records(setup, &counts))?;
-    reporter.start(setup, &counts, &size);
-    let p0 = setup.build(cfg.sph.eta);
+    // The history's particles by their simulated ids (explicit ids are full ids).
     let every = cfg.output.history.every_steps;
+    let selected = match &cfg.output.history.ids {
+        ids if ids.is_empty() => history::select(&cfg.output.history, setup, &p0),
+        ids => {
+            ids.iter().map(|&id| domain.to_simulated(id)).collect::<Result<_, _>>().map_err(RunError::HistoryImage)?
+        }
+    };
+    let lock = prepare_dir(cfg, opts)?;
+    write_bodies(&opts.out, body_records(setup, domain.full_counts()))?;
+    reporter.start(setup, &domain, &size);
     let history = if every > 0 {
-        let ids = history::select(&cfg.output.history, setup, &p0);
-        Some(HistoryWriter::create(&hist_path, ids, every).map_err(|e| RunError::Snapshot(e.to_string()))?)
+        Some(
+            HistoryWriter::create(&hist_path, selected, every, &domain)
+                .map_err(|e| RunError::Snapshot(e.to_string()))?,
+        )
     } else {
         None
     };
@@ -610,8 +638,8 @@ fn open_fresh(
     let mut log = Log { w: BufWriter::new(file), path: log_path };
     writeln!(log.w, "{LOG_HEADER}").map_err(io(&log.path))?;
     log.row(0, solver.t, 0.0, &solver.diagnostics(), start.elapsed().as_secs_f64())?;
-    write_snapshot(cfg, &opts.out, 0, &solver, pending, true)?;
-    Ok(Opened { _lock: lock, solver, next_out: 1, log, history })
+    write_snapshot(cfg, &opts.out, 0, (&solver, &domain), pending, true)?;
+    Ok(Opened { _lock: lock, solver, domain, next_out: 1, log, history })
 }
 
 /// Runs `cfg` into `opts.out`, reporting to `reporter`: snapshots every
@@ -624,12 +652,12 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     // Stored and compared with every material it uses written inline.
     let cfg = &cfg.self_contained(lib);
-    let setup = Setup::from_config(cfg, lib);
+    let setup = Setup::from_config(cfg, lib).with_planes(cfg.planes()).map_err(RunError::Symmetry)?;
     let start = Instant::now();
     let every = cfg.output.history.every_steps;
     // The last snapshot written, until it is complete on disk.
     let mut pending = Pending::new();
-    let Opened { _lock, mut solver, mut next_out, mut log, mut history } = if opts.resume {
+    let Opened { _lock, mut solver, domain, mut next_out, mut log, mut history } = if opts.resume {
         open_resumed(cfg, lib, opts, &setup, reporter)?
     } else {
         open_fresh(cfg, opts, &setup, reporter, &mut pending, start)?
@@ -649,7 +677,7 @@ pub fn run(
     let step0 = solver.step;
     let interval = cfg.output.snapshot_interval_us * 1e-6;
     let t_end = end_time(&setup, opts);
-    let n = solver.p.len();
+    let n = solver.real_count();
     let mut last = first;
     let mut p_max = first.p_max;
     let loop_start = Instant::now();
@@ -681,7 +709,7 @@ pub fn run(
                 h.flush().map_err(|e| RunError::Snapshot(e.to_string()))?;
             }
             let restart = next_out.is_multiple_of(cfg.output.restart_every()) || solver.t >= t_end - eps;
-            write_snapshot(cfg, &opts.out, next_out, &solver, &mut pending, restart)?;
+            write_snapshot(cfg, &opts.out, next_out, (&solver, &domain), &mut pending, restart)?;
             next_out += 1;
             wrote_last = true;
         }
@@ -696,7 +724,7 @@ pub fn run(
     }
     if !wrote_last {
         // The end (or --until-us) between two output times: keep a resumable state.
-        write_snapshot(cfg, &opts.out, next_out, &solver, &mut pending, true)?;
+        write_snapshot(cfg, &opts.out, next_out, (&solver, &domain), &mut pending, true)?;
     }
     finish_snapshot(&mut pending)?;
     log.flush()?;

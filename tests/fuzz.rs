@@ -158,12 +158,13 @@ fn runner() -> TestRunner {
     TestRunner::new(RunnerConfig { cases: cases(), failure_persistence: None, ..RunnerConfig::default() })
 }
 
-/// Config text: the smoke config with every key written out, values replaced by
-/// hostile ones, lines dropped or bytes changed. Parsed, validated, sized; a set-up
-/// small enough is built and stepped twice.
+/// Config text: the smoke config with every key written out (a mirror plane
+/// included), values replaced by hostile ones, lines dropped or bytes changed. Parsed,
+/// validated, sized; a set-up small enough is built and stepped twice.
 #[test]
 fn config_text() {
-    let (cfg, _) = smoke();
+    let (mut cfg, _) = smoke();
+    cfg.symmetry.planes = vec!["y".into()];
     let text = cfg.to_toml();
     let lines: Vec<String> = text.lines().map(str::to_string).collect();
     let values = [
@@ -223,7 +224,9 @@ fn config_text() {
 fn step_config(text: &str) -> Result<(), String> {
     let (cfg, lib) =
         Config::parse(text, Path::new("fuzz.toml"), &MaterialLibrary::builtin()).map_err(|e| e.to_string())?;
-    let setup = Setup::from_config(&cfg, &lib);
+    let setup = Setup::from_config(&cfg, &lib)
+        .with_planes(cfg.planes())
+        .map_err(|e| format!("fuzz.toml: [symmetry] planes: {e}"))?;
     let size = ejecta::footprint::estimate(&cfg, &setup, setup.t_start, cfg.run.t_end_us * 1e-6);
     if size.particles.is_nan() || size.particles > MAX_STEPPED {
         return Ok(());
@@ -317,7 +320,8 @@ fn history_bytes() {
         p.vz[k] = k as f32;
     }
     let good = dir.join("good.ejh");
-    let mut w = HistoryWriter::create(&good, vec![1, 7, 49], 2).unwrap();
+    let mut w =
+        HistoryWriter::create(&good, vec![1, 7, 49], 2, &ejecta::io::full_domain::FullDomain::whole(n)).unwrap();
     for f in 0..3u64 {
         w.append(&p, 2 * f, f as f64 * 1e-9).unwrap();
     }

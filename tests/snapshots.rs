@@ -91,7 +91,7 @@ fn write_resealed(path: &Path, mut bytes: Vec<u8>) {
     for c in &mut cols {
         c.crc32 = Some(snapshot::crc32(&bytes[c.offset as usize..(c.offset + c.len_bytes) as usize]));
     }
-    let header = snapshot::encode_header(snapshot::MAGIC, h.version, h.n_particles, h.step, h.time_s, &cols);
+    let header = snapshot::encode_header(snapshot::MAGIC, h.info(), &cols);
     bytes[..header.len()].copy_from_slice(&header);
     std::fs::write(path, bytes).unwrap();
 }

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use ejecta::config::Config;
+use ejecta::io::full_domain::FullDomain;
 use ejecta::io::snapshot::Snapshot;
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::setup::Setup;
@@ -25,18 +26,26 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
     if o.steps == 0 {
         bail!("--steps must be at least 1");
     }
+    // The config's [symmetry] planes unless --planes names others.
+    let (planes, key) = match o.planes.as_slice() {
+        [] => (cfg.planes(), "[symmetry] planes"),
+        names => (Planes::parse(names).map_err(|e| anyhow::anyhow!("--planes: {e}"))?, "--planes"),
+    };
+    let setup = Setup::from_config(cfg, lib)
+        .with_planes(planes)
+        .map_err(|e| anyhow::anyhow!("{key}: {}: {e}", config.display()))?;
     let start = match &o.from {
         Some(path) => {
             let snap = Snapshot::open(path)?;
-            let p = snap.to_particles().with_context(|| format!("{}", path.display()))?;
+            let full = snap.to_particles().with_context(|| format!("{}", path.display()))?;
+            // A snapshot holds the full domain: the simulated side is each body's first rows.
+            let domain = FullDomain::of_rows(planes, &setup.count(), &full)
+                .map_err(|e| anyhow::anyhow!("--from {}: {e}", path.display()))?;
+            let p = domain.fold(full).map_err(|e| anyhow::anyhow!("--from {}: {e}", path.display()))?;
             Some((p, snap.header.time_s, snap.header.step))
         }
         None => None,
     };
-    let planes = Planes::parse(&o.planes).map_err(|e| anyhow::anyhow!("--planes: {e}"))?;
-    let setup = Setup::from_config(cfg, lib)
-        .with_planes(planes)
-        .map_err(|e| anyhow::anyhow!("--planes: {}: {e}", config.display()))?;
     let report =
         ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match &o.from {
             Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),

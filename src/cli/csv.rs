@@ -2,6 +2,7 @@
 
 use anyhow::Result;
 use ejecta::analysis::resolution::{Findings, RunFigures};
+use ejecta::analysis::symmetry::SymmetryPair;
 use ejecta::physics::hugoniot::HugoniotState;
 use ejecta::validate::contact::ContactResult;
 use ejecta::validate::{NohPoint, NohResult, PlanarResult, SedovPoint, SedovResult};
@@ -45,6 +46,27 @@ impl CsvRow for &RunFigures {
             self.downstream,
             self.upstream,
             self.p_peak.0 / 1e9
+        )
+    }
+}
+
+impl CsvRow for &SymmetryPair {
+    const HEADER: &'static str = "particles,ncc_min,m_1kms_full,m_1kms_mirrored,m_vi_full,m_vi_mirrored,worst_p_max,worst_p_q999,wall_s_full,wall_s_mirrored,pass";
+    fn row(&self) -> String {
+        let (pm, pq) = self.worst_pressure();
+        format!(
+            "{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.1},{:.1},{}",
+            self.particles[1],
+            self.ncc_min,
+            self.m_1kms[0],
+            self.m_1kms[1],
+            self.m_vi[0],
+            self.m_vi[1],
+            pm,
+            pq,
+            self.wall_s[0],
+            self.wall_s[1],
+            self.pass()
         )
     }
 }

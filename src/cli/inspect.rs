@@ -134,6 +134,11 @@ fn run_state(out: &mut impl Write, dir: &Path) -> Result<()> {
         }
         None => writeln!(out, "bodies: not recorded (a run older than bodies.toml)")?,
     }
+    let planes = table.get("symmetry").and_then(|s| s.get("planes")).and_then(toml::Value::as_array);
+    if let Some(planes) = planes.filter(|p| !p.is_empty()) {
+        let names: Vec<String> = planes.iter().map(|p| p.to_string()).collect();
+        writeln!(out, "mirror planes [{}]: the kept side simulated, the files hold the full domain", names.join(", "))?;
+    }
     writeln!(out, "{:>8} {:>12} {:>8} {:>12}  state", "snapshot", "t_us", "step", "bytes")?;
     let mut last_good = None;
     for (k, path) in snapshot::list_snapshots(dir)? {

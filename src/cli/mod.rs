@@ -157,11 +157,12 @@ enum Command {
         /// (planar flyers that close a gap before they strike), sedov (Sedov-Taylor
         /// blast), noh (Noh implosion), resolution (finished runs of one impact
         /// compared, needs --runs LOW,HIGH), findings (the paper's findings on finished
-        /// runs, needs --runs OBLIQUE,VERTICAL), or all (the cases that run their own
-        /// simulations: planar, contact, sedov, noh).
-        #[arg(default_value = "all", value_parser = ["planar", "contact", "sedov", "noh", "resolution", "findings", "all"])]
+        /// runs, needs --runs OBLIQUE,VERTICAL), symmetry (finished runs without and with
+        /// mirror planes compared, needs --runs FULL,MIRRORED[,FULL,MIRRORED]), or all
+        /// (the cases that run their own simulations: planar, contact, sedov, noh).
+        #[arg(default_value = "all", value_parser = ["planar", "contact", "sedov", "noh", "resolution", "findings", "symmetry", "all"])]
         case: String,
-        /// For resolution and findings: run directories (see the case).
+        /// For resolution, findings and symmetry: run directories (see the case).
         #[arg(long, value_delimiter = ',')]
         runs: Vec<PathBuf>,
         /// For resolution: the comparison time (us).
@@ -205,6 +206,7 @@ enum Command {
         all_pairs: bool,
         /// Simulate the kept side of these mirror planes only (x, y; comma-separated), with
         /// ghosts beside them: what a half (y) or quarter (x,y) domain holds and costs.
+        /// Without, the config's `[symmetry] planes`.
         #[arg(long, value_delimiter = ',', value_name = "PLANE[,PLANE]")]
         planes: Vec<String>,
     },

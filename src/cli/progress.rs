@@ -5,6 +5,7 @@
 use anyhow::Result;
 use ejecta::config::Config;
 use ejecta::footprint::{self, Footprint};
+use ejecta::io::full_domain::FullDomain;
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::run::{self, RunOptions};
 use ejecta::setup::Setup;
@@ -25,9 +26,15 @@ struct BarReporter {
 }
 
 impl run::Reporter for BarReporter {
-    fn start(&mut self, setup: &Setup, counts: &[usize], size: &Footprint) {
-        let n: usize = counts.iter().sum();
-        let bodies: Vec<String> = setup.bodies.iter().zip(counts).map(|(b, c)| format!("{} {c}", b.name)).collect();
+    fn start(&mut self, setup: &Setup, domain: &FullDomain, size: &Footprint) {
+        let counts = domain.full_counts();
+        let n = domain.n_full();
+        let mut bodies: Vec<String> = setup.bodies.iter().zip(counts).map(|(b, c)| format!("{} {c}", b.name)).collect();
+        if !setup.planes.is_empty() {
+            let simulated = domain.simulated_counts().iter().sum::<usize>();
+            bodies
+                .push(format!("{simulated} simulated on the kept side of the mirror planes {}", setup.planes.names()));
+        }
         let t_end = self.until_us.map_or(setup.t_end * 1e6, |u| u.min(setup.t_end * 1e6));
         let line = format!(
             "{}: {n} particles ({}), lattice a = {:.4} mm, t = {:.3} .. {:.3} us; holds about {}, writes about {} ({} snapshots)",

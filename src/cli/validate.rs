@@ -3,6 +3,7 @@
 use super::csv;
 use anyhow::{Result, bail};
 use ejecta::analysis::resolution::{findings_report, resolution_report};
+use ejecta::analysis::symmetry::symmetry_report;
 use ejecta::validate::{self, contact};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -30,6 +31,12 @@ pub fn validate(out: &mut impl Write, case: &str, quick: bool, dir: &Path, runs:
         "resolution" => {
             let (path, figs) = resolution_report(dir, runs, t_us)?;
             csv::write(out, &figs)?;
+            wrote(path);
+            return Ok(());
+        }
+        "symmetry" => {
+            let (path, pairs) = symmetry_report(dir, runs)?;
+            csv::write(out, &pairs)?;
             wrote(path);
             return Ok(());
         }

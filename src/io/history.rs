@@ -9,7 +9,10 @@
 //! A partial last frame (a crash mid-write) is ignored by the reader.
 
 use crate::config::HistorySection;
-use crate::io::snapshot::{ALIGN, Header, SnapshotError, encode_header, layout, map_file, parse_header_with};
+use crate::io::full_domain::FullDomain;
+use crate::io::snapshot::{
+    ALIGN, Header, HeaderInfo, SnapshotError, encode_header, layout, map_file, parse_header_with,
+};
 use crate::particles::{Dtype, Particles};
 use crate::setup::Setup;
 use memmap2::Mmap;
@@ -30,11 +33,9 @@ fn align_up(x: u64) -> u64 {
     x.div_ceil(ALIGN) * ALIGN
 }
 
-/// The selected ids of `cfg` on the initial particles `p` (id order, as built).
+/// The ids of the initial particles `p` (id order, as built) that pass the filters of
+/// `cfg` (its `ids` aside).
 pub fn select(cfg: &HistorySection, setup: &Setup, p: &Particles) -> Vec<u32> {
-    if !cfg.ids.is_empty() {
-        return cfg.ids.clone();
-    }
     let counts = setup.count();
     let body_range = cfg.body.as_ref().map(|name| {
         let k = setup.bodies.iter().position(|b| &b.name == name).expect("validated body name");
@@ -77,6 +78,7 @@ pub fn select(cfg: &HistorySection, setup: &Setup, p: &Particles) -> Vec<u32> {
 pub struct HistoryWriter {
     path: PathBuf,
     file: File,
+    /// The selected particles' simulated ids (their full ids are in the file).
     ids: Vec<u32>,
     /// Store index of each of `ids` at the last frame.
     at: Vec<u32>,
@@ -88,11 +90,13 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> SnapshotError + '_ {
 }
 
 impl HistoryWriter {
-    /// Creates `path` with the header and the ids.
-    pub fn create(path: &Path, ids: Vec<u32>, every_steps: u64) -> Result<Self, SnapshotError> {
+    /// Creates `path` with the header and the full ids (`domain`) of the particles with
+    /// simulated ids `ids`.
+    pub fn create(path: &Path, ids: Vec<u32>, every_steps: u64, domain: &FullDomain) -> Result<Self, SnapshotError> {
         let n = ids.len() as u64;
         let fields: Vec<(&str, Dtype, u64)> = FIELDS.iter().map(|&f| (f, Dtype::F32, 4 * n)).collect();
-        let mut header = encode_header(MAGIC, HISTORY_VERSION, n, every_steps, 0.0, &layout(&fields));
+        let info = HeaderInfo { version: HISTORY_VERSION, n, step: every_steps, ..Default::default() };
+        let mut header = encode_header(MAGIC, info, &layout(&fields));
         // Frame-relative offsets: step and time first, then the fields in order.
         let mut off = 16u64;
         let n_fields = FIELDS.len();
@@ -108,7 +112,8 @@ impl HistoryWriter {
         let frames_at = align_up(ids_at + 4 * n);
         let mut bytes = header;
         bytes.resize(ids_at as usize, 0);
-        bytes.extend_from_slice(bytemuck::cast_slice(&ids));
+        let full: Vec<u32> = ids.iter().map(|&id| domain.to_full(id)).collect();
+        bytes.extend_from_slice(bytemuck::cast_slice(&full));
         bytes.resize(frames_at as usize, 0);
         let mut file = File::create(path).map_err(io(path))?;
         file.write_all(&bytes).map_err(io(path))?;
@@ -116,10 +121,12 @@ impl HistoryWriter {
     }
 
     /// Reopens an existing history to append after its first `keep_frames` frames
-    /// (dropping later ones, as when a run resumes from an earlier snapshot).
-    pub fn reopen(path: &Path, keep_frames: usize) -> Result<Self, SnapshotError> {
+    /// (dropping later ones, as when a run resumes from an earlier snapshot); its ids
+    /// are full ids of `domain`.
+    pub fn reopen(path: &Path, keep_frames: usize, domain: &FullDomain) -> Result<Self, SnapshotError> {
         let h = History::open(path)?;
-        let ids = h.ids().to_vec();
+        let bad = |problem: String| SnapshotError::Format { path: path.to_owned(), problem };
+        let ids = h.ids().iter().map(|&id| domain.to_simulated(id).map_err(bad)).collect::<Result<_, _>>()?;
         let keep = keep_frames.min(h.n_frames());
         let len = h.frames_at + keep as u64 * h.frame_bytes;
         drop(h);
@@ -293,7 +300,7 @@ mod tests {
             p.id[k] = (n - 1 - k) as u32; // reversed storage order
         }
         let ids = vec![3u32, 10, 49];
-        let mut w = HistoryWriter::create(&path, ids.clone(), 2).unwrap();
+        let mut w = HistoryWriter::create(&path, ids.clone(), 2, &FullDomain::whole(n)).unwrap();
         for step in 0..5u64 {
             for k in 0..n {
                 p.vz[k] = p.id[k] as f32 * 10.0 + step as f32;
@@ -322,7 +329,7 @@ mod tests {
         let e = History::open(&path).unwrap().check_ids(2).unwrap_err().to_string();
         assert!(e.contains("selected id") && e.contains("2 particles") && e.contains("damaged"), "{e}");
         // Reopen keeping two frames, append one.
-        let mut w = HistoryWriter::reopen(&path, 2).unwrap();
+        let mut w = HistoryWriter::reopen(&path, 2, &FullDomain::whole(n)).unwrap();
         let e = w.append(&Particles::zeroed(2), 98, 0.9).unwrap_err().to_string();
         assert!(e.contains("selected id 3") && e.contains("2 particles"), "{e}");
         w.append(&p, 99, 1.0).unwrap();

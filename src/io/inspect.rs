@@ -24,7 +24,8 @@ fn fields_json(columns: &[crate::io::snapshot::Column]) -> Vec<serde_json::Value
 }
 
 /// The header as JSON: keys `format_version`, `kind`, `n_particles`, `step`, `time_s`,
-/// `header_len`, and `fields` (`name`, `dtype` as numpy, `components`, `offset`,
+/// `header_len`, `planes` (the writer's mirror planes, bit 0 x = 0, bit 1 y = 0; the
+/// rows are the full domain either way) and `fields` (`name`, `dtype` as numpy, `components`, `offset`,
 /// `len_bytes`), enough for `numpy.memmap` or any other reader.
 pub fn header_json(s: &Snapshot) -> serde_json::Value {
     let h = &s.header;
@@ -36,6 +37,7 @@ pub fn header_json(s: &Snapshot) -> serde_json::Value {
         "step": h.step,
         "time_s": h.time_s,
         "header_len": h.header_len,
+        "planes": h.planes,
         "fields": fields_json(&h.columns),
     })
 }
@@ -54,6 +56,10 @@ pub fn print_header(out: &mut impl Write, s: &Snapshot) -> std::io::Result<()> {
     let h = &s.header;
     writeln!(out, "{}: ejecta snapshot, format version {}", s.path.display(), h.version)?;
     writeln!(out, "step {}, t = {:.6} us, {} particles", h.step, h.time_s * 1e6, h.n_particles)?;
+    if h.planes != 0 {
+        let planes = crate::solver::Planes(h.planes).names();
+        writeln!(out, "mirror planes {planes}: simulated on their kept side, the rows hold the full domain")?;
+    }
     writeln!(out, "{:<10} {:<5} {:>12} {:>14} {:>10}", "field", "type", "offset", "bytes", "crc32")?;
     for c in &h.columns {
         let crc = c.crc32.map_or("-".to_string(), |v| format!("{v:08x}"));

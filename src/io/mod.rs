@@ -3,6 +3,7 @@
 //! export. The layouts are in docs/snapshot-format.md.
 
 pub mod export;
+pub mod full_domain;
 pub mod history;
 pub mod inspect;
 pub mod snapshot;

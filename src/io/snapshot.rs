@@ -10,7 +10,8 @@
 //! 24   step         u64
 //! 32   time_s       f64
 //! 40   n_fields     u32
-//! 44   reserved     u32
+//! 44   planes       u32      mirror planes of the run that wrote it: bit 0 x = 0, bit 1
+//!                            y = 0 (0: none; the rows are the full domain either way)
 //! 48   n_fields x { name [u8; 16] (NUL-padded), dtype u8 (0 f32, 1 u32, 2 u8),
 //!                   components u8, pad [u8; 2], crc32 u32, offset u64, len_bytes u64 }
 //!                   (40 bytes; crc32 is the CRC-32 of the column's bytes, version 2 on)
@@ -26,6 +27,7 @@
 //! Writers write to a temporary name, flush and rename, so a final name never holds a
 //! partial file.
 
+use crate::io::full_domain::FullDomain;
 use crate::particles::{Dtype, FIELDS, FieldInfo, Particles, gather_into};
 use memmap2::Mmap;
 use std::fs::File;
@@ -123,6 +125,17 @@ pub struct Header {
     pub columns: Vec<Column>,
     /// Header bytes.
     pub header_len: u32,
+    /// The mirror planes of the run that wrote the file (bit 0 x = 0, bit 1 y = 0); its
+    /// rows hold the full domain (`io::full_domain`).
+    pub planes: u8,
+}
+
+impl Header {
+    /// What the header holds besides its columns, to encode it again.
+    pub fn info(&self) -> HeaderInfo {
+        let Header { version, n_particles: n, step, time_s, planes, .. } = *self;
+        HeaderInfo { version, n, step, time_s, planes }
+    }
 }
 
 fn dtype_code(d: Dtype) -> u8 {
@@ -162,9 +175,25 @@ fn header_size(n_fields: usize) -> usize {
     FIXED + ENTRY * n_fields + 8
 }
 
-/// Serializes a header of format `version` for `columns` of `n` particles (a column
-/// without a checksum writes 0 there).
-pub fn encode_header(magic: &[u8; 8], version: u32, n: u64, step: u64, time_s: f64, columns: &[Column]) -> Vec<u8> {
+/// What a header holds besides its columns.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct HeaderInfo {
+    /// Format version.
+    pub version: u32,
+    /// Particles (rows).
+    pub n: u64,
+    /// Solver step (a history: steps between frames).
+    pub step: u64,
+    /// Simulated time (s).
+    pub time_s: f64,
+    /// Mirror planes of the run that wrote it.
+    pub planes: u8,
+}
+
+/// Serializes a header `info` for `columns` (a column without a checksum writes 0
+/// there).
+pub fn encode_header(magic: &[u8; 8], info: HeaderInfo, columns: &[Column]) -> Vec<u8> {
+    let HeaderInfo { version, n, step, time_s, planes } = info;
     let header_len = header_size(columns.len());
     let mut h = Vec::with_capacity(header_len);
     h.extend_from_slice(magic);
@@ -174,7 +203,7 @@ pub fn encode_header(magic: &[u8; 8], version: u32, n: u64, step: u64, time_s: f
     h.extend_from_slice(&step.to_le_bytes());
     h.extend_from_slice(&time_s.to_le_bytes());
     h.extend_from_slice(&(columns.len() as u32).to_le_bytes());
-    h.extend_from_slice(&0u32.to_le_bytes());
+    h.extend_from_slice(&(planes as u32).to_le_bytes());
     for c in columns {
         let mut name = [0u8; NAME_LEN];
         name[..c.name.len()].copy_from_slice(c.name.as_bytes());
@@ -231,6 +260,10 @@ pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -
         return Err("header checksum mismatch (corrupted header)".into());
     }
     let n_particles = u64_at(16);
+    let planes = u32_at(44);
+    if planes > 3 {
+        return Err(format!("unknown mirror planes {planes} (bit 0 is x = 0, bit 1 y = 0)"));
+    }
     let mut columns = Vec::with_capacity(n_fields);
     for k in 0..n_fields {
         let e = FIXED + ENTRY * k;
@@ -273,6 +306,7 @@ pub fn parse_header_with(bytes: &[u8], magic: &[u8; 8], file_len: Option<u64>) -
         time_s: f64::from_le_bytes(bytes[32..40].try_into().expect("8 bytes")),
         columns,
         header_len: header_len as u32,
+        planes: planes as u8,
     })
 }
 
@@ -437,10 +471,10 @@ pub fn snapshot_fields() -> impl Iterator<Item = &'static FieldInfo> {
     FIELDS.iter().filter(|f| f.in_snapshot)
 }
 
-/// Writes `p` (any order) as a snapshot of every field in id order at `path`, through
-/// `path.tmp`.
+/// Writes `p` (any order, no mirror planes) as a snapshot of every field in id order at
+/// `path`, through `path.tmp`.
 pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), SnapshotError> {
-    write_deferred(path, p, p.len(), step, time_s, None)?.finish()
+    write_deferred(path, p, &FullDomain::whole(p.len()), step, time_s, None)?.finish()
 }
 
 /// A snapshot whose bytes are written (to `path.tmp`) while another thread waits for
@@ -475,26 +509,28 @@ impl Drop for PendingSnapshot {
 /// Particles a snapshot's writer gathers at a time (4 MiB of a 4-byte column).
 const WRITE_CHUNK: usize = 1 << 20;
 
-/// [`write`] of the particles with ids `0..n` (the store may hold mirror ghosts
-/// besides, with higher ids) and the snapshot fields named in `only` (all without), up
-/// to the disk sync and rename, which a [`PendingSnapshot`] completes.
+/// [`write`] of the full domain of `p` (its simulated particles, ids `0..n`, and the
+/// images of the mirror planes of `domain`; the store's ghosts are left out) and the
+/// snapshot fields named in `only` (all without), up to the disk sync and rename,
+/// which a [`PendingSnapshot`] completes.
 pub fn write_deferred(
     path: &Path,
     p: &Particles,
-    n: usize,
+    domain: &FullDomain,
     step: u64,
     time_s: f64,
     only: Option<&[String]>,
 ) -> Result<PendingSnapshot, SnapshotError> {
     let io = |source| SnapshotError::Io { path: path.to_owned(), source };
-    // where[id] = storage index
-    let slot = crate::particles::slots(&p.id, n);
+    let rows = domain.rows(p);
+    let n = rows.index.len();
     let fields: Vec<(&str, Dtype, u64)> = snapshot_fields()
         .filter(|f| only.is_none_or(|names| names.iter().any(|x| x == f.name)))
         .map(|f| (f.name, f.dtype, (n * f.dtype.size()) as u64))
         .collect();
     let mut columns = layout(&fields);
-    let header = encode_header(MAGIC, FORMAT_VERSION, n as u64, step, time_s, &columns);
+    let info = HeaderInfo { version: FORMAT_VERSION, n: n as u64, step, time_s, planes: domain.planes().0 };
+    let header = encode_header(MAGIC, info, &columns);
     let tmp = path.with_extension("ejs.tmp");
     let file = File::create(&tmp).map_err(io)?;
     let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
@@ -508,13 +544,22 @@ pub fn write_deferred(
         w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
         let mut crc = crc32fast::Hasher::new();
-        for ids in slot.chunks(WRITE_CHUNK) {
-            // In id order: a parallel gather through `slot`.
+        for (chunk, at) in rows.index.chunks(WRITE_CHUNK).zip((0..).step_by(WRITE_CHUNK)) {
+            // In row order: a parallel gather through the rows' store indices; the id
+            // of a row is its index, an image's values its source's mirrored.
             let bytes: &[u8] = match c.dtype {
-                Dtype::F32 | Dtype::U32 => {
-                    bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), ids, &mut buf))
+                Dtype::U32 if c.name == "id" => {
+                    buf.clear();
+                    buf.extend(at as u32..(at + chunk.len()) as u32);
+                    bytemuck::cast_slice(&buf)
                 }
-                Dtype::U8 => gather_into(src, ids, &mut buf),
+                Dtype::F32 => {
+                    let v = gather_into::<f32>(bytemuck::cast_slice(src), chunk, &mut buf);
+                    rows.mirror(&c.name, at, v);
+                    bytemuck::cast_slice(v)
+                }
+                Dtype::U32 => bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), chunk, &mut buf)),
+                Dtype::U8 => gather_into(src, chunk, &mut buf),
             };
             crc.update(bytes);
             w.write_all(bytes).map_err(io)?;
@@ -523,7 +568,7 @@ pub fn write_deferred(
         at = c.offset + c.len_bytes;
     }
     let file = w.into_inner().map_err(|e| io(e.into_error()))?;
-    let header = encode_header(MAGIC, FORMAT_VERSION, n as u64, step, time_s, &columns);
+    let header = encode_header(MAGIC, info, &columns);
     std::os::unix::fs::FileExt::write_all_at(&file, &header, 0).map_err(io)?;
     let path = path.to_owned();
     Ok(PendingSnapshot(Some(std::thread::spawn(move || {
@@ -604,13 +649,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("ejecta-snap-deferred-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let (path, p) = (dir.join("a.ejs"), sample(500));
-        drop(write_deferred(&path, &p, p.len(), 3, 1e-6, None).unwrap());
+        let whole = FullDomain::whole(p.len());
+        drop(write_deferred(&path, &p, &whole, 3, 1e-6, None).unwrap());
         assert!(!dir.join("a.ejs.tmp").exists());
         assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
         // A non-empty directory under the final name: the rename must fail.
         let blocked = dir.join("b.ejs");
         std::fs::create_dir_all(blocked.join("keep")).unwrap();
-        let err = write_deferred(&blocked, &p, p.len(), 4, 2e-6, None).unwrap().finish().unwrap_err();
+        let err = write_deferred(&blocked, &p, &whole, 4, 2e-6, None).unwrap().finish().unwrap_err();
         assert!(err.to_string().contains("b.ejs"), "{err}");
         assert!(blocked.join("keep").is_dir());
         std::fs::remove_dir_all(&dir).unwrap();
@@ -674,7 +720,7 @@ mod tests {
         // The same file written as version 1: zero checksums, a new header checksum.
         let mut cols = s.header.columns.clone();
         cols.iter_mut().for_each(|c| c.crc32 = None);
-        let v1 = encode_header(MAGIC, 1, 300, 1, 0.0, &cols);
+        let v1 = encode_header(MAGIC, HeaderInfo { version: 1, n: 300, step: 1, ..Default::default() }, &cols);
         bytes[..v1.len()].copy_from_slice(&v1);
         std::fs::write(&path, &bytes).unwrap();
         let s = Snapshot::open(&path).unwrap();
@@ -695,7 +741,8 @@ mod tests {
         #[test]
         fn any_flipped_header_byte_is_caught(pos in 0usize..(FIXED + ENTRY * 3 + 8), bit in 0u8..8) {
             let fields = [("x", Dtype::F32, 40u64), ("id", Dtype::U32, 40), ("mat", Dtype::U8, 10)];
-            let mut h = encode_header(MAGIC, FORMAT_VERSION, 10, 1, 0.0, &layout(&fields));
+            let info = HeaderInfo { version: FORMAT_VERSION, n: 10, step: 1, ..Default::default() };
+            let mut h = encode_header(MAGIC, info, &layout(&fields));
             assert!(parse_header(&h, MAGIC, 1 << 20).is_ok());
             h[pos] ^= 1 << bit;
             assert!(parse_header(&h, MAGIC, 1 << 20).is_err());

@@ -46,6 +46,12 @@ impl Planes {
         })
     }
 
+    /// The planes as a config names them (`["x", "y"]`), `[]` for none.
+    pub fn names(self) -> String {
+        let names: Vec<&str> = (0..2).filter(|&a| self.has(a)).map(|a| ["\"x\"", "\"y\""][a]).collect();
+        format!("[{}]", names.join(", "))
+    }
+
     /// The share of a body's sites on the kept side of the planes: a half per plane.
     pub fn share(self) -> f64 {
         0.5f64.powi(self.0.count_ones() as i32)

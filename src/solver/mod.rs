@@ -341,6 +341,22 @@ impl Solver {
         self.timings.eos += clock.elapsed().as_secs_f64();
     }
 
+    /// The blocks that take a pair pass's outputs: those of `active` (all without),
+    /// less, with mirror planes, the blocks that hold ghosts only. A ghost's outputs
+    /// are replaced by its source's in the refresh after the pass, so the pairs of two
+    /// such blocks are not evaluated at all (at n_imp = 1e4 the ghosts are 16% of the
+    /// half domain at 2 us, most of them beyond the reach of every simulated particle).
+    fn output_blocks<'a>(&self, active: Option<&'a [bool]>) -> Option<std::borrow::Cow<'a, [bool]>> {
+        let Some(m) = &self.mirror else { return active.map(std::borrow::Cow::Borrowed) };
+        let (n_real, ids) = (m.n_real() as u32, &self.p.id);
+        let blocks = &self.blocks;
+        let mask = (0..blocks.n_blocks())
+            .into_par_iter()
+            .map(|b| active.is_none_or(|a| a[b]) && blocks.range(b).any(|k| ids[k] < n_real))
+            .collect();
+        Some(std::borrow::Cow::Owned(mask))
+    }
+
     /// With mirror planes, makes every ghost its source's image again: after every
     /// pass that changes particles, before anything reads them.
     fn refresh_ghosts(&mut self) {
@@ -403,6 +419,8 @@ impl Solver {
             self.update_balsara();
         }
         let clock = Instant::now();
+        let active = self.output_blocks(active);
+        let active = active.as_deref();
         let p = &mut self.p;
         let src = PairSource { u: &p.u, balsara: &self.balsara.factor, ..pair_source!(p, &p.rho) };
         let outputs = [&mut p.drho[..], &mut p.ax, &mut p.ay, &mut p.az, &mut p.du, &mut p.mu_max];
@@ -424,12 +442,13 @@ impl Solver {
     /// factors of the others would be those of an earlier order of the store.
     fn update_balsara(&mut self) {
         let clock = Instant::now();
+        let active = self.output_blocks(None);
         let (p, b) = (&self.p, &mut self.balsara);
         let n = p.len();
         b.div_curl.iter_mut().for_each(|f| f.resize(n, 0.0));
         let pass = DivCurlPass { src: pair_source!(p, &p.rho) };
         let [d, cx, cy, cz] = &mut b.div_curl;
-        for_each_pair(&self.blocks, &pass, [&mut d[..], cx, cy, cz], None, &mut self.pair_scratch);
+        for_each_pair(&self.blocks, &pass, [&mut d[..], cx, cy, cz], active.as_deref(), &mut self.pair_scratch);
         b.factor.resize(n, 1.0);
         let dc = &b.div_curl;
         b.factor.par_iter_mut().enumerate().with_min_len(CH).for_each(|(k, f)| {
@@ -456,10 +475,11 @@ impl Solver {
     fn kernel_sums(&mut self) {
         self.build_blocks();
         let clock = Instant::now();
+        let active = self.output_blocks(None);
         let p = &mut self.p;
         // The density term does not read `rho`.
         let pass = DensityPass { src: pair_source!(p, &p.rho) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], None, &mut self.pair_scratch);
+        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], active.as_deref(), &mut self.pair_scratch);
         self.timings.rates += clock.elapsed().as_secs_f64();
     }
 
