@@ -7,7 +7,7 @@
 #
 # e.g. two builds on the 1e4 impact, three runs each:
 #      cp target/release/ejecta /tmp/ej-old; (change, build);
-#      benches/interleave-runs.sh -b /tmp/ej-old -b target/release/ejecta configs/oblique45-v3.56-n1e4.toml
+#      benches/interleave-runs.sh -b /tmp/ej-old -b target/release/ejecta configs/full/oblique45-v3.56-n1e4.toml
 # Each run writes DIR/<binary>-<config>-<rep> (default DIR runs/interleave), replaced.
 set -euo pipefail
 reps=3 bins=() dir=runs/interleave

@@ -6,7 +6,7 @@
 #   benches/interleave.sh [-r REPS] [-s STEPS] [-t THREADS] [-f FIELD] CONFIG SNAPSHOT BIN...
 #
 # e.g. cp target/release/ejecta /tmp/ej-old; (change, build);
-#      benches/interleave.sh configs/oblique45-v3.56-n1e4.toml \
+#      benches/interleave.sh configs/full/oblique45-v3.56-n1e4.toml \
 #        runs/o45/snapshots/snap_00020.ejs /tmp/ej-old target/release/ejecta
 # FIELD is a line of `ejecta bench` (default rates_s_per_step, the pair pass per step).
 set -euo pipefail

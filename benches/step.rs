@@ -13,7 +13,7 @@ use ejecta::solver::Solver;
 use std::path::Path;
 
 fn n1e4(c: &mut Criterion) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/oblique45-v3.56-n1e4.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/full/oblique45-v3.56-n1e4.toml");
     let (cfg, lib) = Config::load(&path, &MaterialLibrary::builtin()).expect("the shipped config parses");
     let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
     let mut g = c.benchmark_group("n1e4");
