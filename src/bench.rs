@@ -82,6 +82,7 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
         rates: a.rates - b.rates,
         eos: a.eos - b.eos,
         integrate: a.integrate - b.integrate,
+        mirror: a.mirror - b.mirror,
     }
 }
 
@@ -190,6 +191,7 @@ impl BenchReport {
             ("eos_s_per_step".into(), per_step(t.eos)),
             ("sort_s_per_step".into(), per_step(t.sort)),
             ("integrate_s_per_step".into(), per_step(t.integrate)),
+            ("mirror_s_per_step".into(), per_step(t.mirror)),
             ("snapshot_write_s".into(), format!("{:.3}", self.snapshot_write_s)),
             ("snapshot_bytes_per_particle".into(), format!("{:.1}", self.snapshot_bytes_per_particle)),
         ]

@@ -8,26 +8,27 @@
 //! pair passes (the symmetric loop adds a pair's terms to both particles; what a ghost
 //! gathers is thrown away), and after every pass that changes a particle they are
 //! copied again from their sources, so a ghost is at every moment its source's mirror
-//! image. The set of ghosts is made at each re-sort, for the particles within
-//! [`BAND`] largest smoothing lengths of a plane; a particle that comes within
-//! [`ALARM`] of one without a ghost asks for the next re-sort.
+//! image. The set of ghosts is made at each re-sort, for the particles within reach of
+//! a simulated particle across a plane, with a skin of [`SKIN`] local largest `h`
+//! ([`GhostBand`]); a particle that comes within [`ALARM`] of that without a ghost asks
+//! for the next re-sort.
 //!
 //! A particle on a plane (its coordinate exactly 0, as lattice sites on it are made)
 //! is its own image: it has no ghost there, and its velocity and acceleration normal
 //! to the plane are held at zero, the symmetric solution that f32 sums in another order
 //! would leave by round-off.
 
+use super::ghost_band::GhostBand;
 use crate::particles::Particles;
 use rayon::prelude::*;
 
-/// Ghosts are made for particles closer to a plane than this many largest `h`: a pair
-/// with a ghost reaches `h_i + h_j <= 2 h_max`, and one more `h_max` of skin covers
-/// the motion until the next re-sort.
-const BAND: f32 = 3.0;
+/// The skin of the ghosts' band: this many of the largest `h` along the plane nearby,
+/// beyond the reach of a pair across it, covers the motion until the next re-sort.
+const SKIN: f32 = 1.0;
 
-/// A particle without a ghost closer than this many largest `h` asks for a re-sort;
-/// it is still more than a step's motion (`c_cfl h`) from where pairs are missed.
-const ALARM: f32 = 2.5;
+/// A particle without a ghost within this skin asks for a re-sort; it is still more
+/// than a step's motion (`c_cfl h`) from where pairs are missed.
+const ALARM: f32 = 0.5;
 
 /// Mirror planes: bit 0 the plane `x = 0`, bit 1 the plane `y = 0`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -146,7 +147,7 @@ impl Mirror {
 
     /// Before a sort: drops the ghosts, brings a particle that round-off put on the
     /// far side back (reflected, as its image would come), and makes a ghost for each
-    /// image of a particle within [`BAND`] largest `h` of the image's planes.
+    /// image of a particle within the band of each of the image's planes.
     pub(super) fn remake(&mut self, p: &mut Particles) {
         let keep: Vec<u32> = (0..p.len() as u32).filter(|&k| p.id[k as usize] < self.n_real).collect();
         if keep.len() < p.len() {
@@ -159,15 +160,13 @@ impl Mirror {
                 reflect(p, k, image);
             }
         }
-        let band = BAND * largest_h(p);
+        let within = self.within_bands(p, SKIN);
         let mut sources = Vec::new();
         let mut ids = Vec::new();
         for image in self.planes.images() {
-            for k in 0..p.len() {
-                if near(p, k, image, band) {
-                    sources.push(k as u32);
-                    ids.push(self.n_real * image as u32 + p.id[k]);
-                }
+            for k in (0..p.len()).filter(|&k| within[k] & image == image) {
+                sources.push(k as u32);
+                ids.push(self.n_real * image as u32 + p.id[k]);
             }
         }
         let first = p.len();
@@ -230,19 +229,38 @@ impl Mirror {
         }
     }
 
-    /// Whether a particle without a ghost has come within [`ALARM`] largest `h` of a
-    /// plane: the particles that close need as many ghosts of each image as they have.
+    /// Whether a particle without a ghost has come within the band of a plane with a
+    /// skin of [`ALARM`]: the particles that close need as many ghosts of each image as
+    /// they have.
     pub(super) fn stale(&self, p: &Particles) -> bool {
-        let alarm = ALARM * largest_h(p);
+        let within = self.within_bands(p, ALARM);
+        let real = |k: usize| p.id[k] < self.n_real;
         self.planes.images().any(|image| {
-            let need = (0..p.len()).filter(|&k| p.id[k] < self.n_real && near(p, k, image, alarm)).count();
+            let near = |k: usize| within[k] & image == image;
+            let need = (0..p.len()).filter(|&k| real(k) && near(k)).count();
             let have = self
                 .sources
                 .iter()
                 .zip(&self.ghost_ids)
-                .filter(|&(&s, &id)| self.image_of(id) == image && near(p, s as usize, image, alarm));
+                .filter(|&(&s, &id)| self.image_of(id) == image && near(s as usize));
             need > have.count()
         })
+    }
+
+    /// For each particle of `p`, the planes (a bit mask of axes) in whose ghosts' band
+    /// with a skin of `skin` it lies ([`GhostBand`], from the simulated particles).
+    fn within_bands(&self, p: &Particles, skin: f32) -> Vec<u8> {
+        let h_max = largest_h(p);
+        let mut within = vec![0u8; p.len()];
+        for a in (0..2).filter(|&a| self.planes.has(a)) {
+            let band = GhostBand::new(p, self.n_real, a, h_max, skin);
+            within
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(1 << 12)
+                .for_each(|(k, w)| *w |= u8::from(band.within(p, k)) << a);
+        }
+        within
     }
 }
 
@@ -255,11 +273,6 @@ fn largest_h(p: &Particles) -> f32 {
 #[inline]
 fn coord(p: &Particles, k: usize, axis: usize) -> f32 {
     if axis == 0 { p.x[k] } else { p.y[k] }
-}
-
-/// Whether particle `k` is off every plane of `image` and within `band` of each.
-fn near(p: &Particles, k: usize, image: u8, band: f32) -> bool {
-    (0..2).all(|a| !Planes(image).has(a) || (coord(p, k, a) > 0.0 && coord(p, k, a) < band))
 }
 
 #[cfg(test)]

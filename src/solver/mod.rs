@@ -20,6 +20,7 @@
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
 mod diagnostics;
+mod ghost_band;
 mod mirror;
 mod pairs;
 mod passes;
@@ -149,6 +150,9 @@ pub struct StepTimings {
     pub eos: f64,
     /// Kicks, drift, time step, checks.
     pub integrate: f64,
+    /// With mirror planes, the check of the ghosts before each step (their refresh is
+    /// counted in the pass it follows, their remaking in the sort).
+    pub mirror: f64,
 }
 
 /// A running simulation.
@@ -366,8 +370,11 @@ impl Solver {
     }
 
     /// Whether a particle has come near a plane without a ghost ([`Mirror::stale`]).
-    fn ghosts_stale(&self) -> bool {
-        self.mirror.as_ref().is_some_and(|m| m.stale(&self.p))
+    fn ghosts_stale(&mut self) -> bool {
+        let clock = Instant::now();
+        let stale = self.mirror.as_ref().is_some_and(|m| m.stale(&self.p));
+        self.timings.mirror += clock.elapsed().as_secs_f64();
+        stale
     }
 
     /// Particles of the simulated domain (ids `0..n`), ghosts left out.
