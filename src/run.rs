@@ -18,7 +18,33 @@ use crate::solver::{Diagnostics, NonFinite, Solver, Start};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
+
+/// Set by SIGINT or SIGTERM ([`stop_on_signals`]): the run stops after the step in
+/// progress and writes its state as at `--until-us`.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(sig: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+    // SAFETY: `signal` is async-signal-safe; a second signal then ends the process at
+    // once, as without the handler.
+    unsafe {
+        libc::signal(sig, libc::SIG_DFL);
+    }
+}
+
+/// Makes SIGINT (Ctrl-C) and SIGTERM stop a run after the step in progress, with the
+/// state written for `--resume`, instead of losing everything since the last snapshot.
+/// A second signal ends the process at once.
+pub fn stop_on_signals() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores an atomic and resets its own disposition.
+        unsafe {
+            libc::signal(sig, on_stop_signal as *const () as libc::sighandler_t);
+        }
+    }
+}
 
 /// The columns of `log.csv`, in order.
 pub const LOG_HEADER: &str = "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz,p_max_gpa,n_ejecta,wall_s";
@@ -211,6 +237,8 @@ pub struct RunSummary {
     pub t: f64,
     /// Largest EOS pressure over the steps of this call (Pa).
     pub p_max: f64,
+    /// Stopped by a signal before its end ([`stop_on_signals`]), its state written.
+    pub stopped: bool,
 }
 
 struct Log {
@@ -686,6 +714,7 @@ pub fn run(
     // add a sliver of a step.
     let eps = 1e-9 * (setup.t_end - setup.t_start).abs();
     let mut wrote_last = true;
+    let mut stopped = false;
     while solver.t < t_end - eps {
         let t_out = setup.t_start + next_out as f64 * interval;
         let prev = solver.step;
@@ -721,9 +750,14 @@ pub fn run(
             dt,
             particle_steps_per_s: (steps_done * n as u64) as f64 / wall,
         });
+        if STOP.load(Ordering::SeqCst) {
+            stopped = true;
+            break;
+        }
     }
     if !wrote_last {
-        // The end (or --until-us) between two output times: keep a resumable state.
+        // The end (or --until-us, or a signal) between two output times: keep a
+        // resumable state.
         write_snapshot(cfg, &opts.out, next_out, (&solver, &domain), &mut pending, true)?;
     }
     finish_snapshot(&mut pending)?;
@@ -738,5 +772,6 @@ pub fn run(
         last,
         t: solver.t,
         p_max,
+        stopped,
     })
 }

@@ -517,3 +517,49 @@ fn lean_snapshots_with_a_restart_file_resume_and_analyze() {
     ejecta_ok(&["analyze", "peak-pressure", a.to_str().unwrap()]);
     assert!(ejecta_ok(&["inspect", b.to_str().unwrap()]).contains("restart.ejs: the full state at t = 4.8000 us"));
 }
+
+/// Ctrl-C (SIGINT) stops a run after the step in progress with its state written: exit
+/// status 130, one line saying how to continue, a snapshot at the time the log reached,
+/// and a resume that goes on from there.
+#[test]
+fn a_signal_stops_a_run_with_its_state_written() {
+    let dir = scratch("signal-stop");
+    let run = dir.join("run");
+    let r = run.to_str().unwrap();
+    let cfg = "configs/oblique45-v3.56-n1e4.toml";
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ejecta"))
+        .args(["run", cfg, "--out", r, "--until-us", "1.0"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Some steps into the run (each a few tens of ms), then the signal.
+    let rows = || std::fs::read_to_string(run.join("log.csv")).map_or(0, |t| t.lines().count());
+    let waited = std::time::Instant::now();
+    while rows() < 12 {
+        assert!(waited.elapsed().as_secs() < 120, "the run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // SAFETY: a signal to the child this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let last = err.lines().last().unwrap();
+    assert!(last.contains("stopped by a signal") && last.contains("--resume"), "{last}");
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let t_log: f64 = log.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    assert!(t_log < 1.0, "stopped before the end: t = {t_log}");
+    let snap = Snapshot::open(&last_snapshot(&run)).unwrap();
+    assert!(
+        (snap.header.time_s * 1e6 - t_log).abs() < 1e-6,
+        "snapshot at {} us, log at {t_log}",
+        snap.header.time_s * 1e6
+    );
+    let step_log: u64 = log.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert_eq!(snap.header.step, step_log);
+    ejecta_ok(&["run", cfg, "--out", r, "--resume", "--until-us", &format!("{}", t_log + 0.05)]);
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let steps: Vec<u64> = log.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[1] > w[0]), "the log goes on without a gap or repeat");
+    assert!(*steps.last().unwrap() > step_log);
+}

@@ -250,6 +250,11 @@ pub fn main() -> ExitCode {
     };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // A run stopped by Ctrl-C or SIGTERM: 128 + SIGINT, as shells report it.
+        Err(e) if e.downcast_ref::<Stopped>().is_some() => {
+            eprintln!("{e}");
+            ExitCode::from(130)
+        }
         // `ejecta ... | head` closing the pipe early is not an error.
         Err(e)
             if e.chain().any(|c| {
@@ -285,8 +290,17 @@ fn run(cli: Cli) -> Result<()> {
             {
                 bail!("--until-us must be a finite time after the run's start ({} us), got {t}", cfg.run.t_start_us);
             }
-            let opts = RunOptions { out: dir, force, until_us, resume, force_disk, force_memory };
-            progress::run_with_progress(&cfg, &lib, opts)
+            let opts = RunOptions { out: dir.clone(), force, until_us, resume, force_disk, force_memory };
+            match progress::run_with_progress(&cfg, &lib, opts)? {
+                progress::Finished::AtEnd => Ok(()),
+                progress::Finished::Stopped { t_us } => Err(Stopped(format!(
+                    "stopped by a signal at t = {t_us:.4} us, the state written: continue with `ejecta run {} --out {} \
+                     --resume`",
+                    config.display(),
+                    dir.display()
+                ))
+                .into()),
+            }
         }
         Command::Inspect { file, json, stats, ids, verify } => {
             if verify {
@@ -314,6 +328,18 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
 }
+
+/// A run that a signal stopped before its end, with what to do next.
+#[derive(Debug)]
+struct Stopped(String);
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Stopped {}
 
 /// The most worker threads `--threads` takes.
 const MAX_THREADS: usize = 1024;

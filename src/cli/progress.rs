@@ -73,7 +73,7 @@ impl run::Reporter for BarReporter {
     }
 }
 
-pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> Result<()> {
+pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) -> Result<Finished> {
     use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
     let terminal = std::io::stderr().is_terminal();
     let target = if terminal { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
@@ -83,6 +83,7 @@ pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) 
     );
     let plain = (!terminal).then(|| (Instant::now(), Instant::now()));
     let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us, plain };
+    run::stop_on_signals();
     let summary = run::run(cfg, lib, &opts, &mut reporter);
     reporter.bar.finish_and_clear();
     let s = summary?;
@@ -92,7 +93,7 @@ pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) 
             s.steps,
             opts.out.join("log.csv").display()
         );
-        return Ok(());
+        return Ok(Finished::AtEnd);
     }
     let drift = (s.last.e_tot() - s.first.e_tot()) / s.first.e_tot();
     eprintln!(
@@ -115,5 +116,16 @@ pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) 
         s.last.n_ejecta,
         cfg.sph.ejecta_speed_km_s
     );
-    Ok(())
+    Ok(if s.stopped { Finished::Stopped { t_us: s.t * 1e6 } } else { Finished::AtEnd })
+}
+
+/// How a run call ended.
+pub enum Finished {
+    /// At its end or at `--until-us`.
+    AtEnd,
+    /// Stopped by a signal at `t_us`, its state written for `--resume`.
+    Stopped {
+        /// Simulated time reached (us).
+        t_us: f64,
+    },
 }
