@@ -202,30 +202,69 @@ impl Mirror {
     /// Makes every ghost its source's image again, after holding the particles on a
     /// plane there.
     pub(super) fn refresh(&self, p: &mut Particles) {
-        for &(k, axes) in &self.on_plane {
-            for axis in 0..2 {
-                if Planes(axes).has(axis) {
-                    let [_, v, a, vh] = components(p, axis);
-                    for f in [v, a, vh] {
-                        if let Some(x) = f.get_mut(k as usize) {
-                            *x = 0.0;
-                        }
-                    }
+        self.hold_on_plane(p);
+        p.copy_particles(&self.sources, &self.ghosts);
+        let Particles { x, y, vx, vy, ax, ay, vx_half, vy_half, id, .. } = p;
+        let reflected = [[x, vx, ax, vx_half], [y, vy, ay, vy_half]];
+        rayon::scope(|sc| {
+            for (axis, fields) in reflected.into_iter().enumerate().filter(|&(a, _)| self.planes.has(a)) {
+                for f in fields {
+                    sc.spawn(move |_| self.negate_in_ghosts(f, axis));
                 }
             }
-        }
-        p.copy_particles(&self.sources, &self.ghosts);
-        for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
-            reflect(p, g as usize, self.image_of(id));
-            p.id[g as usize] = id;
-        }
+            sc.spawn(|_| self.ghosts.iter().zip(&self.ghost_ids).for_each(|(&g, &i)| id[g as usize] = i));
+        });
+    }
+
+    /// Makes every ghost's rates (`drho`, `a`, `du`, `mu_max`: what a rates pass
+    /// writes) its source's image again, after holding the particles on a plane there.
+    pub(super) fn refresh_rates(&self, p: &mut Particles) {
+        self.hold_on_plane(p);
+        let Particles { drho, ax, ay, az, du, mu_max, .. } = p;
+        let fields = [(drho, None), (ax, Some(0)), (ay, Some(1)), (az, None), (du, None), (mu_max, None)];
+        fields.into_par_iter().for_each(|(f, axis)| self.copy_from_sources(f, axis));
     }
 
     /// Copies a per-particle value of the store (the Balsara factor) from each source
     /// to its ghosts.
     pub(super) fn refresh_values(&self, values: &mut [f32]) {
-        for (&g, &s) in self.ghosts.iter().zip(&self.sources) {
-            values[g as usize] = values[s as usize];
+        self.copy_from_sources(values, None);
+    }
+
+    /// `f` of each ghost from its source's, negated where the ghost's image reflects
+    /// the component along `axis`.
+    fn copy_from_sources(&self, f: &mut [f32], axis: Option<usize>) {
+        for ((&g, &s), &id) in self.ghosts.iter().zip(&self.sources).zip(&self.ghost_ids) {
+            let flip = axis.is_some_and(|a| Planes(self.image_of(id)).has(a));
+            f[g as usize] = if flip { -f[s as usize] } else { f[s as usize] };
+        }
+    }
+
+    /// Negates `f` (a component along `axis`; empty while released for a sort) of the
+    /// ghosts whose image reflects it.
+    fn negate_in_ghosts(&self, f: &mut [f32], axis: usize) {
+        if f.is_empty() {
+            return;
+        }
+        for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
+            if Planes(self.image_of(id)).has(axis) {
+                f[g as usize] = -f[g as usize];
+            }
+        }
+    }
+
+    /// Holds the velocity, acceleration and half-step velocity of the particles on a
+    /// plane at zero normal to it.
+    fn hold_on_plane(&self, p: &mut Particles) {
+        for &(k, axes) in &self.on_plane {
+            for axis in (0..2).filter(|&a| Planes(axes).has(a)) {
+                let [_, v, a, vh] = components(p, axis);
+                for f in [v, a, vh] {
+                    if let Some(x) = f.get_mut(k as usize) {
+                        *x = 0.0;
+                    }
+                }
+            }
         }
     }
 
@@ -237,13 +276,12 @@ impl Mirror {
         let real = |k: usize| p.id[k] < self.n_real;
         self.planes.images().any(|image| {
             let near = |k: usize| within[k] & image == image;
-            let need = (0..p.len()).filter(|&k| real(k) && near(k)).count();
-            let have = self
-                .sources
-                .iter()
-                .zip(&self.ghost_ids)
-                .filter(|&(&s, &id)| self.image_of(id) == image && near(s as usize));
-            need > have.count()
+            let need = (0..p.len()).into_par_iter().with_min_len(1 << 14).filter(|&k| real(k) && near(k)).count();
+            let have = (self.sources.par_iter().zip(&self.ghost_ids))
+                .with_min_len(1 << 14)
+                .filter(|&(&s, &id)| self.image_of(id) == image && near(s as usize))
+                .count();
+            need > have
         })
     }
 

@@ -439,7 +439,9 @@ impl Solver {
             None => p.len() as u64,
             Some(f) => (0..f.len()).filter(|&b| f[b]).map(|b| self.blocks.range(b).len() as u64).sum(),
         };
-        self.refresh_ghosts();
+        if let Some(m) = &self.mirror {
+            m.refresh_rates(&mut self.p);
+        }
         self.timings.rates += clock.elapsed().as_secs_f64();
         calls
     }
