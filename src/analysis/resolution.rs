@@ -61,6 +61,12 @@ fn output(path: &Path) -> impl FnOnce(std::io::Error) -> AnalysisError + '_ {
     move |e| AnalysisError::Output { path: path.to_owned(), message: e.to_string() }
 }
 
+/// The frame times of the edge velocities (us): the last 1.0 us up to `t_us` in steps
+/// of 0.2 us (2.0-3.0 us at the paper's 3 us), none before the impact.
+fn edge_frames(t_us: f64) -> Vec<f64> {
+    (0..=5).rev().map(|k| t_us - 0.2 * k as f64).filter(|&t| t >= -1e-9).collect()
+}
+
 /// Measures one run at `t_us` (images and ejecta) with the paper's image settings.
 fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), AnalysisError> {
     let run = Run::open(dir, &MaterialLibrary::builtin())?;
@@ -74,7 +80,7 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
     let v_max = e.cumulative.first().map_or(0.0, |c| c.0);
     let p_peak = contact_peak(&run)?;
     let mut frames = Vec::new();
-    for t in [2.0, 2.2, 2.4, 2.6, 2.8, 3.0].into_iter().filter(|&t| t <= t_us + 1e-9) {
+    for t in edge_frames(t_us) {
         let sf = run.at(t)?;
         frames.push((sf.header.time_s, snapshot_edge(&sf, fov, gamma)?.1));
     }
@@ -204,7 +210,7 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         );
     }
     let _ = writeln!(md, "\n![Binary images, lowest resolution left](resolution_images.png)\n");
-    let _ = writeln!(md, "## Edge velocity per survey line (km/s), frames 2.0-{t_us} us\n");
+    let _ = writeln!(md, "## Edge velocity per survey line (km/s), frames {:.1}-{t_us} us\n", edge_frames(t_us)[0]);
     let _ = writeln!(
         md,
         "| angle (deg) | {} |",
@@ -447,4 +453,17 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
     std::fs::create_dir_all(out).map_err(output(out))?;
     std::fs::write(&path, md).map_err(output(&path))?;
     Ok((path, f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::edge_frames;
+
+    #[test]
+    fn edge_frames_are_the_last_microsecond_from_the_impact_on() {
+        let close = |a: Vec<f64>, b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+        assert!(close(edge_frames(3.0), &[2.0, 2.2, 2.4, 2.6, 2.8, 3.0]));
+        assert!(close(edge_frames(2.0), &[1.0, 1.2, 1.4, 1.6, 1.8, 2.0]));
+        assert!(close(edge_frames(0.4), &[0.0, 0.2, 0.4]));
+    }
 }
