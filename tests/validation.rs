@@ -83,25 +83,29 @@ fn quick_sedov_blast_follows_the_similarity_solution() {
     }
 }
 
-/// Noh at the quick lattice: what SPH must reproduce whatever its resolution. The inflow
-/// ahead of the shock is kinematic: density rho0 (1 + t/r)^2 within 3%; the shocked gas
-/// is at rest (|v_r| < 0.1 v0); energy is conserved to 1e-3; and the front moves at the
-/// Rankine-Hugoniot speed v0/3 within 15% between t = 0.2 and 0.4 s. (The plateau
-/// density and the front's offset are resolution-limited: see docs/validation/noh.md.)
+/// Noh at the quick lattice, in both formulations (the gas case's own and the impact
+/// default with conductivity): what SPH must reproduce whatever its resolution. The
+/// inflow ahead of the shock is kinematic: density rho0 (1 + t/r)^2 within 3%; the
+/// shocked gas is at rest (|v_r| < 0.1 v0); energy is conserved to 1e-3; and the front
+/// moves at the Rankine-Hugoniot speed v0/3 within 15% between t = 0.2 and 0.4 s. (The
+/// plateau density and the front's offset are resolution-limited: see
+/// docs/validation/noh.md.)
 #[test]
 fn quick_noh_implosion_has_the_exact_inflow_and_shock_speed() {
     let dir = scratch("validate_noh");
     let out = ejecta_ok(&["validate", "noh", "--quick", "--out", dir.to_str().unwrap()]);
     let rows = csv_rows(&out, "noh_t_s");
-    assert_eq!(rows.len(), 3);
+    assert_eq!(rows.len(), 6);
     for row in &rows {
         let (inflow, inner, drift) = (row[5], row[6], row[7]);
-        assert!(inflow < 0.03, "inflow density error {inflow}");
-        assert!(inner < 0.1, "shocked gas moving at {inner} v0");
-        assert!(drift.abs() < 1e-3, "energy drift {drift}");
+        assert!(inflow < 0.03, "inflow density error {inflow} (form {})", row[10]);
+        assert!(inner < 0.1, "shocked gas moving at {inner} v0 (form {})", row[10]);
+        assert!(drift.abs() < 1e-3, "energy drift {drift} (form {})", row[10]);
     }
-    let speed = (rows[2][2] - rows[0][2]) / (rows[2][0] - rows[0][0]);
-    assert!((speed * 3.0 - 1.0).abs() < 0.15, "shock speed {speed} m/s against 1/3");
+    for run in rows.chunks(3) {
+        let speed = (run[2][2] - run[0][2]) / (run[2][0] - run[0][0]);
+        assert!((speed * 3.0 - 1.0).abs() < 0.15, "shock speed {speed} m/s against 1/3 (form {})", run[0][10]);
+    }
     assert!(dir.join("noh_rho.png").metadata().unwrap().len() > 0);
 }
 

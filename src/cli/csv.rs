@@ -5,7 +5,8 @@ use ejecta::analysis::resolution::{Findings, RunFigures};
 use ejecta::analysis::symmetry::SymmetryPair;
 use ejecta::physics::hugoniot::HugoniotState;
 use ejecta::validate::contact::ContactResult;
-use ejecta::validate::{NohPoint, NohResult, PlanarResult, SedovPoint, SedovResult};
+use ejecta::validate::noh::{NohForm, NohPoint, NohResult};
+use ejecta::validate::{PlanarResult, SedovPoint, SedovResult};
 use std::io::Write;
 
 /// A result that prints as one CSV row under a fixed header.
@@ -132,15 +133,25 @@ impl CsvRow for (&SedovPoint, &SedovResult) {
     }
 }
 
-/// A time of the Noh run, with the run's energy drift and wall time.
+/// A time of a Noh run, with the run's energy drift, wall time and formulation (0: the
+/// case's own, 1: the impact default with conductivity).
 impl CsvRow for (&NohPoint, &NohResult) {
-    const HEADER: &'static str =
-        "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s";
+    const HEADER: &'static str = "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s,h_shocked_m,impact_form";
     fn row(&self) -> String {
         let (p, r) = self;
         format!(
-            "{:.3},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.3e},{:.1}",
-            p.t, p.r_exact, p.r_sph, p.plateau, p.peak, p.inflow_error, p.inner_speed, r.energy_drift, r.wall_s
+            "{:.3},{:.5},{:.5},{},{:.3},{:.4},{:.4},{:.3e},{:.1},{:.5},{}",
+            p.t,
+            p.r_exact,
+            p.r_sph,
+            p.plateau.map_or("nan".into(), |v| format!("{v:.3}")),
+            p.peak,
+            p.inflow_error,
+            p.inner_speed,
+            r.energy_drift,
+            r.wall_s,
+            p.h_shocked,
+            u8::from(r.form == NohForm::ImpactConductivity)
         )
     }
 }

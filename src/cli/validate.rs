@@ -71,8 +71,8 @@ pub fn validate(out: &mut impl Write, case: &str, quick: bool, dir: &Path, runs:
         wrote(path);
     }
     if all || case == "noh" {
-        let (path, r) = validate::noh_report(dir, quick)?;
-        csv::write(out, r.points.iter().map(|p| (p, &r)))?;
+        let (path, runs) = validate::noh::noh_report(dir, quick)?;
+        csv::write(out, runs.iter().flat_map(|r| r.points.iter().map(move |p| (p, r))))?;
         wrote(path);
     }
     Ok(())

@@ -8,6 +8,7 @@
 //! `U_s = 2.33 + 1.57 u_p` km/s (LASL data), whose difference is stated.
 
 pub mod contact;
+pub mod noh;
 
 use crate::analysis::plot::{self, Series, Style};
 use crate::config::Config;
@@ -15,7 +16,7 @@ use crate::particles::Particles;
 use crate::physics::hugoniot;
 use crate::physics::materials::MaterialLibrary;
 use crate::setup::Setup;
-use crate::solver::{Solver, Start};
+use crate::solver::{Planes, Solver, Start};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -313,12 +314,14 @@ fn gas_config(name: &str, text: &str, t_end: f64, a_m: f64) -> Result<(Config, M
     Ok((cfg, lib))
 }
 
-/// Builds a gas case; `prepare` edits the initial particles (energy deposit, velocities).
+/// Builds a gas case on the kept side of `planes`; `prepare` edits the initial
+/// particles (energy deposit, velocities).
 fn gas_solver(
     (cfg, lib): (Config, MaterialLibrary),
+    planes: Planes,
     prepare: impl FnOnce(&mut Particles),
 ) -> Result<Solver, ValidateError> {
-    let setup = Setup::from_config(&cfg, &lib);
+    let setup = Setup::from_config(&cfg, &lib).with_planes(planes).map_err(ValidateError::Case)?;
     let mut p = setup.build(cfg.sph.eta);
     prepare(&mut p);
     Ok(Solver::from_setup(&setup, &cfg.sph, Start::Initial(p)).expect("the set-up's own particles"))
@@ -333,11 +336,13 @@ fn advance_to(s: &mut Solver, t: f64) -> Result<(), ValidateError> {
 }
 
 /// Radial bins of width `dr` about the origin: per bin the mean radius, density, radial
-/// velocity and pressure of its particles (empty bins are left out).
-pub fn radial_profile(p: &Particles, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
+/// velocity and pressure of the simulated particles (empty bins are left out; mirror
+/// ghosts, which repeat particles near a plane, are not counted).
+pub fn radial_profile(s: &Solver, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
     let nb = (r_max / dr).ceil() as usize;
     let mut acc = vec![[0.0f64; 5]; nb];
-    for k in 0..p.len() {
+    let p = &s.p;
+    for k in 0..s.real_count() {
         let (x, y, z) = (p.x[k] as f64, p.y[k] as f64, p.z[k] as f64);
         let r = (x * x + y * y + z * z).sqrt();
         let b = (r / dr) as usize;
@@ -432,7 +437,7 @@ pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, Vali
     }
     let clock = std::time::Instant::now();
     let mut deposited = Ok(());
-    let mut s = gas_solver(case, |p| {
+    let mut s = gas_solver(case, Planes::NONE, |p| {
         // Built, every particle's h is h0.
         let h0 = p.h[0];
         let w: Vec<f32> = (0..p.len())
@@ -455,7 +460,7 @@ pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, Vali
     for r in [0.2, 0.275, 0.35] {
         let t = time_at(r);
         advance_to(&mut s, t)?;
-        profile = radial_profile(&s.p, 0.25 * a_m, 0.5);
+        profile = radial_profile(&s, 0.25 * a_m, 0.5);
         let r_sph = shock_radius_steepest(&profile)
             .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
         let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max) / rho1;
@@ -553,201 +558,4 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 2
     let path = out.join("sedov.md");
     std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, [r, impact]))
-}
-
-/// One measurement time of the Noh case.
-#[derive(Clone, Copy, Debug)]
-pub struct NohPoint {
-    /// Time (s).
-    pub t: f64,
-    /// Exact shock radius `t/3` (m).
-    pub r_exact: f64,
-    /// SPH shock radius (m), [`shock_radius_steepest`].
-    pub r_sph: f64,
-    /// Mean SPH density over `r_exact/4 < r < 3 r_exact/4` (exact 64).
-    pub plateau: f64,
-    /// Highest binned SPH density (just behind the front).
-    pub peak: f64,
-    /// Largest deviation of the binned inflow density from `rho0 (1 + t/r)^2`, over
-    /// `1.5 R_sph < r < 0.5 (1 - t)` (a kinematic result SPH must reproduce).
-    pub inflow_error: f64,
-    /// Largest `|v_r|/v0` of the bins inside `0.75 r_exact` (exact: at rest).
-    pub inner_speed: f64,
-}
-
-/// The Noh run.
-#[derive(Clone, Debug)]
-pub struct NohResult {
-    /// The three measurement times.
-    pub points: Vec<NohPoint>,
-    /// Final radial profile `[r, rho, v_r, P]`.
-    pub profile: Vec<[f64; 4]>,
-    /// Relative total-energy change over the run.
-    pub energy_drift: f64,
-    /// Particles.
-    pub particles: usize,
-    /// Wall time (s).
-    pub wall_s: f64,
-}
-
-/// Noh implosion: a ball of cold gas (`rho0 = 1 kg/m^3`, radius 1 m) streaming at
-/// 1 m/s towards its centre, measured at t = 0.2, 0.3 and 0.4 s (shock at 0.07-0.13 m;
-/// the free outer edge, at `1 - t`, stays far outside it: its low kernel-sum density
-/// would otherwise enter the inflow profile). `h` may shrink
-/// to `h0/5` (the plateau is compressed 64-fold, `h` 4-fold).
-pub fn run_noh(a_m: f64) -> Result<NohResult, ValidateError> {
-    let noh = crate::physics::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
-    let case = gas_config("noh", include_str!("../../configs/verify/noh.toml"), 0.4, a_m)?;
-    let clock = std::time::Instant::now();
-    let mut s = gas_solver(case, |p| {
-        for k in 0..p.len() {
-            let r = (p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt();
-            if r > 0.0 {
-                let f = -(noh.v0 as f32) / r;
-                (p.vx[k], p.vy[k], p.vz[k]) = (f * p.x[k], f * p.y[k], f * p.z[k]);
-            }
-        }
-    })?;
-    let e0 = s.diagnostics().e_tot();
-    let mut points = Vec::new();
-    let mut profile = Vec::new();
-    for t in [0.2, 0.3, 0.4] {
-        advance_to(&mut s, t)?;
-        let r_exact = noh.shock_radius(t);
-        profile = radial_profile(&s.p, 0.25 * a_m, 0.5);
-        let inner: Vec<f64> =
-            profile.iter().filter(|b| b[0] > 0.25 * r_exact && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
-        if inner.is_empty() {
-            return Err(ValidateError::Case(format!("no particles inside the shock at t = {t} s")));
-        }
-        let plateau = inner.iter().sum::<f64>() / inner.len() as f64;
-        let r_sph = shock_radius_steepest(&profile)
-            .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
-        let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
-        let inflow_error = profile
-            .iter()
-            .filter(|b| b[0] > 1.5 * r_sph && b[0] < 0.5 * (1.0 - t))
-            .map(|b| (b[1] / noh.state(t, b[0]).0 - 1.0).abs())
-            .fold(0.0, f64::max);
-        let inner_speed =
-            profile.iter().filter(|b| b[0] < 0.75 * r_exact).map(|b| b[2].abs() / noh.v0).fold(0.0, f64::max);
-        points.push(NohPoint { t, r_exact, r_sph, plateau, peak, inflow_error, inner_speed });
-    }
-    let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
-    Ok(NohResult { points, profile, energy_drift, particles: s.p.len(), wall_s: clock.elapsed().as_secs_f64() })
-}
-
-/// Runs the Noh case and writes `noh.md` and `noh_rho.png` into `out`.
-/// `quick`: lattice a = 60 mm, otherwise 40 mm.
-pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, NohResult), ValidateError> {
-    let a = if quick { 0.06 } else { 0.04 };
-    std::fs::create_dir_all(out).map_err(io(out))?;
-    let r = run_noh(a)?;
-    let noh = crate::physics::analytic::Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
-    let mut md = String::new();
-    let _ = writeln!(md, "# Noh implosion, 3D, gamma = 5/3\n");
-    let _ = writeln!(
-        md,
-        "A ball of cold ideal gas (radius 1 m, rho0 = 1 kg/m^3, u = 1e-6 J/kg) streaming radially inward at \
-         1 m/s; FCC lattice a = {} mm, {} particles; kernel-sum density, asymmetric energy equation, \
-         alpha = 1, beta = 2. Exact: a shock moving out at t/3 with density 64 behind it and \
-         rho0 (1 + t/r)^2 ahead of it. Plateau: mean SPH density of the bins between a quarter and three \
-         quarters of the exact shock radius; shock radius as in the Sedov case (steepest descent of the \
-         density profile). **Pass: plateau within 10% of 64 and shock radius within 5% of t/3.** These \
-         bounds are wider than Sedov's because SPH with this viscosity is known to undershoot the Noh \
-         plateau: the shock heats the gas it first stops too much (wall heating), so the gas near the \
-         centre stays hotter and less dense than 64, and the shock runs slightly ahead. Reproduce: \
-         `ejecta validate noh{}`.\n",
-        a * 1e3,
-        r.particles,
-        if quick { " --quick" } else { "" }
-    );
-    let _ = writeln!(
-        md,
-        "| t (s) | R exact t/3 (m) | R SPH (m) | difference | plateau rho | vs 64 | peak rho | inflow rho error | max inner abs(v_r)/v0 | pass |"
-    );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
-    for p in &r.points {
-        let (dr, dp) = (p.r_sph / p.r_exact - 1.0, p.plateau / noh.plateau() - 1.0);
-        let _ = writeln!(
-            md,
-            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.1} | {:+.1}% | {:.1} | {:.1}% | {:.3} | {} |",
-            p.t,
-            p.r_exact,
-            p.r_sph,
-            100.0 * dr,
-            p.plateau,
-            100.0 * dp,
-            p.peak,
-            100.0 * p.inflow_error,
-            p.inner_speed,
-            if dr.abs() < 0.05 && dp.abs() < 0.10 { "pass" } else { "**fail**" }
-        );
-    }
-    write_noh_findings(&mut md, &r, &noh);
-    let last = r.points[r.points.len() - 1];
-    let t = last.t;
-    write_profile(&out.join("noh_profile.csv"), &r.profile, |rr| noh.state(t, rr))?;
-    let exact: Vec<(f64, f64)> = (1..=400).map(|k| 0.5 * k as f64 / 400.0).map(|rr| (rr, noh.state(t, rr).0)).collect();
-    let series = vec![
-        Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 },
-        Series {
-            label: "SPH (radial bins)".into(),
-            points: r.profile.iter().map(|b| (b[0], b[1])).collect(),
-            style: Style::Points,
-            color: 1,
-        },
-    ];
-    let title = format!("Noh implosion at t = {t:.2} s: density");
-    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
-    let _ = writeln!(md, "![density](noh_rho.png)\n");
-    let path = out.join("noh.md");
-    std::fs::write(&path, md).map_err(io(&path))?;
-    Ok((path, r))
-}
-
-/// The Noh report's reading of its table: the shock speed, the density that mass
-/// conservation implies behind the SPH front, and where the plateau deficit comes from.
-fn write_noh_findings(md: &mut String, r: &NohResult, noh: &crate::physics::analytic::Noh) {
-    let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
-    let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
-    let _ = writeln!(
-        md,
-        "\nShock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s against the exact {:.4} m/s ({:+.1}%): \
-         the front moves at the Rankine-Hugoniot speed; its offset is made at start-up, when the shock forms at \
-         the centre within a few h. Mass conservation across the moving front, rho2 = rho1 (1 + v0/D) with the \
-         inflow density rho1 = {:.1} just ahead of the SPH front, implies a post-shock density of {:.1} (exact 64): running ahead of the exact front, the SPH front \
-         meets inflow compressed less than the exact 16 and stops it into a lower-density state. Total energy change over the run: {:+.2e}. Wall time {:.0} s.\n",
-        first.t,
-        last.t,
-        speed,
-        noh.shock_radius(1.0),
-        100.0 * (speed / noh.shock_radius(1.0) - 1.0),
-        noh.state(last.t, last.r_sph).0,
-        noh.state(last.t, last.r_sph).0 * (1.0 + noh.v0 / speed),
-        r.energy_drift,
-        r.wall_s
-    );
-    // Where the plateau deficit comes from: the specific energy u = P/((gamma-1) rho) of
-    // the innermost bin and of the bin with the highest density, against v0^2/2.
-    let u_of = |b: &[f64; 4]| b[3] / ((noh.gamma - 1.0) * b[1]);
-    if let (Some(centre), Some(front)) = (r.profile.first(), r.profile.iter().max_by(|a, b| a[1].total_cmp(&b[1]))) {
-        let _ = writeln!(
-            md,
-            "Where the deficit comes from, at t = {:.1} s: the innermost bin (r = {:.3} m) has rho = {:.1} and \
-             u = P/((gamma-1) rho) = {:.2} J/kg, the densest bin (r = {:.3} m) rho = {:.1} and u = {:.2} J/kg, \
-             against the exact u = v0^2/2 = 0.5 J/kg. The gas near the centre was over-heated when the shock formed \
-             there (wall heating, made by the artificial viscosity with no heat conduction), so it sits at higher \
-             entropy and lower density; behind the front the energy is right but the jump is smeared over the \
-             kernel support. Both shrink with resolution: compare `--quick` (a = 60 mm) with the default \
-             (a = 40 mm).\n",
-            last.t,
-            centre[0],
-            centre[1],
-            u_of(centre),
-            front[0],
-            front[1],
-            u_of(front)
-        );
-    }
 }

@@ -1,0 +1,303 @@
+//! The Noh implosion (docs/validation/noh.md): a ball of cold ideal gas streaming at
+//! `v0` towards its centre, simulated in the quarter `x, y >= 0` (the case is its own
+//! mirror image about both planes) and measured against the exact solution
+//! ([`crate::physics::analytic::Noh`]) in the gas case's own formulation and in the
+//! impact configs' with conductivity.
+
+use super::{
+    ValidateError, advance_to, gas_config, gas_solver, io, radial_profile, shock_radius_steepest, write_profile,
+};
+use crate::analysis::plot::{self, Series, Style};
+use crate::physics::analytic::Noh;
+use crate::solver::{Planes, Solver};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The exact case: gamma = 5/3, rho0 = 1 kg/m^3, v0 = 1 m/s.
+const NOH: Noh = Noh { gamma: 5.0 / 3.0, rho0: 1.0, v0: 1.0 };
+
+/// The wall-heating zone about the centre, in smoothing lengths of the shocked gas: the
+/// plateau is measured outside `3 x 2h`.
+const WALL_ZONE_H: f64 = 6.0;
+
+/// Lattice, ball and measurement times of a Noh run.
+#[derive(Clone, Copy, Debug)]
+pub struct NohCase {
+    /// FCC lattice spacing (m).
+    pub a_m: f64,
+    /// Radius of the ball (m): its free edge, at `radius - v0 t`, must stay well outside
+    /// the shock at `t/3`.
+    pub radius_m: f64,
+    /// The measurement times (s).
+    pub times: [f64; 3],
+}
+
+impl NohCase {
+    /// The report's case: a = 40 mm, radius 1.5 m, t = 0.4, 0.6, 0.8 s (the shock at
+    /// 0.13-0.27 m, 13-27 compressed spacings); `quick`: a = 60 mm, radius 1 m,
+    /// t = 0.2, 0.3, 0.4 s.
+    pub fn new(quick: bool) -> Self {
+        if quick {
+            NohCase { a_m: 0.06, radius_m: 1.0, times: [0.2, 0.3, 0.4] }
+        } else {
+            NohCase { a_m: 0.04, radius_m: 1.5, times: [0.4, 0.6, 0.8] }
+        }
+    }
+}
+
+/// The `[sph]` of a Noh run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NohForm {
+    /// The gas case's own (`configs/verify/noh.toml`): kernel-sum density, asymmetric
+    /// energy equation, no conductivity.
+    Case,
+    /// The impact configs' `[sph]` (continuity density from a kernel-sum start,
+    /// symmetric energy equation) with conductivity `alpha_u = 1`.
+    ImpactConductivity,
+}
+
+impl NohForm {
+    /// The report's name of the formulation.
+    pub fn label(self) -> &'static str {
+        match self {
+            NohForm::Case => "kernel-sum density, asymmetric energy equation",
+            NohForm::ImpactConductivity => {
+                "impact default (continuity density, kernel-sum start) with conductivity alpha_u = 1"
+            }
+        }
+    }
+}
+
+/// One measurement time of a Noh run.
+#[derive(Clone, Copy, Debug)]
+pub struct NohPoint {
+    /// Time (s).
+    pub t: f64,
+    /// Exact shock radius `t/3` (m).
+    pub r_exact: f64,
+    /// SPH shock radius (m), [`shock_radius_steepest`].
+    pub r_sph: f64,
+    /// Smoothing length of gas at the exact plateau density, `h0 (rho0/64)^(1/3)` (m).
+    pub h_shocked: f64,
+    /// Mean SPH density of the bins between `3 x 2 h_shocked` (outside the
+    /// wall-heating zone) and `0.75 r_exact` (exact 64); none while the zone reaches
+    /// that far.
+    pub plateau: Option<f64>,
+    /// Highest binned SPH density (just behind the front).
+    pub peak: f64,
+    /// Largest deviation of the binned inflow density from `rho0 (1 + t/r)^2`, over
+    /// `R_sph + 4 h0 < r < R_edge - 0.2 m` (a kinematic result SPH must reproduce, out
+    /// of the smeared front's reach and the free edge's kernel-sum deficit, the edge at
+    /// `R_edge = radius - t`).
+    pub inflow_error: f64,
+    /// Largest `|v_r|/v0` of the bins inside `0.75 r_exact` (exact: at rest).
+    pub inner_speed: f64,
+}
+
+impl NohPoint {
+    /// The shock radius off `t/3` and the plateau off 64, relative.
+    pub fn errors(&self) -> (f64, Option<f64>) {
+        (self.r_sph / self.r_exact - 1.0, self.plateau.map(|p| p / NOH.plateau() - 1.0))
+    }
+
+    /// Pass: the shock radius within 5% of `t/3` and the plateau within 5% of 64.
+    pub fn passes(&self) -> bool {
+        let (dr, dp) = self.errors();
+        dr.abs() < 0.05 && dp.is_some_and(|d| d.abs() < 0.05)
+    }
+}
+
+/// A Noh run.
+#[derive(Clone, Debug)]
+pub struct NohResult {
+    /// Its formulation.
+    pub form: NohForm,
+    /// The three measurement times.
+    pub points: Vec<NohPoint>,
+    /// Final radial profile `[r, rho, v_r, P]`.
+    pub profile: Vec<[f64; 4]>,
+    /// Relative total-energy change over the run.
+    pub energy_drift: f64,
+    /// Simulated particles (the quarter).
+    pub particles: usize,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+/// The measurements of `s` at its time `t`.
+fn measure(s: &Solver, case: &NohCase, t: f64) -> Result<(NohPoint, Vec<[f64; 4]>), ValidateError> {
+    let r_exact = NOH.shock_radius(t);
+    let profile = radial_profile(s, 0.25 * case.a_m, case.radius_m);
+    // The gas that the shock stopped first is hot and under-dense, its h large: the
+    // zone is measured in the h of the exact plateau, h0 (rho0 / 64)^(1/3).
+    let h_shocked = s.params.h0 as f64 * (NOH.rho0 / NOH.plateau()).cbrt();
+    let lo = WALL_ZONE_H * h_shocked;
+    let inner: Vec<f64> = profile.iter().filter(|b| b[0] > lo && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
+    let plateau = (!inner.is_empty()).then(|| inner.iter().sum::<f64>() / inner.len() as f64);
+    let r_sph = shock_radius_steepest(&profile)
+        .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
+    let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
+    // The inflow beyond two kernel supports of the undisturbed gas from the front, and
+    // 0.2 m inside the free edge.
+    let (front, edge) = (r_sph + 4.0 * s.params.h0 as f64, case.radius_m - NOH.v0 * t - 0.2);
+    let inflow_error = profile
+        .iter()
+        .filter(|b| b[0] > front && b[0] < edge)
+        .map(|b| (b[1] / NOH.state(t, b[0]).0 - 1.0).abs())
+        .fold(0.0, f64::max);
+    let inner_speed = profile.iter().filter(|b| b[0] < 0.75 * r_exact).map(|b| b[2].abs() / NOH.v0).fold(0.0, f64::max);
+    Ok((NohPoint { t, r_exact, r_sph, h_shocked, plateau, peak, inflow_error, inner_speed }, profile))
+}
+
+/// Noh implosion: the ball of `case` streaming at `v0` towards its centre, measured at
+/// `case.times`. `h` may shrink to `h0/5` (the plateau is compressed 64-fold, `h`
+/// 4-fold).
+pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError> {
+    let t_end = case.times[2];
+    let mut cfg = gas_config("noh", include_str!("../../configs/verify/noh.toml"), t_end, case.a_m)?;
+    cfg.0.bodies[0].radius_mm = Some(case.radius_m * 1e3);
+    if form == NohForm::ImpactConductivity {
+        let h_min_factor = cfg.0.sph.h_min_factor;
+        cfg.0.sph = crate::config::SphSection { conductivity: 1.0, h_min_factor, ..Default::default() };
+    }
+    cfg.0.validate(&cfg.1)?;
+    let clock = std::time::Instant::now();
+    let mut s = gas_solver(cfg, Planes(3), |p| {
+        for k in 0..p.len() {
+            let r = (p.x[k].powi(2) + p.y[k].powi(2) + p.z[k].powi(2)).sqrt();
+            if r > 0.0 {
+                let f = -(NOH.v0 as f32) / r;
+                (p.vx[k], p.vy[k], p.vz[k]) = (f * p.x[k], f * p.y[k], f * p.z[k]);
+            }
+        }
+    })?;
+    let e0 = s.diagnostics().e_tot();
+    let mut points = Vec::new();
+    let mut profile = Vec::new();
+    for t in case.times {
+        advance_to(&mut s, t)?;
+        let (point, prof) = measure(&s, case, t)?;
+        points.push(point);
+        profile = prof;
+    }
+    let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
+    let wall_s = clock.elapsed().as_secs_f64();
+    Ok(NohResult { form, points, profile, energy_drift, particles: s.real_count(), wall_s })
+}
+
+/// The table of one run into `md`.
+fn noh_table(md: &mut String, r: &NohResult) {
+    let _ = writeln!(md, "\n## {}\n", r.form.label());
+    let _ = writeln!(
+        md,
+        "| t (s) | R exact t/3 (m) | R SPH (m) | difference | h shocked (mm) | plateau rho (r > {:.0} h) | vs 64 | peak rho | inflow rho error | max inner abs(v_r)/v0 | pass |",
+        WALL_ZONE_H
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for p in &r.points {
+        let (dr, dp) = p.errors();
+        let _ = writeln!(
+            md,
+            "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.1} | {} | {} | {:.1} | {:.1}% | {:.3} | {} |",
+            p.t,
+            p.r_exact,
+            p.r_sph,
+            100.0 * dr,
+            p.h_shocked * 1e3,
+            p.plateau.map_or("zone reaches 0.75 R".into(), |v| format!("{v:.1}")),
+            dp.map_or("-".into(), |d| format!("{:+.1}%", 100.0 * d)),
+            p.peak,
+            100.0 * p.inflow_error,
+            p.inner_speed,
+            if p.passes() { "pass" } else { "**fail**" }
+        );
+    }
+    let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
+    let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
+    let exact = NOH.shock_radius(1.0);
+    let rho1 = NOH.state(last.t, last.r_sph).0;
+    let _ = writeln!(
+        md,
+        "\n{} simulated particles (a quarter). Shock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s \
+         against the exact {:.4} m/s ({:+.1}%). Mass conservation across the moving front, rho2 = rho1 (1 + v0/D) \
+         with the exact inflow density rho1 = {:.1} at the SPH front, implies a post-shock density of {:.1}. \
+         Total energy change over the run: {:+.2e}. Wall time {:.0} s.",
+        r.particles,
+        first.t,
+        last.t,
+        speed,
+        exact,
+        100.0 * (speed / exact - 1.0),
+        rho1,
+        rho1 * (1.0 + NOH.v0 / speed),
+        r.energy_drift,
+        r.wall_s
+    );
+    // The wall heating: the specific energy u = P/((gamma-1) rho) of the innermost bin
+    // and of the densest one, against the exact v0^2/2.
+    let u_of = |b: &[f64; 4]| b[3] / ((NOH.gamma - 1.0) * b[1]);
+    if let (Some(centre), Some(front)) = (r.profile.first(), r.profile.iter().max_by(|a, b| a[1].total_cmp(&b[1]))) {
+        let _ = writeln!(
+            md,
+            "At t = {:.1} s the innermost bin (r = {:.3} m) has rho = {:.1} and u = {:.2} J/kg, the densest bin \
+             (r = {:.3} m) rho = {:.1} and u = {:.2} J/kg, against the exact u = v0^2/2 = 0.5 J/kg.",
+            last.t,
+            centre[0],
+            centre[1],
+            u_of(centre),
+            front[0],
+            front[1],
+            u_of(front)
+        );
+    }
+}
+
+/// Runs the Noh case in both formulations and writes `noh.md`, `noh_profile.csv` and
+/// `noh_rho.png` (the last time of each) into `out`.
+pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), ValidateError> {
+    let case = NohCase::new(quick);
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let runs = [NohForm::Case, NohForm::ImpactConductivity]
+        .into_iter()
+        .map(|form| run_noh(&case, form))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Noh implosion, 3D, gamma = 5/3\n");
+    let _ = writeln!(
+        md,
+        "A ball of cold ideal gas (radius {} m, rho0 = 1 kg/m^3, u = 1e-6 J/kg) streaming radially inward at \
+         1 m/s; FCC lattice a = {} mm, simulated in the quarter x, y >= 0 with mirror planes; alpha = 1, beta = 2. \
+         Exact: a shock moving out at t/3 with density 64 behind it and rho0 (1 + t/r)^2 ahead of it. \
+         Plateau: mean SPH density of the radial bins between 3 x 2h of the shocked gas (outside the \
+         wall-heating zone, where the gas that the shock stopped first is over-heated and under-dense) and \
+         three quarters of the exact shock radius; shock radius at the steepest descent of the density profile. \
+         **Pass: plateau within 5% of 64 and shock radius within 5% of t/3.** Reproduce: `ejecta validate noh{}`.",
+        case.radius_m,
+        case.a_m * 1e3,
+        if quick { " --quick" } else { "" }
+    );
+    for r in &runs {
+        noh_table(&mut md, r);
+    }
+    let t = case.times[2];
+    let last = &runs[runs.len() - 1];
+    write_profile(&out.join("noh_profile.csv"), &last.profile, |rr| NOH.state(t, rr))?;
+    let r_max = 2.0 * NOH.shock_radius(t);
+    let exact: Vec<(f64, f64)> =
+        (1..=400).map(|k| r_max * k as f64 / 400.0).map(|rr| (rr, NOH.state(t, rr).0)).collect();
+    let mut series = vec![Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 }];
+    for (k, r) in runs.iter().enumerate() {
+        series.push(Series {
+            label: r.form.label().split(" (").next().unwrap_or_default().into(),
+            points: r.profile.iter().filter(|b| b[0] < r_max).map(|b| (b[0], b[1])).collect(),
+            style: Style::Points,
+            color: k + 1,
+        });
+    }
+    let title = format!("Noh implosion at t = {t:.2} s: density");
+    plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
+    let _ = writeln!(md, "\nThe profile of the last run is in `noh_profile.csv`.\n\n![density](noh_rho.png)\n");
+    let path = out.join("noh.md");
+    std::fs::write(&path, md).map_err(io(&path))?;
+    Ok((path, runs))
+}
