@@ -252,12 +252,13 @@ fn noh_table(md: &mut String, r: &NohResult) {
     }
 }
 
-/// Runs the Noh case in both formulations and writes `noh.md`, `noh_profile.csv` and
-/// `noh_rho.png` (the last time of each) into `out`.
+/// Runs the Noh case in both formulations (the impact default first) and writes
+/// `noh.md`, `noh_profile.csv` (the impact default's) and `noh_rho.png` (the last time
+/// of each) into `out`.
 pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), ValidateError> {
     let case = NohCase::new(quick);
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let runs = [NohForm::Case, NohForm::ImpactConductivity]
+    let runs = [NohForm::ImpactConductivity, NohForm::Case]
         .into_iter()
         .map(|form| run_noh(&case, form))
         .collect::<Result<Vec<_>, _>>()?;
@@ -280,8 +281,7 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
         noh_table(&mut md, r);
     }
     let t = case.times[2];
-    let last = &runs[runs.len() - 1];
-    write_profile(&out.join("noh_profile.csv"), &last.profile, |rr| NOH.state(t, rr))?;
+    write_profile(&out.join("noh_profile.csv"), &runs[0].profile, |rr| NOH.state(t, rr))?;
     let r_max = 2.0 * NOH.shock_radius(t);
     let exact: Vec<(f64, f64)> =
         (1..=400).map(|k| r_max * k as f64 / 400.0).map(|rr| (rr, NOH.state(t, rr).0)).collect();
@@ -296,7 +296,8 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     }
     let title = format!("Noh implosion at t = {t:.2} s: density");
     plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
-    let _ = writeln!(md, "\nThe profile of the last run is in `noh_profile.csv`.\n\n![density](noh_rho.png)\n");
+    let _ =
+        writeln!(md, "\nThe profile of the impact default's run is in `noh_profile.csv`.\n\n![density](noh_rho.png)\n");
     let path = out.join("noh.md");
     std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, runs))
