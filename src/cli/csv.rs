@@ -133,25 +133,32 @@ impl CsvRow for (&SedovPoint, &SedovResult) {
     }
 }
 
+/// A value to 3 decimals, `nan` where there is none.
+fn number(v: Option<f64>) -> String {
+    v.map_or("nan".into(), |v| format!("{v:.3}"))
+}
+
 /// A time of a Noh run, with the run's energy drift, wall time and formulation (0: the
 /// case's own, 1: the impact default with conductivity).
 impl CsvRow for (&NohPoint, &NohResult) {
-    const HEADER: &'static str = "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s,h_shocked_m,impact_form";
+    const HEADER: &'static str = "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s,h_shocked_m,impact_form,plateau_lowest,plateau_highest";
     fn row(&self) -> String {
         let (p, r) = self;
         format!(
-            "{:.3},{:.5},{:.5},{},{:.3},{:.4},{:.4},{:.3e},{:.1},{:.5},{}",
+            "{:.3},{:.5},{:.5},{},{:.3},{:.4},{:.4},{:.3e},{:.1},{:.5},{},{},{}",
             p.t,
             p.r_exact,
             p.r_sph,
-            p.plateau.map_or("nan".into(), |v| format!("{v:.3}")),
+            number(p.plateau.map(|q| q.mean)),
             p.peak,
             p.inflow_error,
             p.inner_speed,
             r.energy_drift,
             r.wall_s,
             p.h_shocked,
-            u8::from(r.form == NohForm::ImpactConductivity)
+            u8::from(r.form == NohForm::ImpactConductivity),
+            number(p.plateau.map(|q| q.lowest)),
+            number(p.plateau.map(|q| q.highest))
         )
     }
 }

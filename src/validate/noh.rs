@@ -79,10 +79,10 @@ pub struct NohPoint {
     pub r_sph: f64,
     /// Smoothing length of gas at the exact plateau density, `h0 (rho0/64)^(1/3)` (m).
     pub h_shocked: f64,
-    /// Mean SPH density of the bins between `3 x 2 h_shocked` (outside the
-    /// wall-heating zone) and `0.75 r_exact` (exact 64); none while the zone reaches
-    /// that far.
-    pub plateau: Option<f64>,
+    /// The SPH density of the bins between `3 x 2 h_shocked` (outside the
+    /// wall-heating zone) and `0.75 r_exact` (exact 64): their mean, lowest and highest;
+    /// none while the zone reaches that far.
+    pub plateau: Option<Plateau>,
     /// Highest binned SPH density (just behind the front).
     pub peak: f64,
     /// Largest deviation of the binned inflow density from `rho0 (1 + t/r)^2`, over
@@ -95,15 +95,35 @@ pub struct NohPoint {
 }
 
 impl NohPoint {
-    /// The shock radius off `t/3` and the plateau off 64, relative.
-    pub fn errors(&self) -> (f64, Option<f64>) {
-        (self.r_sph / self.r_exact - 1.0, self.plateau.map(|p| p / NOH.plateau() - 1.0))
+    /// The shock radius off `t/3` (relative).
+    pub fn radius_error(&self) -> f64 {
+        self.r_sph / self.r_exact - 1.0
     }
 
-    /// Pass: the shock radius within 5% of `t/3` and the plateau within 5% of 64.
+    /// Pass: the shock radius within 5% of `t/3` and every plateau bin within 5% of 64.
     pub fn passes(&self) -> bool {
-        let (dr, dp) = self.errors();
-        dr.abs() < 0.05 && dp.is_some_and(|d| d.abs() < 0.05)
+        let off = |rho: f64| (rho / NOH.plateau() - 1.0).abs();
+        self.radius_error().abs() < 0.05 && self.plateau.is_some_and(|p| off(p.lowest) < 0.05 && off(p.highest) < 0.05)
+    }
+}
+
+/// The binned SPH density over a plateau window.
+#[derive(Clone, Copy, Debug)]
+pub struct Plateau {
+    /// Mean of the bins.
+    pub mean: f64,
+    /// Lowest bin.
+    pub lowest: f64,
+    /// Highest bin.
+    pub highest: f64,
+}
+
+impl Plateau {
+    /// The plateau of `bins`, none if there are none.
+    fn of(bins: &[f64]) -> Option<Plateau> {
+        let mean = bins.iter().sum::<f64>() / bins.len() as f64;
+        let (lowest, highest) = bins.iter().fold((f64::MAX, f64::MIN), |(l, h), &b| (l.min(b), h.max(b)));
+        (!bins.is_empty()).then_some(Plateau { mean, lowest, highest })
     }
 }
 
@@ -133,7 +153,7 @@ fn measure(s: &Solver, case: &NohCase, t: f64) -> Result<(NohPoint, Vec<[f64; 4]
     let h_shocked = s.params.h0 as f64 * (NOH.rho0 / NOH.plateau()).cbrt();
     let lo = WALL_ZONE_H * h_shocked;
     let inner: Vec<f64> = profile.iter().filter(|b| b[0] > lo && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
-    let plateau = (!inner.is_empty()).then(|| inner.iter().sum::<f64>() / inner.len() as f64);
+    let plateau = Plateau::of(&inner);
     let r_sph = shock_radius_steepest(&profile)
         .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
     let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
@@ -190,22 +210,29 @@ fn noh_table(md: &mut String, r: &NohResult) {
     let _ = writeln!(md, "\n## {}\n", r.form.label());
     let _ = writeln!(
         md,
-        "| t (s) | R exact t/3 (m) | R SPH (m) | difference | h shocked (mm) | plateau rho (r > {:.0} h) | vs 64 | peak rho | inflow rho error | max inner abs(v_r)/v0 | pass |",
+        "| t (s) | R exact t/3 (m) | R SPH (m) | difference | h shocked (mm) | plateau rho (r > {:.0} h): mean (bins) | vs 64 | peak rho | inflow rho error | max inner abs(v_r)/v0 | pass |",
         WALL_ZONE_H
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     for p in &r.points {
-        let (dr, dp) = p.errors();
+        let pct = |rho: f64| 100.0 * (rho / NOH.plateau() - 1.0);
+        let (plateau, off) = match p.plateau {
+            Some(q) => (
+                format!("{:.1} ({:.1}-{:.1})", q.mean, q.lowest, q.highest),
+                format!("{:+.1}% ({:+.1}% to {:+.1}%)", pct(q.mean), pct(q.lowest), pct(q.highest)),
+            ),
+            None => ("zone reaches 0.75 R".into(), "-".into()),
+        };
         let _ = writeln!(
             md,
             "| {:.2} | {:.4} | {:.4} | {:+.1}% | {:.1} | {} | {} | {:.1} | {:.1}% | {:.3} | {} |",
             p.t,
             p.r_exact,
             p.r_sph,
-            100.0 * dr,
+            100.0 * p.radius_error(),
             p.h_shocked * 1e3,
-            p.plateau.map_or("zone reaches 0.75 R".into(), |v| format!("{v:.1}")),
-            dp.map_or("-".into(), |d| format!("{:+.1}%", 100.0 * d)),
+            plateau,
+            off,
             p.peak,
             100.0 * p.inflow_error,
             p.inner_speed,
@@ -215,12 +242,13 @@ fn noh_table(md: &mut String, r: &NohResult) {
     let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
     let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
     let exact = NOH.shock_radius(1.0);
-    let rho1 = NOH.state(last.t, last.r_sph).0;
+    // The inflow's density where the SPH front is, ahead of or behind the exact one.
+    let rho1 = NOH.rho0 * (1.0 + NOH.v0 * last.t / last.r_sph).powi(2);
     let _ = writeln!(
         md,
         "\n{} simulated particles (a quarter). Shock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s \
          against the exact {:.4} m/s ({:+.1}%). Mass conservation across the moving front, rho2 = rho1 (1 + v0/D) \
-         with the exact inflow density rho1 = {:.1} at the SPH front, implies a post-shock density of {:.1}. \
+         with the inflow density rho0 (1 + t/r)^2 = {:.1} at the SPH front, implies a post-shock density of {:.1}. \
          Total energy change over the run: {:+.2e}. Wall time {:.0} s.",
         r.particles,
         first.t,
@@ -272,7 +300,7 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
          Plateau: mean SPH density of the radial bins between 3 x 2h of the shocked gas (outside the \
          wall-heating zone, where the gas that the shock stopped first is over-heated and under-dense) and \
          three quarters of the exact shock radius; shock radius at the steepest descent of the density profile. \
-         **Pass: plateau within 5% of 64 and shock radius within 5% of t/3.** Reproduce: `ejecta validate noh{}`.",
+         **Pass: every plateau bin within 5% of 64 and shock radius within 5% of t/3.** Reproduce: `ejecta validate noh{}`.",
         case.radius_m,
         case.a_m * 1e3,
         if quick { " --quick" } else { "" }
