@@ -341,8 +341,9 @@ fn advance_to(s: &mut Solver, t: f64) -> Result<(), ValidateError> {
 pub fn radial_profile(s: &Solver, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
     let nb = (r_max / dr).ceil() as usize;
     let mut acc = vec![[0.0f64; 5]; nb];
-    let p = &s.p;
-    for k in 0..s.real_count() {
+    let (p, n_real) = (&s.p, s.real_count() as u32);
+    // The store holds the ghosts among the simulated particles (Morton order).
+    for k in (0..p.len()).filter(|&k| p.id[k] < n_real) {
         let (x, y, z) = (p.x[k] as f64, p.y[k] as f64, p.z[k] as f64);
         let r = (x * x + y * y + z * z).sqrt();
         let b = (r / dr) as usize;
