@@ -237,6 +237,9 @@ pub struct SphSection {
     pub conductivity: f64,
     /// The Balsara (1995) switch on the viscosity (default off).
     pub balsara: bool,
+    /// Steps between kernel-sum re-initialisations of a continuity density
+    /// (`solver::Solver::reinit_density`); 0 is never.
+    pub density_reinit_steps: u64,
 }
 
 impl Default for SphSection {
@@ -260,6 +263,7 @@ impl Default for SphSection {
             initial_density: InitialDensity::KernelSum,
             conductivity: 0.0,
             balsara: false,
+            density_reinit_steps: 0,
         }
     }
 }
@@ -467,6 +471,12 @@ impl SphSection {
         }
         if self.sort_interval == 0 {
             return Err(invalid("sph.sort_interval", "must be at least 1"));
+        }
+        if self.density_reinit_steps > 0 && self.density == DensityMethod::Summation {
+            return Err(invalid(
+                "sph.density_reinit_steps",
+                "re-initialises a continuity density; summation density has none",
+            ));
         }
         Ok(())
     }

@@ -239,6 +239,11 @@ fn bad_configs_give_one_line_errors() {
         // Thousands of neighbours per particle: a run that does not end.
         ("eta_huge", format!("{good}\n[sph]\neta = 1e300\n"), vec!["eta_huge.toml", "sph.eta", "[0.8, 3]"]),
         ("cfl_above_one", format!("{good}\n[sph]\nc_cfl = 2.0\n"), vec!["sph.c_cfl", "[0, 1]"]),
+        (
+            "reinit_summation",
+            format!("{good}\n[sph]\ndensity = \"summation\"\ndensity_reinit_steps = 10\n"),
+            vec!["sph.density_reinit_steps", "summation"],
+        ),
         // Refused before anything is counted or written: ids are 32-bit, and 5e9
         // snapshots fit on no disk.
         ("too_many_particles", good.replace("n_imp = 300", "n_imp = 1e12"), vec!["particles", "32-bit", "n_imp"]),

@@ -61,14 +61,16 @@ fn csv_rows(out: &str, header_start: &str) -> Vec<Vec<f64>> {
 /// kernel-sum density is not exactly consistent with the P dV work of the energy
 /// equation: -5e-4 measured at two resolutions). The same bounds hold for the impact
 /// configs' formulation (continuity density: measured -0.1 to -5.6% in R, peak 1.6-2.2,
-/// energy -3.7e-4).
+/// energy -3.7e-4) and for it with the kernel-sum re-initialisation every 10 steps
+/// (+0.1 to +2.8%, peak 1.8-2.4, energy +3.5e-4).
 #[test]
 fn quick_sedov_blast_follows_the_similarity_solution() {
     let dir = scratch("validate_sedov");
     let out = ejecta_ok(&["validate", "sedov", "--quick", "--out", dir.to_str().unwrap()]);
     let rows = csv_rows(&out, "sedov_t_ms");
-    // Three times each of the case's formulation and of the impact configs'.
-    assert_eq!(rows.iter().map(|r| r[6]).collect::<Vec<_>>(), [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+    // Three times each of the case's formulation, the impact configs' and theirs with
+    // the re-initialisation.
+    assert_eq!(rows.iter().map(|r| r[6]).collect::<Vec<_>>(), [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0]);
     for row in rows {
         let (r_exact, r_sph, peak, drift) = (row[1], row[2], row[3], row[4]);
         let bound = 0.03 + 0.25 * 0.04 / r_exact;
@@ -83,8 +85,8 @@ fn quick_sedov_blast_follows_the_similarity_solution() {
     }
 }
 
-/// Noh at the quick lattice, in both formulations (the impact default with conductivity
-/// and the gas case's own): what SPH must reproduce whatever its resolution. The
+/// Noh at the quick lattice, in its three formulations (the impact default with
+/// conductivity, that with the kernel-sum re-initialisation, and the gas case's own): what SPH must reproduce whatever its resolution. The
 /// inflow ahead of the shock is kinematic: density rho0 (1 + t/r)^2 within 3%; the
 /// shocked gas is at rest (|v_r| < 0.1 v0); energy is conserved to 1e-3; and the front
 /// moves at the Rankine-Hugoniot speed v0/3 within 15% between t = 0.2 and 0.4 s. (The
@@ -95,7 +97,7 @@ fn quick_noh_implosion_has_the_exact_inflow_and_shock_speed() {
     let dir = scratch("validate_noh");
     let out = ejecta_ok(&["validate", "noh", "--quick", "--out", dir.to_str().unwrap()]);
     let rows = csv_rows(&out, "noh_t_s");
-    assert_eq!(rows.len(), 6);
+    assert_eq!(rows.iter().map(|r| r[10]).collect::<Vec<_>>(), [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 0.0, 0.0, 0.0]);
     for row in &rows {
         let (inflow, inner, drift) = (row[5], row[6], row[7]);
         assert!(inflow < 0.03, "inflow density error {inflow} (form {})", row[10]);

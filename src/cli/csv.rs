@@ -5,7 +5,7 @@ use ejecta::analysis::resolution::{Findings, RunFigures};
 use ejecta::analysis::symmetry::SymmetryPair;
 use ejecta::physics::hugoniot::HugoniotState;
 use ejecta::validate::contact::ContactResult;
-use ejecta::validate::noh::{NohForm, NohPoint, NohResult};
+use ejecta::validate::noh::{NohPoint, NohResult};
 use ejecta::validate::{PlanarResult, SedovPoint, SedovResult};
 use std::io::Write;
 
@@ -123,13 +123,15 @@ impl CsvRow for &ContactResult {
     }
 }
 
-/// A time of the Sedov run, with the run's energy drift and wall time.
+/// A time of a Sedov run, with the run's energy drift, wall time and formulation
+/// ([`SedovForm`](ejecta::validate::SedovForm): 0 the case's own, 1 the impact configs',
+/// 2 those with the kernel-sum re-initialisation).
 impl CsvRow for (&SedovPoint, &SedovResult) {
-    const HEADER: &'static str = "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s,impact_formulation";
+    const HEADER: &'static str = "sedov_t_ms,r_exact_m,r_sph_m,peak_rho_ratio,energy_drift,wall_s,form";
     fn row(&self) -> String {
         let (p, r) = self;
-        let (t, impact) = (p.t * 1e3, r.impact_formulation as u8);
-        format!("{t:.3},{:.5},{:.5},{:.3},{:.3e},{:.1},{impact}", p.r_exact, p.r_sph, p.peak, r.energy_drift, r.wall_s)
+        let (t, form) = (p.t * 1e3, r.form as u8);
+        format!("{t:.3},{:.5},{:.5},{:.3},{:.3e},{:.1},{form}", p.r_exact, p.r_sph, p.peak, r.energy_drift, r.wall_s)
     }
 }
 
@@ -139,9 +141,10 @@ fn number(v: Option<f64>) -> String {
 }
 
 /// A time of a Noh run, with the run's energy drift, wall time and formulation (0: the
-/// case's own, 1: the impact default with conductivity).
+/// case's own, 1: the impact default with conductivity, 2: that with the kernel-sum
+/// re-initialisation).
 impl CsvRow for (&NohPoint, &NohResult) {
-    const HEADER: &'static str = "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s,h_shocked_m,impact_form,plateau_lowest,plateau_highest";
+    const HEADER: &'static str = "noh_t_s,r_exact_m,r_sph_m,plateau_rho,peak_rho,inflow_error,inner_speed,energy_drift,wall_s,h_shocked_m,form,plateau_lowest,plateau_highest";
     fn row(&self) -> String {
         let (p, r) = self;
         format!(
@@ -156,7 +159,7 @@ impl CsvRow for (&NohPoint, &NohResult) {
             r.energy_drift,
             r.wall_s,
             p.h_shocked,
-            u8::from(r.form == NohForm::ImpactConductivity),
+            r.form as u8,
             number(p.plateau.map(|q| q.lowest)),
             number(p.plateau.map(|q| q.highest))
         )

@@ -19,6 +19,7 @@
 //! step, the others two or three ([`Solver::advance`]). The pressure entering the forces is floored at `pressure_floor`
 //! (no tension); the stored `p` is the EOS value, and `p_peak` its running maximum.
 
+mod density;
 mod diagnostics;
 mod ghost_band;
 mod mirror;
@@ -41,15 +42,10 @@ use ejecta_kernels::timestep::Timestep;
 use mirror::Mirror;
 pub use mirror::Planes;
 use pairs::{PairScratch, PairSource, for_each_pair, pair_source};
-use passes::{DensityPass, DivCurlPass, rates_pass};
+use passes::{DivCurlPass, rates_pass};
 use rayon::prelude::*;
 use schedule::{Resort, smallest};
 use std::time::Instant;
-
-/// Above the round-off of an f32 kernel sum over an interior particle's ~60 neighbours
-/// (1.2e-6 of the f64 lattice sum on the planar case, tested), below which a kernel-sum
-/// share counts as full ([`Solver::start_from_kernel_sum`]).
-const FULL_SHARE_TOLERANCE: f32 = 1e-5;
 
 /// A run stopped by a non-finite value.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -95,6 +91,9 @@ pub struct Params {
     pub sort_interval: u64,
     /// Whether particles whose blocks allow it take cycles of fine steps ([`Solver::advance`]).
     pub two_level: bool,
+    /// Steps between kernel-sum re-initialisations of a continuity density
+    /// ([`Solver::reinit_density`]); 0 is never.
+    pub reinit_steps: u64,
 }
 
 impl Params {
@@ -133,6 +132,7 @@ impl Params {
             block_size: s.block_size,
             sort_interval: s.sort_interval as u64,
             two_level: s.two_level_steps,
+            reinit_steps: s.density_reinit_steps,
         }
     }
 }
@@ -479,74 +479,6 @@ impl Solver {
         self.timings.neighbours += clock.elapsed().as_secs_f64();
     }
 
-    /// The kernel sums `S_i = sum_j m_j W(r_ij, h_ij)` (self included) of the current
-    /// positions, into `rho_half`.
-    fn kernel_sums(&mut self) {
-        self.build_blocks();
-        let clock = Instant::now();
-        let active = self.output_blocks(None);
-        let p = &mut self.p;
-        // The density term does not read `rho`.
-        let pass = DensityPass { src: pair_source!(p, &p.rho) };
-        for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], active.as_deref(), &mut self.pair_scratch);
-        self.timings.rates += clock.elapsed().as_secs_f64();
-    }
-
-    /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
-    /// `h_i = eta (m_i/rho_i)^(1/3)` within the clamp: the `summation` density method.
-    fn compute_density(&mut self) {
-        self.kernel_sums();
-        let clock = Instant::now();
-        let p = &mut self.p;
-        // `rho_half` is the integrator's, and a kernel-sum density does not read it.
-        std::mem::swap(&mut p.rho, &mut p.rho_half);
-        let eta = self.params.eta;
-        let (lo, hi) = self.params.h_clamp();
-        (p.h.par_chunks_mut(CH), p.rho.par_chunks(CH), p.m.par_chunks(CH)).into_par_iter().for_each(|(h, rho, m)| {
-            for k in 0..h.len() {
-                h[k] = (eta * (m[k] / rho[k]).cbrt()).clamp(lo, hi);
-            }
-        });
-        self.refresh_ghosts();
-        self.timings.rates += clock.elapsed().as_secs_f64();
-    }
-
-    /// The `kernel_sum` start of a continuity density ([`InitialDensity::KernelSum`]):
-    /// `rho_i = rho_i min(1, S_i / S_full)` with `S_i = sum_j m_j W(r_ij, h_ij)` (self
-    /// included, every body's particles) and `S_full` the sum at an interior site of
-    /// the particle's own lattice ([`crate::setup::fcc_kernel_sum`]), and `h_i` scaled
-    /// by `(rho_old/rho_new)^(1/3)` within the clamp. A share within
-    /// [`FULL_SHARE_TOLERANCE`] of one counts as one, so that interior particles keep
-    /// their density to the bit, and a body at rest stays at zero pressure and its
-    /// blocks still.
-    fn start_from_kernel_sum(&mut self) {
-        self.kernel_sums();
-        let clock = Instant::now();
-        let p = &mut self.p;
-        // Kinds of particles (mass, density) are few: one full sum each.
-        let mut full: Vec<([u32; 2], f32)> = Vec::new();
-        let h0 = self.params.h0;
-        let (hmin, hmax) = self.params.h_clamp();
-        for k in 0..p.len() {
-            let key = [p.m[k], p.rho[k]].map(f32::to_bits);
-            let s_full = match full.iter().find(|(c, _)| *c == key) {
-                Some(&(_, s)) => s,
-                None => {
-                    let s = crate::setup::fcc_kernel_sum(p.m[k] as f64, p.rho[k] as f64, h0 as f64) as f32;
-                    full.push((key, s));
-                    s
-                }
-            };
-            let share = p.rho_half[k] / s_full;
-            if share < 1.0 - FULL_SHARE_TOLERANCE {
-                p.rho[k] *= share;
-                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin, hmax);
-            }
-        }
-        self.refresh_ghosts();
-        self.timings.rates += clock.elapsed().as_secs_f64();
-    }
-
     /// Bytes held between passes by the pair loop: its rows of partner sums and the
     /// blocks' stillness.
     pub fn pair_loop_bytes(&self) -> usize {
@@ -651,65 +583,6 @@ fn smoke_after(steps: usize) -> Solver {
 mod tests {
     use super::pairs::TILES;
     use super::*;
-    use crate::config::Config;
-    use crate::physics::materials::MaterialLibrary;
-    use std::path::Path;
-
-    /// The kernel-sum start on the planar case (a flyer slab touching a target slab,
-    /// a = 0.1 mm): particles farther than 2h from every free face keep their density
-    /// and `h` to the bit, with kernel sums within 2e-6 of the f64 lattice sum; the
-    /// flyer's top plane, away from the sides, takes the half-lattice share of the sum
-    /// (the sites at or below its plane over all sites, f64 on the lattice) to f32
-    /// round-off, with `h` scaled by the share's cube root.
-    #[test]
-    fn the_kernel_sum_start_keeps_the_interior_and_gives_a_free_face_its_share() {
-        let text = std::fs::read_to_string("configs/verify/planar.toml").unwrap();
-        let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &MaterialLibrary::builtin()).unwrap();
-        let setup = Setup::from_config(&cfg, &lib);
-        let s = Solver::new(&setup, &cfg.sph);
-        let (a, p) = (setup.spacing, &s.p);
-        let (rho0, h0) = (p.rho.iter().copied().fold(0.0, f32::max), s.params.h0);
-        let reach = 2.0 * h0 as f64;
-        // The lattice share of a site on a free plane (f64): sites at or below it.
-        let half = 0.5 * a;
-        let n = (reach / half).ceil() as i64;
-        let (mut below, mut all) = (0.0, 0.0);
-        for k in -n..=n {
-            for j in -n..=n {
-                for i in -n..=n {
-                    if (i + j + k).rem_euclid(2) == 0 {
-                        let r = half * ((i * i + j * j + k * k) as f64).sqrt();
-                        let w = ejecta_kernels::kernel::w(r as f32, h0) as f64;
-                        all += w;
-                        below += if k <= 0 { w } else { 0.0 };
-                    }
-                }
-            }
-        }
-        let share = below / all;
-        let full = crate::setup::fcc_kernel_sum(p.m[0] as f64, rho0 as f64, h0 as f64);
-        let (mut interior, mut top, mut worst) = (0, 0, 0.0f64);
-        for k in 0..p.len() {
-            let (x, y, z) = (p.x[k] as f64, p.y[k] as f64, p.z[k] as f64);
-            let side = 1.2e-3 - x.abs().max(y.abs());
-            if side > reach && z > -1.6e-3 + reach && z < 0.8e-3 - reach {
-                assert_eq!((p.rho[k].to_bits(), p.h[k].to_bits()), (rho0.to_bits(), h0.to_bits()), "interior {k}");
-                worst = worst.max((p.rho_half[k] as f64 / full - 1.0).abs());
-                interior += 1;
-            } else if side > reach && z > 0.8e-3 - 0.5 * half {
-                assert!(
-                    (p.rho[k] as f64 / rho0 as f64 - share).abs() < 1e-5,
-                    "top {k}: {} vs {share}",
-                    p.rho[k] / rho0
-                );
-                assert!(((p.h[k] / h0) as f64 - share.powf(-1.0 / 3.0)).abs() < 1e-5, "top {k}: h {}", p.h[k] / h0);
-                top += 1;
-            }
-        }
-        assert!(interior > 1000 && top > 50, "{interior} interior and {top} top particles");
-        assert!(worst < 2e-6, "interior kernel sums {worst:e} from the lattice sum");
-        assert!((0.5..0.8).contains(&share), "a free plane's share {share}");
-    }
 
     /// `skip_still = false` evaluates the still pairs too, with the same results.
     #[test]

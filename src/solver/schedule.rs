@@ -26,7 +26,23 @@ impl Solver {
     /// far are corrected at the last fine step. The cycle's end is a full step for
     /// everybody. Otherwise (no threshold that saves work), one global step as in
     /// docs/physics.md.
+    ///
+    /// With `sph.density_reinit_steps = N`, a continuity density is re-initialised from
+    /// the kernel sum ([`Solver::reinit_density`]) after each advance that takes the
+    /// step count past a multiple of `N`: the state it leaves (and a snapshot or restart
+    /// of it) is the re-initialised one, so a resumed run does the same.
     pub fn advance(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
+        let before = self.step;
+        let dt = self.advance_steps(dt_max)?;
+        let n = self.params.reinit_steps;
+        if n > 0 && self.params.density == DensityMethod::Continuity && self.step / n > before / n {
+            self.reinit_density();
+        }
+        Ok(dt)
+    }
+
+    /// One step or cycle of [`Solver::advance`].
+    fn advance_steps(&mut self, dt_max: f64) -> Result<f64, NonFinite> {
         if self.resort.due(self.params.sort_interval) || self.ghosts_stale() {
             self.sort();
             if self.params.two_level {

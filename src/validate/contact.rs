@@ -259,7 +259,15 @@ pub fn formulations() -> Vec<Formulation> {
             label: "default with conductivity and the Balsara switch",
             sph: SphSection { conductivity: 1.0, balsara: true, ..d() },
         },
+        Formulation {
+            label: "default with conductivity (alpha_u = 2) and the Balsara switch",
+            sph: SphSection { conductivity: 2.0, balsara: true, ..d() },
+        },
         Formulation { label: "default with alpha = 2, beta = 4", sph: SphSection { alpha: 2.0, beta: 4.0, ..d() } },
+        Formulation {
+            label: "default with a kernel-sum re-initialisation every 10 steps",
+            sph: SphSection { density_reinit_steps: 10, ..d() },
+        },
     ]
 }
 
@@ -393,10 +401,11 @@ fn write_candidates(
          continuity equation integrates the new cross-body overlap as compression, so pressure appears across \
          the gap and the first planes end 17-29% above the depth. The kernel-sum start gives the free surface its \
          deficit (zero pressure under the tension floor), which the overlap fills as the bodies meet: no early \
-         pressure, and the surface peaks with the depth. Summation density does the same for the surface, but its \
-         interior kernel sum on the lattice is 3.8% above rho0, a uniform 0.35 GPa before anything moves.\n\
+         pressure, and the surface peaks with the depth. Summation density does the same for the surface, but bodies \
+         at rest do not stay so: their lattice kernel sum is 0.2% below rho0 (no pressure at the start), and \
+         within five steps the particles' movement raises 0.35 GPa, the same in every case.\n\
          - **The depth against the Hugoniot.** In every formulation the peak pressure 0.3-0.5 mm deep overshoots \
-         the Hugoniot by 9-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
+         the Hugoniot by 6-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
          1.11 u_p) and the running maximum keeps the first swing; the swings settle about the Hugoniot, as \
          `validate planar` measures on the plateau. The ringing does not shrink with the lattice (a = 0.15 and \
          0.1 mm) or the time step (C_cfl 0.1), and alpha = 2, beta = 4 removes most of it.\n\
@@ -406,7 +415,13 @@ fn write_candidates(
          v_sig = sqrt(|P_i - P_j| / rhobar)) spreads the wall heat into the planes below; the Balsara switch \
          takes the viscosity off the shear; together they bring the first plane to within about 1.3-1.6 times \
          the Hugoniot energy, each alone only the head-on (conductivity) or part of the sliding excess \
-         (Balsara), which in turn lets the sliding surface ring above the depth.\n"
+         (Balsara), which in turn lets the sliding surface ring above the depth. With alpha_u = 2 and the \
+         switch every first plane is within 1.4 times the Hugoniot energy (the criterion's 1.5), the sliding \
+         surfaces 11-17% above the depth.\n\
+         - **Kernel-sum re-initialisation** (every 10 steps) keeps the surface with the depth, but the \
+         kernel-sum start is not its fixed point at a free face (the start takes the face's share at h0, the \
+         re-initialisation the sum at the face's larger h): 0.28-0.32 GPa before the bodies meet, and with \
+         sliding the first plane's energy of the default.\n"
     );
 }
 

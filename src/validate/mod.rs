@@ -335,10 +335,11 @@ fn advance_to(s: &mut Solver, t: f64) -> Result<(), ValidateError> {
     Ok(())
 }
 
-/// Radial bins of width `dr` about the origin: per bin the mean radius, density, radial
+/// Radial bins of width `dr` about the origin: per bin the mean radius, density (of
+/// `rho`, one value per stored particle: `s.p.rho` or a diagnostic of it), radial
 /// velocity and pressure of the simulated particles (empty bins are left out; mirror
 /// ghosts, which repeat particles near a plane, are not counted).
-pub fn radial_profile(s: &Solver, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
+pub fn radial_profile(s: &Solver, rho: &[f32], dr: f64, r_max: f64) -> Vec<[f64; 4]> {
     let nb = (r_max / dr).ceil() as usize;
     let mut acc = vec![[0.0f64; 5]; nb];
     let (p, n_real) = (&s.p, s.real_count() as u32);
@@ -354,7 +355,7 @@ pub fn radial_profile(s: &Solver, dr: f64, r_max: f64) -> Vec<[f64; 4]> {
         let a = &mut acc[b];
         a[0] += 1.0;
         a[1] += r;
-        a[2] += p.rho[k] as f64;
+        a[2] += rho[k] as f64;
         a[3] += vr;
         a[4] += p.p[k] as f64;
     }
@@ -416,25 +417,54 @@ pub struct SedovResult {
     pub h0: f64,
     /// Wall time (s).
     pub wall_s: f64,
-    /// Whether the run used the impact configs' `[sph]` (continuity density from a
-    /// kernel-sum start, symmetric energy equation) instead of the case's own.
-    pub impact_formulation: bool,
+    /// Its formulation.
+    pub form: SedovForm,
+}
+
+/// The `[sph]` of a Sedov run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SedovForm {
+    /// The case's own (`configs/verify/sedov.toml`): kernel-sum density, asymmetric
+    /// energy equation.
+    Case = 0,
+    /// The impact configs' `[sph]`: continuity density from a kernel-sum start, the
+    /// symmetric energy equation.
+    Impact = 1,
+    /// [`SedovForm::Impact`] with the density re-initialised from the kernel sum every
+    /// 10 steps (`sph.density_reinit_steps`).
+    ImpactReinit = 2,
+}
+
+impl SedovForm {
+    /// The report's description of the formulation.
+    pub fn label(self) -> &'static str {
+        match self {
+            SedovForm::Case => "the case's own formulation",
+            SedovForm::Impact => {
+                "the impact configs' formulation (`[sph]` defaults: continuity density from a kernel-sum start, \
+                 the symmetric energy equation)"
+            }
+            SedovForm::ImpactReinit => {
+                "the impact configs' formulation with a kernel-sum re-initialisation of the density every 10 steps \
+                 (`density_reinit_steps = 10`)"
+            }
+        }
+    }
 }
 
 /// Sedov-Taylor blast: `E = 1 J` in a unit cube of gas (`rho1 = 1 kg/m^3`, cold:
 /// `u = 1e-6 J/kg`), deposited with kernel weights `W(r, h0)` over the particles within
 /// `2 h0` of the centre; measured when the exact shock is at 0.2, 0.275 and 0.35 m
 /// (inside the cube's half-width 0.5 m).
-pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, ValidateError> {
+pub fn run_sedov(a_m: f64, form: SedovForm) -> Result<SedovResult, ValidateError> {
     let (e, rho1) = (1.0, 1.0);
     let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let time_at = |r: f64| ((r / sedov.xi0).powi(5) * rho1 / e).sqrt();
     let t_end = time_at(0.35);
     let mut case = gas_config("sedov", include_str!("../../configs/verify/sedov.toml"), t_end, a_m)?;
-    if impact_formulation {
-        // The impact configs' `[sph]`: continuity density from a kernel-sum start, the
-        // symmetric energy equation.
-        case.0.sph = crate::config::SphSection::default();
+    if form != SedovForm::Case {
+        let density_reinit_steps = if form == SedovForm::ImpactReinit { 10 } else { 0 };
+        case.0.sph = crate::config::SphSection { density_reinit_steps, ..Default::default() };
     }
     let clock = std::time::Instant::now();
     let mut deposited = Ok(());
@@ -461,7 +491,7 @@ pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, Vali
     for r in [0.2, 0.275, 0.35] {
         let t = time_at(r);
         advance_to(&mut s, t)?;
-        profile = radial_profile(&s, 0.25 * a_m, 0.5);
+        profile = radial_profile(&s, &s.p.rho, 0.25 * a_m, 0.5);
         let r_sph = shock_radius_steepest(&profile)
             .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
         let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max) / rho1;
@@ -469,7 +499,7 @@ pub fn run_sedov(a_m: f64, impact_formulation: bool) -> Result<SedovResult, Vali
     }
     let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
     let wall_s = clock.elapsed().as_secs_f64();
-    Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s, impact_formulation })
+    Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s, form })
 }
 
 /// The Sedov table of `r` (a row per time with pass or fail), its energy change and
@@ -495,12 +525,14 @@ fn sedov_table(md: &mut String, r: &SedovResult) {
 
 /// Runs the Sedov case and writes `sedov.md` and its profile plots into `out`.
 /// `quick`: lattice a = 40 mm (62,500 particles), otherwise 20 mm (500,000). Runs the
-/// case's own formulation and the impact configs'; returns both.
-pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 2]), ValidateError> {
+/// case's own formulation, the impact configs' and that with the kernel-sum
+/// re-initialisation; returns the three.
+pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 3]), ValidateError> {
     let a = if quick { 0.04 } else { 0.02 };
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let r = run_sedov(a, false)?;
-    let impact = run_sedov(a, true)?;
+    let r = run_sedov(a, SedovForm::Case)?;
+    let impact = run_sedov(a, SedovForm::Impact)?;
+    let reinit = run_sedov(a, SedovForm::ImpactReinit)?;
     let sedov = crate::physics::analytic::Sedov::new(5.0 / 3.0);
     let mut md = String::new();
     let _ = writeln!(md, "# Sedov-Taylor point blast, 3D, gamma = 5/3\n");
@@ -519,12 +551,10 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 2
         if quick { " --quick" } else { "" }
     );
     sedov_table(&mut md, &r);
-    let _ = writeln!(
-        md,
-        "With the impact configs' formulation (`[sph]` defaults: continuity density from a kernel-sum start, the \
-         symmetric energy equation), the same case and criterion:\n"
-    );
-    sedov_table(&mut md, &impact);
+    for run in [&impact, &reinit] {
+        let _ = writeln!(md, "With {}, the same case and criterion:\n", run.form.label());
+        sedov_table(&mut md, run);
+    }
     let t = r.points.last().expect("three points").t;
     let exact: Vec<[f64; 4]> = (1..=400)
         .map(|k| {
@@ -558,5 +588,5 @@ pub fn sedov_report(out: &Path, quick: bool) -> Result<(PathBuf, [SedovResult; 2
     write_profile(&out.join("sedov_profile.csv"), &r.profile, |rr| sedov.state(1.0, 1.0, t, rr))?;
     let path = out.join("sedov.md");
     std::fs::write(&path, md).map_err(io(&path))?;
-    Ok((path, [r, impact]))
+    Ok((path, [r, impact, reinit]))
 }

@@ -50,11 +50,17 @@ impl NohCase {
 pub enum NohForm {
     /// The gas case's own (`configs/verify/noh.toml`): kernel-sum density, asymmetric
     /// energy equation, no conductivity.
-    Case,
+    Case = 0,
     /// The impact configs' `[sph]` (continuity density from a kernel-sum start,
     /// symmetric energy equation) with conductivity `alpha_u = 1`.
-    ImpactConductivity,
+    ImpactConductivity = 1,
+    /// [`NohForm::ImpactConductivity`] with the density re-initialised from the kernel
+    /// sum every [`REINIT_STEPS`] steps.
+    ImpactReinit = 2,
 }
+
+/// Steps between the kernel-sum re-initialisations of [`NohForm::ImpactReinit`].
+pub const REINIT_STEPS: u64 = 10;
 
 impl NohForm {
     /// The report's name of the formulation.
@@ -63,6 +69,9 @@ impl NohForm {
             NohForm::Case => "kernel-sum density, asymmetric energy equation",
             NohForm::ImpactConductivity => {
                 "impact default (continuity density, kernel-sum start) with conductivity alpha_u = 1"
+            }
+            NohForm::ImpactReinit => {
+                "impact default with conductivity alpha_u = 1 and a kernel-sum re-initialisation every 10 steps"
             }
         }
     }
@@ -136,6 +145,9 @@ pub struct NohResult {
     pub points: Vec<NohPoint>,
     /// Final radial profile `[r, rho, v_r, P]`.
     pub profile: Vec<[f64; 4]>,
+    /// With a continuity density, the plateau at the last time of the density that the
+    /// kernel sum of the positions gives ([`Solver::kernel_sum_density`]).
+    pub kernel_sum_plateau: Option<Plateau>,
     /// Relative total-energy change over the run.
     pub energy_drift: f64,
     /// Simulated particles (the quarter).
@@ -144,16 +156,21 @@ pub struct NohResult {
     pub wall_s: f64,
 }
 
+/// The plateau of a radial profile: its density bins between `lo` (outside the
+/// wall-heating zone) and `0.75 r_exact`.
+fn plateau_bins(profile: &[[f64; 4]], lo: f64, r_exact: f64) -> Option<Plateau> {
+    let inner: Vec<f64> = profile.iter().filter(|b| b[0] > lo && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
+    Plateau::of(&inner)
+}
+
 /// The measurements of `s` at its time `t`.
 fn measure(s: &Solver, case: &NohCase, t: f64) -> Result<(NohPoint, Vec<[f64; 4]>), ValidateError> {
     let r_exact = NOH.shock_radius(t);
-    let profile = radial_profile(s, 0.25 * case.a_m, case.radius_m);
+    let profile = radial_profile(s, &s.p.rho, 0.25 * case.a_m, case.radius_m);
     // The gas that the shock stopped first is hot and under-dense, its h large: the
     // zone is measured in the h of the exact plateau, h0 (rho0 / 64)^(1/3).
     let h_shocked = s.params.h0 as f64 * (NOH.rho0 / NOH.plateau()).cbrt();
-    let lo = WALL_ZONE_H * h_shocked;
-    let inner: Vec<f64> = profile.iter().filter(|b| b[0] > lo && b[0] < 0.75 * r_exact).map(|b| b[1]).collect();
-    let plateau = Plateau::of(&inner);
+    let plateau = plateau_bins(&profile, WALL_ZONE_H * h_shocked, r_exact);
     let r_sph = shock_radius_steepest(&profile)
         .ok_or_else(|| ValidateError::Case("no shock front in the density profile".into()))?;
     let peak = profile.iter().map(|b| b[1]).fold(0.0, f64::max);
@@ -176,9 +193,12 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
     let t_end = case.times[2];
     let mut cfg = gas_config("noh", include_str!("../../configs/verify/noh.toml"), t_end, case.a_m)?;
     cfg.0.bodies[0].radius_mm = Some(case.radius_m * 1e3);
-    if form == NohForm::ImpactConductivity {
+    if form != NohForm::Case {
         let h_min_factor = cfg.0.sph.h_min_factor;
         cfg.0.sph = crate::config::SphSection { conductivity: 1.0, h_min_factor, ..Default::default() };
+        if form == NohForm::ImpactReinit {
+            cfg.0.sph.density_reinit_steps = REINIT_STEPS;
+        }
     }
     cfg.0.validate(&cfg.1)?;
     let clock = std::time::Instant::now();
@@ -200,9 +220,19 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
         points.push(point);
         profile = prof;
     }
+    // What the positions imply, on the last time's plateau bins.
+    let kernel_sum_plateau = match form {
+        NohForm::Case => None,
+        _ => {
+            let sums = s.kernel_sum_density().to_vec();
+            let last = points[points.len() - 1];
+            let profile = radial_profile(&s, &sums, 0.25 * case.a_m, case.radius_m);
+            plateau_bins(&profile, WALL_ZONE_H * last.h_shocked, last.r_exact)
+        }
+    };
     let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
     let wall_s = clock.elapsed().as_secs_f64();
-    Ok(NohResult { form, points, profile, energy_drift, particles: s.real_count(), wall_s })
+    Ok(NohResult { form, points, profile, kernel_sum_plateau, energy_drift, particles: s.real_count(), wall_s })
 }
 
 /// The table of one run into `md`.
@@ -261,6 +291,19 @@ fn noh_table(md: &mut String, r: &NohResult) {
         r.energy_drift,
         r.wall_s
     );
+    if let Some(q) = r.kernel_sum_plateau {
+        let own = last.plateau.map_or(f64::NAN, |p| p.mean);
+        let _ = writeln!(
+            md,
+            "At t = {:.1} s the kernel sum of the positions (`Solver::kernel_sum_density`) gives the same plateau bins \
+             a mean density of {:.1} ({:.1}-{:.1}), {:.3} times the continuity density's.",
+            last.t,
+            q.mean,
+            q.lowest,
+            q.highest,
+            q.mean / own
+        );
+    }
     // The wall heating: the specific energy u = P/((gamma-1) rho) of the innermost bin
     // and of the densest one, against the exact v0^2/2.
     let u_of = |b: &[f64; 4]| b[3] / ((NOH.gamma - 1.0) * b[1]);
@@ -280,13 +323,13 @@ fn noh_table(md: &mut String, r: &NohResult) {
     }
 }
 
-/// Runs the Noh case in both formulations (the impact default first) and writes
+/// Runs the Noh case in its three formulations (the impact default first) and writes
 /// `noh.md`, `noh_profile.csv` (the impact default's) and `noh_rho.png` (the last time
 /// of each) into `out`.
 pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), ValidateError> {
     let case = NohCase::new(quick);
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let runs = [NohForm::ImpactConductivity, NohForm::Case]
+    let runs = [NohForm::ImpactConductivity, NohForm::ImpactReinit, NohForm::Case]
         .into_iter()
         .map(|form| run_noh(&case, form))
         .collect::<Result<Vec<_>, _>>()?;
