@@ -140,6 +140,11 @@ impl Mirror {
         (id / self.n_real) as u8
     }
 
+    /// Whether the image of ghost `id` reflects the component along `axis`.
+    fn reflects(&self, id: u32, axis: usize) -> bool {
+        Planes(self.image_of(id)).has(axis)
+    }
+
     /// Ghosts held now.
     pub(super) fn n_ghosts(&self) -> usize {
         self.ghosts.len()
@@ -235,7 +240,7 @@ impl Mirror {
     /// the component along `axis`.
     fn copy_from_sources(&self, f: &mut [f32], axis: Option<usize>) {
         for ((&g, &s), &id) in self.ghosts.iter().zip(&self.sources).zip(&self.ghost_ids) {
-            let flip = axis.is_some_and(|a| Planes(self.image_of(id)).has(a));
+            let flip = axis.is_some_and(|a| self.reflects(id, a));
             f[g as usize] = if flip { -f[s as usize] } else { f[s as usize] };
         }
     }
@@ -247,7 +252,7 @@ impl Mirror {
             return;
         }
         for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
-            if Planes(self.image_of(id)).has(axis) {
+            if self.reflects(id, axis) {
                 f[g as usize] = -f[g as usize];
             }
         }
