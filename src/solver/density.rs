@@ -49,7 +49,9 @@ impl Solver {
     /// `rho_i = rho_i min(1, S_i / S_full)` with `S_i = sum_j m_j W(r_ij, h_ij)` (self
     /// included, every body's particles) and `S_full` the sum at an interior site of
     /// the particle's own lattice ([`crate::setup::fcc_kernel_sum`]), and `h_i` scaled
-    /// by `(rho_old/rho_new)^(1/3)` within the clamp. A share within
+    /// by `(rho_old/rho_new)^(1/3)` within the clamp, except with
+    /// `sph.density_reinit_steps`, where `h_i` stays `h0` so that the start is the
+    /// re-initialisation's fixed point ([`Solver::reinit_density`]). A share within
     /// [`FULL_SHARE_TOLERANCE`] of one counts as one, so that interior particles keep
     /// their density to the bit, and a body at rest stays at zero pressure and its
     /// blocks still.
@@ -61,6 +63,8 @@ impl Solver {
         let mut full: Vec<([u32; 2], f32)> = Vec::new();
         let h0 = self.params.h0;
         let (hmin, hmax) = self.params.h_clamp();
+        // With re-initialisations, the start is their fixed point: the sums at `h0`.
+        let scale_h = self.params.reinit_steps == 0;
         for k in 0..p.len() {
             let key = [p.m[k], p.rho[k]].map(f32::to_bits);
             let s_full = match full.iter().find(|(c, _)| *c == key) {
@@ -74,7 +78,9 @@ impl Solver {
             let share = p.rho_half[k] / s_full;
             if share < 1.0 - FULL_SHARE_TOLERANCE {
                 p.rho[k] *= share;
-                p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin, hmax);
+                if scale_h {
+                    p.h[k] = (p.h[k] / share.cbrt()).clamp(hmin, hmax);
+                }
             }
         }
         self.refresh_ghosts();
@@ -104,13 +110,11 @@ impl Solver {
     /// with `h_i` scaled by `(rho_old/rho_new)^(1/3)` within the clamp, then the EOS
     /// (and peak pressure) and the rates of the new state. A change within
     /// [`FULL_SHARE_TOLERANCE`] keeps the old density (the f32 sum's round-off), so
-    /// that the interior of a body at rest keeps it to the bit. The `kernel_sum` start
-    /// is not a fixed point of this near a free face: it gives a face particle its
-    /// share of the sum at `h0` and then a larger `h`, and the sum at the larger `h`
-    /// is another (6.6e-4 more at 2.3 h0 from a face of the planar case). On the
-    /// contact case that puts 0.3 GPa on the surfaces before they meet
-    /// (docs/validation/contact.md): the option serves gas flows (Sedov, Noh), not
-    /// impacts.
+    /// that a body at rest keeps it to the bit: with the option on, the `kernel_sum`
+    /// start leaves every `h` at `h0`, so its densities are the sums this takes. (With
+    /// the start's scaled `h` at a free face, the sum at the larger `h` is another,
+    /// 6.6e-4 more at 2.3 h0 from a face of the planar case, and the contact case's
+    /// surfaces carry 0.3 GPa before they meet: docs/decisions.md.)
     pub(super) fn reinit_density(&mut self) {
         self.kernel_sum_density();
         let clock = Instant::now();
@@ -198,24 +202,24 @@ mod tests {
         assert!((0.5..0.8).contains(&share), "a free plane's share {share}");
     }
 
-    /// The re-initialisation on the planar case compressed by 1.5% in every direction
-    /// (positions scaled by 0.985, density and `h` kept): more than 4 h0 from the free
-    /// faces (beyond the pairs of the particles whose `h` the start scaled) the
-    /// kernel sum of the pair loop gives the f64 lattice sum of the compressed lattice
-    /// (times the set-up lattice's density per sum) to f32 round-off, within 1% of the
-    /// compression 0.985^-3, with `h` scaled by the cube root of the density ratio; the
-    /// same case uncompressed keeps every interior particle's density and `h` to the bit.
+    /// The re-initialisation on the planar case with `density_reinit_steps` (the
+    /// kernel-sum start leaves `h` at `h0`): uncompressed, every particle, free faces
+    /// included, keeps its density and `h` to the bit (the start is its fixed point);
+    /// compressed by 1.5% in every direction (positions scaled by 0.985, density and `h`
+    /// kept), more than 2 h0 from the free faces the kernel sum of the pair loop gives
+    /// the f64 lattice sum of the compressed lattice (times the set-up lattice's density
+    /// per sum) to f32 round-off, within 1% of the compression 0.985^-3, with `h` scaled
+    /// by the cube root of the density ratio.
     #[test]
     fn the_reinitialisation_gives_a_compressed_interior_its_kernel_sum() {
         let text = std::fs::read_to_string("configs/verify/planar.toml").unwrap();
         let (cfg, lib) = Config::parse(&text, Path::new("planar.toml"), &MaterialLibrary::builtin()).unwrap();
         let setup = Setup::from_config(&cfg, &lib);
         for scale in [1.0f32, 0.985] {
-            let mut s = Solver::new(&setup, &cfg.sph);
+            let sph = crate::config::SphSection { density_reinit_steps: 10, ..cfg.sph.clone() };
+            let mut s = Solver::new(&setup, &sph);
             let (h0, eta) = (s.params.h0, s.params.eta);
-            // Out of reach of the free-face particles, whose `h` the start scaled up by
-            // up to 1.3 (their pairs reach up to 2.3 h0 further in).
-            let reach = 4.0 * h0 as f64;
+            let reach = 2.0 * h0 as f64;
             let interior = |x: f32, y: f32, z: f32| {
                 let side = 1.2e-3 - (x as f64).abs().max((y as f64).abs());
                 side > reach && (z as f64) > -1.6e-3 + reach && (z as f64) < 0.8e-3 - reach
@@ -231,15 +235,16 @@ mod tests {
             let per_sum = rho_lattice / crate::setup::fcc_kernel_sum(1.0, rho_lattice, h0 as f64);
             let mut n = 0;
             for (k, &(inside, rho_bits, h_bits)) in before.iter().enumerate() {
+                if scale == 1.0 {
+                    let now = (s.p.rho[k].to_bits(), s.p.h[k].to_bits());
+                    assert_eq!(now, (rho_bits, h_bits), "particle {k} at rest (interior {inside})");
+                    continue;
+                }
                 if !inside {
                     continue;
                 }
                 n += 1;
                 let (rho0, h_old) = (f32::from_bits(rho_bits) as f64, f32::from_bits(h_bits) as f64);
-                if scale == 1.0 {
-                    assert_eq!((s.p.rho[k].to_bits(), s.p.h[k].to_bits()), (rho_bits, h_bits), "particle {k} at rest");
-                    continue;
-                }
                 let compressed = rho0 / (scale as f64).powi(3);
                 let m = s.p.m[k] as f64;
                 let want = per_sum * crate::setup::fcc_kernel_sum(m, compressed, h0 as f64);
@@ -249,7 +254,7 @@ mod tests {
                 let h = s.p.h[k] as f64;
                 assert!((h / (h_old * (rho0 / rho).cbrt()) - 1.0).abs() < 1e-6, "particle {k}: h {h}");
             }
-            assert!(n > 1000, "{n} interior particles");
+            assert!(scale == 1.0 || n > 1000, "{n} interior particles");
         }
     }
 }

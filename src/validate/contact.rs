@@ -418,10 +418,9 @@ fn write_candidates(
          (Balsara), which in turn lets the sliding surface ring above the depth. With alpha_u = 2 and the \
          switch every first plane is within 1.4 times the Hugoniot energy (the criterion's 1.5), the sliding \
          surfaces 11-17% above the depth.\n\
-         - **Kernel-sum re-initialisation** (every 10 steps) keeps the surface with the depth, but the \
-         kernel-sum start is not its fixed point at a free face (the start takes the face's share at h0, the \
-         re-initialisation the sum at the face's larger h): 0.28-0.32 GPa before the bodies meet, and with \
-         sliding the first plane's energy of the default.\n"
+         - **Kernel-sum re-initialisation** (every 10 steps, the start keeping h0 at the free faces, so that \
+         it is the re-initialisation's fixed point) keeps the surface with the depth and no pressure across the \
+         gap, like the default; the depth and the first plane's energy are those of the default.\n"
     );
 }
 
