@@ -420,7 +420,7 @@ fn write_candidates(
          surfaces 11-17% above the depth.\n\
          - **Kernel-sum re-initialisation** (every 10 steps, the start keeping h0 at the free faces, so that \
          it is the re-initialisation's fixed point) keeps the surface with the depth and no pressure across the \
-         gap, like the default; the depth and the first plane's energy are those of the default.\n"
+         gap, like the default; the depth and the first plane's energy stay within 6% of the default's.\n"
     );
 }
 
