@@ -86,7 +86,8 @@ fn quick_sedov_blast_follows_the_similarity_solution() {
 }
 
 /// Noh at the quick lattice, in its three formulations (the impact default with
-/// conductivity, that with the kernel-sum re-initialisation, and the gas case's own): what SPH must reproduce whatever its resolution. The
+/// conductivity, that with the kernel-sum re-initialisation, and the gas case's own):
+/// what SPH must reproduce whatever its resolution. The
 /// inflow ahead of the shock is kinematic: density rho0 (1 + t/r)^2 within 3%; the
 /// shocked gas is at rest (|v_r| < 0.1 v0); energy is conserved to 1e-3; and the front
 /// moves at the Rankine-Hugoniot speed v0/3 within 15% between t = 0.2 and 0.4 s. (The

@@ -266,7 +266,7 @@ pub fn formulations() -> Vec<Formulation> {
         Formulation { label: "default with alpha = 2, beta = 4", sph: SphSection { alpha: 2.0, beta: 4.0, ..d() } },
         Formulation {
             label: "default with a kernel-sum re-initialisation every 10 steps",
-            sph: SphSection { density_reinit_steps: 10, ..d() },
+            sph: SphSection { density_reinit_steps: super::REINIT_STEPS, ..d() },
         },
     ]
 }

@@ -431,7 +431,7 @@ pub enum SedovForm {
     /// symmetric energy equation.
     Impact = 1,
     /// [`SedovForm::Impact`] with the density re-initialised from the kernel sum every
-    /// 10 steps (`sph.density_reinit_steps`).
+    /// [`REINIT_STEPS`] steps (`sph.density_reinit_steps`).
     ImpactReinit = 2,
 }
 
@@ -452,6 +452,10 @@ impl SedovForm {
     }
 }
 
+/// Steps between the kernel-sum re-initialisations of the candidates that take them
+/// (`sph.density_reinit_steps`) in the contact, Sedov and Noh reports, whose labels say 10.
+pub const REINIT_STEPS: u64 = 10;
+
 /// Sedov-Taylor blast: `E = 1 J` in a unit cube of gas (`rho1 = 1 kg/m^3`, cold:
 /// `u = 1e-6 J/kg`), deposited with kernel weights `W(r, h0)` over the particles within
 /// `2 h0` of the centre; measured when the exact shock is at 0.2, 0.275 and 0.35 m
@@ -463,7 +467,7 @@ pub fn run_sedov(a_m: f64, form: SedovForm) -> Result<SedovResult, ValidateError
     let t_end = time_at(0.35);
     let mut case = gas_config("sedov", include_str!("../../configs/verify/sedov.toml"), t_end, a_m)?;
     if form != SedovForm::Case {
-        let density_reinit_steps = if form == SedovForm::ImpactReinit { 10 } else { 0 };
+        let density_reinit_steps = if form == SedovForm::ImpactReinit { REINIT_STEPS } else { 0 };
         case.0.sph = crate::config::SphSection { density_reinit_steps, ..Default::default() };
     }
     let clock = std::time::Instant::now();

@@ -55,12 +55,9 @@ pub enum NohForm {
     /// symmetric energy equation) with conductivity `alpha_u = 1`.
     ImpactConductivity = 1,
     /// [`NohForm::ImpactConductivity`] with the density re-initialised from the kernel
-    /// sum every [`REINIT_STEPS`] steps.
+    /// sum every [`super::REINIT_STEPS`] steps.
     ImpactReinit = 2,
 }
-
-/// Steps between the kernel-sum re-initialisations of [`NohForm::ImpactReinit`].
-pub const REINIT_STEPS: u64 = 10;
 
 impl NohForm {
     /// The report's name of the formulation.
@@ -197,7 +194,7 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
         let h_min_factor = cfg.0.sph.h_min_factor;
         cfg.0.sph = crate::config::SphSection { conductivity: 1.0, h_min_factor, ..Default::default() };
         if form == NohForm::ImpactReinit {
-            cfg.0.sph.density_reinit_steps = REINIT_STEPS;
+            cfg.0.sph.density_reinit_steps = super::REINIT_STEPS;
         }
     }
     cfg.0.validate(&cfg.1)?;
