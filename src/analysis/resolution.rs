@@ -4,8 +4,9 @@
 //! From finished runs (the runs themselves take from minutes to hours, so this case
 //! reads them rather than starting them): the projected binary images side by side at
 //! one time and their normalized cross-correlation with the first run's; the edge
-//! velocities per survey line; the fastest ejecta; the mass faster than `v_i` and
-//! `2 v_i`; the number of target particles faster than `2 v_i`; downstream against
+//! velocities per survey line; the fastest ejecta; the count and mass faster than `v_i`,
+//! the mass faster than `2 v_i`; the count and mass of target particles faster than
+//! `2 v_i`; downstream against
 //! upstream ejecta mass; the peak pressure reached in the first 0.4 us against the
 //! planar-impact estimate for the normal velocity component; the cumulative mass curves
 //! overlaid; and mass, momentum and energy conservation from each run's log.
@@ -35,12 +36,16 @@ pub struct RunFigures {
     pub ncc: f64,
     /// Fastest ejecta over `v_i`.
     pub v_max: f64,
+    /// Ejecta particles faster than `v_i`.
+    pub n_vi: usize,
     /// Ejecta mass faster than `v_i` and `2 v_i`, over the projectile mass.
     pub m_vi: f64,
     /// See `m_vi`.
     pub m_2vi: f64,
     /// Target particles faster than `2 v_i` (ejecta).
     pub target_2vi: usize,
+    /// Their mass over the projectile mass.
+    pub m_target_2vi: f64,
     /// Ejecta mass moving downstream (azimuth within 90 degrees of -X) and upstream, over M_p.
     pub downstream: f64,
     /// See `downstream`.
@@ -91,9 +96,11 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
         particles: s.header.n_particles as usize,
         ncc: 1.0,
         v_max,
+        n_vi: e.faster_than_vi.0,
         m_vi: e.faster_than_vi.1,
         m_2vi: e.m_2vi,
-        target_2vi: e.target_2vi,
+        target_2vi: e.target_2vi.0,
+        m_target_2vi: e.target_2vi.1,
         downstream: e.downstream,
         upstream: e.upstream,
         p_peak,
@@ -186,20 +193,22 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
     );
     let _ = writeln!(
         md,
-        "| run | particles | NCC with first | v_max / v_i | M(>v_i)/M_p | M(>2v_i)/M_p | target particles > 2 v_i | downstream / upstream ejecta mass | p_peak max by 0.4 us (GPa) | p_peak 99.9% (GPa) | energy drift | momentum change |"
+        "| run | particles | NCC with first | v_max / v_i | ejecta particles > v_i | M(>v_i)/M_p | M(>2v_i)/M_p | target particles > 2 v_i | their mass / M_p | downstream / upstream ejecta mass | p_peak max by 0.4 us (GPa) | p_peak 99.9% (GPa) | energy drift | momentum change |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for f in &figs {
         let _ = writeln!(
             md,
-            "| {} | {} | {:.3} | {:.3} | {:.3e} | {:.3e} | {} | {:.3} / {:.3} = {:.2} | {:.2} | {:.2} | {:+.1e} | {:.1e} |",
+            "| {} | {} | {:.3} | {:.3} | {} | {:.3e} | {:.3e} | {} | {:.2e} | {:.3} / {:.3} = {:.2} | {:.2} | {:.2} | {:+.1e} | {:.1e} |",
             f.dir.display(),
             f.particles,
             f.ncc,
             f.v_max,
+            f.n_vi,
             f.m_vi,
             f.m_2vi,
             f.target_2vi,
+            f.m_target_2vi,
             f.downstream,
             f.upstream,
             f.downstream / f.upstream,
@@ -273,8 +282,8 @@ struct EjectaStats {
     faster_than_vi: (usize, f64),
     /// Mass faster than `2 v_i`.
     m_2vi: f64,
-    /// Target particles faster than `2 v_i`.
-    target_2vi: usize,
+    /// Count and mass of the target particles faster than `2 v_i`.
+    target_2vi: (usize, f64),
     /// Mass moving downstream (azimuth within 90 degrees of -X) and upstream.
     downstream: f64,
     upstream: f64,
@@ -296,7 +305,7 @@ fn ejecta_stats(
     let mut e = EjectaStats {
         faster_than_vi: (0, 0.0),
         m_2vi: 0.0,
-        target_2vi: 0,
+        target_2vi: (0, 0.0),
         downstream: 0.0,
         upstream: 0.0,
         azimuth: [0.0; 12],
@@ -315,7 +324,10 @@ fn ejecta_stats(
         }
         if v > 2.0 * vi {
             e.m_2vi += mk;
-            e.target_2vi += usize::from(k >= n_proj);
+            if k >= n_proj {
+                e.target_2vi.0 += 1;
+                e.target_2vi.1 += mk;
+            }
         }
         let (_, phi) = direction_deg(vx[k] as f64, vy[k] as f64, vz[k] as f64);
         if phi.abs() < 90.0 {
@@ -375,7 +387,7 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
     let s = ob.last()?;
     let t_ob = s.header.time_s;
     let e = ejecta_stats(&s, ob.n_projectile(), vi, v_min)?;
-    let (faster_than_vi, target_2vi, down, up) = (e.faster_than_vi, e.target_2vi, e.downstream, e.upstream);
+    let (faster_than_vi, target_2vi, down, up) = (e.faster_than_vi, e.target_2vi.0, e.downstream, e.upstream);
     let sv = ve.last()?;
     let t_ve = sv.header.time_s;
     let bins = ejecta_stats(&sv, ve.n_projectile(), ve.impact_speed()?, v_min)?.azimuth.to_vec();

@@ -34,16 +34,19 @@ impl CsvRow for &HugoniotState {
 }
 
 impl CsvRow for &RunFigures {
-    const HEADER: &'static str = "particles,ncc,v_max_over_vi,m_vi,m_2vi,target_2vi,downstream,upstream,p_peak_gpa";
+    const HEADER: &'static str =
+        "particles,ncc,v_max_over_vi,n_vi,m_vi,m_2vi,target_2vi,m_target_2vi,downstream,upstream,p_peak_gpa";
     fn row(&self) -> String {
         format!(
-            "{},{:.4},{:.4},{:.4e},{:.4e},{},{:.4e},{:.4e},{:.3}",
+            "{},{:.4},{:.4},{},{:.4e},{:.4e},{},{:.4e},{:.4e},{:.4e},{:.3}",
             self.particles,
             self.ncc,
             self.v_max,
+            self.n_vi,
             self.m_vi,
             self.m_2vi,
             self.target_2vi,
+            self.m_target_2vi,
             self.downstream,
             self.upstream,
             self.p_peak.0 / 1e9
