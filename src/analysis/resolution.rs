@@ -6,10 +6,10 @@
 //! one time and their normalized cross-correlation with the first run's; the edge
 //! velocities per survey line; the fastest ejecta; the count and mass faster than `v_i`,
 //! the mass faster than `2 v_i`; the count and mass of target particles faster than
-//! `2 v_i`; downstream against
-//! upstream ejecta mass; the peak pressure reached in the first 0.4 us against the
-//! planar-impact estimate for the normal velocity component; the cumulative mass curves
-//! overlaid; and mass, momentum and energy conservation from each run's log.
+//! `2 v_i`; downstream against upstream ejecta mass; the peak pressure reached in the
+//! first 0.4 us against the planar-impact estimate for the normal velocity component;
+//! the cumulative mass curves overlaid; and mass, momentum and energy conservation from
+//! each run's log.
 
 use crate::analysis::image::Fov;
 use crate::analysis::plot::{self, Series, Style};
