@@ -9,7 +9,7 @@
 
 use crate::neighbours::split_at_starts;
 use crate::particles::Particles;
-use ejecta_kernels::continuity::log_density_step_simd;
+use ejecta_kernels::continuity::{log_density_step_simd, self_density_simd};
 use ejecta_kernels::eos::Eos;
 use ejecta_kernels::simd::{LANES, Vf, load, store};
 use rayon::prelude::*;
@@ -166,6 +166,17 @@ fn clamp_h(h: Vf, hmin: f32, hmax: f32) -> Vf {
     h.max(Vf::splat(hmin)).min(Vf::splat(hmax))
 }
 
+/// One continuity step of `dt` from `(rho, h)` at the rate `drho`
+/// ([`log_density_step_simd`]), `h` clamped to `[hmin, hmax]` and `rho` floored at the
+/// kernel's self term of the clamped `h` for particles of mass `m`
+/// ([`self_density_simd`]).
+#[inline]
+fn density_step(rho: Vf, h: Vf, drho: Vf, dt: f32, m: Vf, k: &Kick) -> (Vf, Vf) {
+    let (r, hk) = log_density_step_simd(rho, h, drho, Vf::splat(dt));
+    let hk = clamp_h(hk, k.hmin, k.hmax);
+    (r.max(self_density_simd(m, hk)), hk)
+}
+
 /// One chunk of every field the element-wise passes touch.
 struct Chunk<'a> {
     x: [&'a mut [f32]; 3],
@@ -184,6 +195,7 @@ struct Chunk<'a> {
     c: &'a mut [f32],
     p_rho2: &'a mut [f32],
     p_peak: &'a mut [f32],
+    m: &'a [f32],
     mat: &'a [u8],
 }
 
@@ -198,7 +210,7 @@ fn chunks_at<'a>(p: &'a mut Particles, starts: &[u32]) -> Vec<Chunk<'a>> {
     let (mut u, mut uh, mut du) = (cut(&mut p.u), cut(&mut p.u_half), cut(&mut p.du));
     let (mut rho, mut rh) = (cut(&mut p.rho), cut(&mut p.rho_half));
     let (mut h, mut hh) = (cut(&mut p.h), cut(&mut p.h_half));
-    let mut drho = cut(&mut p.drho);
+    let (mut drho, mut m) = (cut(&mut p.drho), cut(&mut p.m));
     let mut mat = split_at_starts(&mut p.mat, starts).into_iter();
     let (mut pp, mut c) = (cut(&mut p.p), cut(&mut p.c));
     let (mut pr, mut pk) = (cut(&mut p.p_rho2), cut(&mut p.p_peak));
@@ -223,6 +235,7 @@ fn chunks_at<'a>(p: &'a mut Particles, starts: &[u32]) -> Vec<Chunk<'a>> {
             c: next(&mut c),
             p_rho2: next(&mut pr),
             p_peak: next(&mut pk),
+            m: &*next(&mut m),
             mat: &*next(&mut mat),
         })
         .collect()
@@ -253,12 +266,13 @@ impl Chunk<'_> {
                 // The log rate belongs to the state the rates were computed at (rho, h).
                 let (r_half, r_now) = (load(self.rho_half, s, 1.0), load(self.rho, s, 1.0));
                 let rate = load(self.drho, s, 0.0) * r_half / r_now;
-                let (r, hk) = log_density_step_simd(r_half, load(self.h_half, s, 1.0), rate, Vf::splat(kdt));
+                let m = load(self.m, s, 0.0);
+                let (r, hk) = density_step(r_half, load(self.h_half, s, 1.0), rate, kdt, m, k);
                 if k.keep_rates {
                     store(load(self.drho, s, 0.0) * r / r_now, self.drho, s);
                 }
                 store(r, self.rho, s);
-                store(clamp_h(hk, k.hmin, k.hmax), self.h, s);
+                store(hk, self.h, s);
             }
         }
     }
@@ -305,17 +319,17 @@ impl Chunk<'_> {
             false => uh.iter_mut().zip(u).zip(du).for_each(|((uh, &u), &du)| *uh = u + du * hdt),
         }
         for s in (0..self.rho.len()).step_by(LANES) {
-            let (rho, drho) = (load(self.rho, s, 1.0), load(self.drho, s, 0.0));
+            let (rho, drho, m) = (load(self.rho, s, 1.0), load(self.drho, s, 0.0), load(self.m, s, 0.0));
             let (r, hk) = match k.from_half {
                 // The log rate drho/rho at the half-step density.
                 true => {
                     let r_half = load(self.rho_half, s, 1.0);
-                    log_density_step_simd(r_half, load(self.h_half, s, 1.0), drho * r_half / rho, Vf::splat(hdt))
+                    density_step(r_half, load(self.h_half, s, 1.0), drho * r_half / rho, hdt, m, k)
                 }
-                false => log_density_step_simd(rho, load(self.h, s, 1.0), drho, Vf::splat(hdt)),
+                false => density_step(rho, load(self.h, s, 1.0), drho, hdt, m, k),
             };
             store(r, self.rho_half, s);
-            store(clamp_h(hk, k.hmin, k.hmax), self.h_half, s);
+            store(hk, self.h_half, s);
         }
         self.kick_from_half(k);
         if k.continuity {
@@ -402,6 +416,9 @@ mod tests {
             p.h[k] = f(k, 0.8e-4, 0.4e-4);
             p.mat[k] = (k % 3 == 0) as u8;
             p.p_peak[k] = f(k, 0.0, 1e9);
+            // A mass whose self term m W(0, h) is 740-2,500 kg/m^3 (h 80-120 um): the density
+            // floor binds for some particles and not for others.
+            p.m[k] = 4e-9;
         }
         p
     }
@@ -531,6 +548,8 @@ mod tests {
             let (r, h) = log_density_step_simd(Vf::splat(rho), Vf::splat(h), Vf::splat(drho), Vf::splat(dt));
             (r.to_array()[0], h.to_array()[0])
         };
+        let floored = |rho: f32, m: f32, h: f32| rho.max(self_density_simd(Vf::splat(m), Vf::splat(h)).to_array()[0]);
+        let mut n_floored = 0;
         for i in 0..n {
             let r = &p;
             let (mut x, mut v) = ([0.0f32; 3], [0.0f32; 3]);
@@ -545,11 +564,13 @@ mod tests {
             let uh = r.u[i] + r.du[i] * k.hdt;
             let (rh, hh) = log_density_step(r.rho[i], r.h[i], r.drho[i], k.hdt);
             let hh = clamp(hh);
+            let rh = floored(rh, r.m[i], hh);
             let (mut rho, mut h) = (r.rho[i], r.h[i]);
             for _ in 0..2 {
                 let (rn, hn) = log_density_step(rh, hh, r.drho[i] * rh / rho, k.hdt);
-                (rho, h) = (rn, clamp(hn));
+                (rho, h) = (floored(rn, r.m[i], clamp(hn)), clamp(hn));
             }
+            n_floored += (rho == floored(0.0, r.m[i], h)) as usize;
             let u = uh + r.du[i] * k.hdt;
             let (pv, cv) = eos[r.mat[i] as usize].pressure_and_sound_speed_simd(Vf::splat(rho), Vf::splat(u));
             let (pv, cv) = (pv.to_array()[0], cv.to_array()[0]);
@@ -560,6 +581,7 @@ mod tests {
             assert_eq!(q.p_peak[i], p.p_peak[i].max(pv), "particle {i}");
             assert_eq!((q.rho_half[i], q.h_half[i], q.u_half[i]), (rh, hh, uh), "particle {i}");
         }
+        assert!(n_floored > n / 20 && n_floored < n / 2, "{n_floored} of {n} particles at the floor");
     }
 
     /// A non-finite value anywhere in an evolved field is reported by the closing pass.
