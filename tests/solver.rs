@@ -7,7 +7,7 @@ use ejecta::config::Config;
 use ejecta::physics::hugoniot;
 use ejecta::physics::materials::MaterialLibrary;
 use ejecta::setup::Setup;
-use ejecta::solver::{Diagnostics, Solver};
+use ejecta::solver::{Diagnostics, Solver, Start};
 use ejecta::validate::measure_planar_shock;
 use std::path::Path;
 
@@ -424,4 +424,65 @@ fn bench_with_mirror_planes_holds_half_the_particles_and_refuses_asymmetry() {
     let p = path.to_str().unwrap();
     let quarter = lines(&ejecta_ok(&["bench", p, "--steps", "1", "--warmup", "0", "--planes", "x,y"]));
     assert!(quarter["particles"] > 0.25 * full["particles"] && quarter["particles"] < 0.33 * full["particles"]);
+}
+
+/// A ball expanding freely, `v = G r` from its centre, until its particles are farther
+/// apart than the kernel reaches at the `h` clamp: in tension (its pressure floored out
+/// of the forces) and without approaching pairs (no viscosity), every particle moves
+/// ballistically, and a kernel sum would end at the self term of an isolated
+/// particle, `m W(0, h_max) = m/(pi h_max^3)`. The continuity density must end there
+/// too. Without its floor it reaches zero in a finite time once `h` sits at the clamp
+/// (the divergence of the receding cluster grows as its densities fall) and the run
+/// stops on a non-finite value: the n_imp = 1e6 run's ejecta at 1.65 us.
+#[test]
+fn a_freely_expanding_ball_ends_at_the_density_of_isolated_particles() {
+    let text = r#"
+        [run]
+        t_start_us = 0.0
+        t_end_us = 4.0
+        [lattice]
+        spacing_mm = 0.1
+        [[body]]
+        name = "ball"
+        shape = "sphere"
+        material = "polycarbonate"
+        centre_mm = [0.0, 0.0, 0.0]
+        radius_mm = 0.5
+    "#;
+    let (cfg, lib) = Config::parse(text, Path::new("ball.toml"), &MaterialLibrary::builtin()).unwrap();
+    let setup = Setup::from_config(&cfg, &lib);
+    let mut p0 = setup.build(cfg.sph.eta);
+    // 1 km/s at the surface: the ball grows eight-fold in 3.5 us.
+    let g = 2e6f32;
+    for k in 0..p0.len() {
+        (p0.vx[k], p0.vy[k], p0.vz[k]) = (g * p0.x[k], g * p0.y[k], g * p0.z[k]);
+    }
+    let mut s = Solver::from_setup(&setup, &cfg.sph, Start::Initial(p0)).unwrap();
+    let e0 = s.diagnostics().e_kin;
+    run_to_end(&mut s, 3.5e-6);
+    let p = &s.p;
+    let n = p.len();
+    assert!(n > 2000, "{n} particles");
+    let h_max = s.params.h_clamp().1;
+    // Every particle is isolated, and moved ballistically (no force acted).
+    let reach2 = (2.0 * h_max).powi(2);
+    for i in 0..n {
+        for j in i + 1..n {
+            let d2 = (p.x[i] - p.x[j]).powi(2) + (p.y[i] - p.y[j]).powi(2) + (p.z[i] - p.z[j]).powi(2);
+            assert!(d2 > reach2, "particles {i} and {j} within 2 h_max");
+        }
+    }
+    let e1 = s.diagnostics().e_kin;
+    assert!((e1 / e0 - 1.0).abs() < 1e-6, "kinetic energy {e1} J against {e0} J");
+    // The floor holds the interior, whose divergence runs its density to zero once `h`
+    // sits at the clamp; the surface particles part from their neighbours earlier,
+    // and an isolated particle keeps the density it had.
+    let self_term = |k: usize| p.m[k] as f64 / (std::f64::consts::PI * (p.h[k] as f64).powi(3));
+    let ratio: Vec<f64> = (0..n).map(|k| p.rho[k] as f64 / self_term(k)).collect();
+    for (k, r) in ratio.iter().enumerate() {
+        assert!(*r > 1.0 - 1e-6, "rho of particle {k}: {} kg/m^3, {r} m W(0, h)", p.rho[k]);
+    }
+    let at_floor = (0..n).filter(|&k| p.h[k] == h_max && ratio[k] < 1.0 + 1e-6).count();
+    eprintln!("{at_floor} of {n} particles end at the floor");
+    assert!(at_floor > n / 4, "{at_floor} of {n} particles at the floor");
 }
