@@ -23,6 +23,17 @@ struct BarReporter {
     until_us: Option<f64>,
     /// Without a terminal: when the run started and the last plain line was printed.
     plain: Option<(Instant, Instant)>,
+    /// The first step's report time and share of the span: the ETA counts from there,
+    /// so that a resumed run (which starts part of the way through) and the set-up
+    /// before the first step do not enter its rate.
+    first: Option<(Instant, f64)>,
+}
+
+/// Seconds to the end at the rate since `first` (time, share of the span), with `frac`
+/// of the span done now; `NaN` before any progress.
+fn eta_s(first: (Instant, f64), frac: f64) -> f64 {
+    let (since, done) = (first.0.elapsed().as_secs_f64(), frac - first.1);
+    if done > 0.0 { since * (1.0 - frac) / done } else { f64::NAN }
 }
 
 impl run::Reporter for BarReporter {
@@ -59,16 +70,20 @@ impl run::Reporter for BarReporter {
             pr.dt * 1e9,
             pr.particle_steps_per_s
         );
+        let first = *self.first.get_or_insert((Instant::now(), frac));
         if let Some((started, last)) = &mut self.plain {
             if last.elapsed().as_secs_f64() >= PLAIN_EVERY_S {
                 *last = Instant::now();
                 let wall = started.elapsed().as_secs_f64();
-                let eta = if frac > 0.0 { wall * (1.0 - frac) / frac } else { f64::NAN };
-                eprintln!("{:5.1}% {msg}, {wall:.0} s elapsed, ETA {eta:.0} s", 100.0 * frac);
+                eprintln!("{:5.1}% {msg}, {wall:.0} s elapsed, ETA {:.0} s", 100.0 * frac, eta_s(first, frac));
             }
             return;
         }
         self.bar.set_position((frac * 1e6) as u64);
+        if first.1 == frac {
+            // The bar's own rate then counts from the first step's position.
+            self.bar.reset_eta();
+        }
         self.bar.set_message(msg);
     }
 }
@@ -82,7 +97,7 @@ pub fn run_with_progress(cfg: &Config, lib: &MaterialLibrary, opts: RunOptions) 
         ProgressStyle::with_template("{bar:30} {msg} | {elapsed_precise} ETA {eta_precise}").expect("valid template"),
     );
     let plain = (!terminal).then(|| (Instant::now(), Instant::now()));
-    let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us, plain };
+    let mut reporter = BarReporter { bar, out: opts.out.clone(), until_us: opts.until_us, plain, first: None };
     run::stop_on_signals();
     let summary = run::run(cfg, lib, &opts, &mut reporter);
     reporter.bar.finish_and_clear();
@@ -128,4 +143,20 @@ pub enum Finished {
         /// Simulated time reached (us).
         t_us: f64,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    /// A run resumed at half its span that took 10 s for the next quarter has 10 s to
+    /// go (the share before the resume is not counted as done in those 10 s).
+    #[test]
+    fn eta_counts_from_the_first_step() {
+        let first = (Instant::now() - Duration::from_secs(10), 0.5);
+        let eta = eta_s(first, 0.75);
+        assert!((eta - 10.0).abs() < 0.1, "ETA {eta} s");
+        assert!(eta_s((Instant::now(), 0.5), 0.5).is_nan());
+    }
 }
