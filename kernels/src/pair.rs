@@ -14,10 +14,13 @@
 //!
 //! `k = 0` is the standard continuity equation (docs/physics.md); `k = 1` the volume form
 //! `drho_i/dt = -rho_i (div v)_i` with the SPH divergence `sum_j (m_j/rho_j) v_ji . grad W`
-//! (Monaghan 1992, section 2.4): its relative rate does not grow as `rho_i` falls, so an
-//! expanding particle cannot run its density to zero in a finite time, which the
+//! (Monaghan 1992, section 2.4): its relative rate does not grow as `rho_i` falls, so a
+//! particle expanding among denser neighbours cannot run its density to zero, which the
 //! standard form does once `h` sits at its clamp (n_imp = 1e5 at 1.26 us: a vapour
-//! particle went from 11 to 0 kg/m^3 in ten steps at a constant `drho/dt`).
+//! particle went from 11 to 0 kg/m^3 in ten steps at a constant `drho/dt`). A cluster
+//! expanding together still can (the rate grows as the neighbours' `rho_j` fall): the
+//! integrator floors the density at the kernel's self term
+//! (`crate::continuity::self_density_simd`).
 //!
 //! `w = 1/2` is the symmetric energy equation of the paper's code family (docs/physics.md);
 //! `w = 1` the asymmetric form `du_i/dt = (P_i/rho_i^2) drho_i/dt + viscous heating`.

@@ -188,7 +188,7 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         md,
         "Runs, lowest resolution first, compared at t = {t_us} us with the paper's image settings (field of view \
          X -30..20 mm, Z 0..31.25 mm, 400 x 250 pixels, Gamma = 3, closing then opening) and ejecta = particles \
-         above z = 0 faster than 0.5 km/s. Reproduce: `ejecta validate resolution --runs {}`.\n",
+         above z = 0 faster than 0.5 km/s. Reproduce: `ejecta validate resolution --runs {} --t-us {t_us}`.\n",
         runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>().join(",")
     );
     let _ = writeln!(

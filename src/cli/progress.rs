@@ -75,7 +75,9 @@ impl run::Reporter for BarReporter {
             if last.elapsed().as_secs_f64() >= PLAIN_EVERY_S {
                 *last = Instant::now();
                 let wall = started.elapsed().as_secs_f64();
-                eprintln!("{:5.1}% {msg}, {wall:.0} s elapsed, ETA {:.0} s", 100.0 * frac, eta_s(first, frac));
+                let eta = eta_s(first, frac);
+                let eta = if eta.is_finite() { format!("{eta:.0} s") } else { "not yet known".to_string() };
+                eprintln!("{:5.1}% {msg}, {wall:.0} s elapsed, ETA {eta}", 100.0 * frac);
             }
             return;
         }
