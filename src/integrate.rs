@@ -167,14 +167,23 @@ fn clamp_h(h: Vf, hmin: f32, hmax: f32) -> Vf {
 }
 
 /// One continuity step of `dt` from `(rho, h)` at the rate `drho`
-/// ([`log_density_step_simd`]), `h` clamped to `[hmin, hmax]` and `rho` floored at the
-/// kernel's self term of the clamped `h` for particles of mass `m`
-/// ([`self_density_simd`]).
+/// ([`log_density_step_simd`]), `h` clamped to `[hmin, hmax]` and, where it sits at
+/// `hmax`, `rho` floored at the kernel's self term ([`self_density_simd`]) of the
+/// masses `m` (loaded from `m` at `s` only then). Below `hmax`, `h^3 rho` keeps the
+/// value `eta^3 m` or more that the start and every step give it, so the density is
+/// at least `pi eta^3` times the self term there: the floor cannot bind, and a vector
+/// without a particle at `hmax` skips it (at n_imp = 1e4 every one: `h` never reaches
+/// the clamp).
 #[inline]
-fn density_step(rho: Vf, h: Vf, drho: Vf, dt: f32, m: Vf, k: &Kick) -> (Vf, Vf) {
+fn density_step(rho: Vf, h: Vf, drho: Vf, dt: f32, m: (&[f32], usize), k: &Kick) -> (Vf, Vf) {
     let (r, hk) = log_density_step_simd(rho, h, drho, Vf::splat(dt));
     let hk = clamp_h(hk, k.hmin, k.hmax);
-    (r.max(self_density_simd(m, hk)), hk)
+    let at_max = hk.simd_ge(Vf::splat(k.hmax));
+    if !at_max.any() {
+        return (r, hk);
+    }
+    let floor = self_density_simd(load(m.0, m.1, 0.0), hk);
+    (at_max.select(r.max(floor), r), hk)
 }
 
 /// One chunk of every field the element-wise passes touch.
@@ -266,8 +275,7 @@ impl Chunk<'_> {
                 // The log rate belongs to the state the rates were computed at (rho, h).
                 let (r_half, r_now) = (load(self.rho_half, s, 1.0), load(self.rho, s, 1.0));
                 let rate = load(self.drho, s, 0.0) * r_half / r_now;
-                let m = load(self.m, s, 0.0);
-                let (r, hk) = density_step(r_half, load(self.h_half, s, 1.0), rate, kdt, m, k);
+                let (r, hk) = density_step(r_half, load(self.h_half, s, 1.0), rate, kdt, (self.m, s), k);
                 if k.keep_rates {
                     store(load(self.drho, s, 0.0) * r / r_now, self.drho, s);
                 }
@@ -319,7 +327,7 @@ impl Chunk<'_> {
             false => uh.iter_mut().zip(u).zip(du).for_each(|((uh, &u), &du)| *uh = u + du * hdt),
         }
         for s in (0..self.rho.len()).step_by(LANES) {
-            let (rho, drho, m) = (load(self.rho, s, 1.0), load(self.drho, s, 0.0), load(self.m, s, 0.0));
+            let (rho, drho, m) = (load(self.rho, s, 1.0), load(self.drho, s, 0.0), (self.m, s));
             let (r, hk) = match k.from_half {
                 // The log rate drho/rho at the half-step density.
                 true => {
@@ -416,9 +424,9 @@ mod tests {
             p.h[k] = f(k, 0.8e-4, 0.4e-4);
             p.mat[k] = (k % 3 == 0) as u8;
             p.p_peak[k] = f(k, 0.0, 1e9);
-            // A mass whose self term m W(0, h) is 740-2,500 kg/m^3 (h 80-120 um): the density
-            // floor binds for some particles and not for others.
-            p.m[k] = 4e-9;
+            // A mass whose self term m W(0, h) at the tests' h clamp (150 um) is 2,075
+            // kg/m^3 (h stays below the clamp here; a test that raises it meets the floor).
+            p.m[k] = 2.2e-8;
         }
         p
     }
@@ -536,7 +544,9 @@ mod tests {
     #[test]
     fn passes_match_the_scalar_leapfrog() {
         let n = 2 * CH + CH / 2 + 3;
-        let p = sample(n);
+        let mut p = sample(n);
+        // h 128-192 um: most particles at the clamp (150 um), some of them on the floor.
+        p.h.iter_mut().for_each(|h| *h *= 1.6);
         let eos = two_materials();
         let k = Kick { floor: -1e8, ..test_kick(&eos) }.step(1e-9);
         let mut q = p.clone();
@@ -548,7 +558,10 @@ mod tests {
             let (r, h) = log_density_step_simd(Vf::splat(rho), Vf::splat(h), Vf::splat(drho), Vf::splat(dt));
             (r.to_array()[0], h.to_array()[0])
         };
-        let floored = |rho: f32, m: f32, h: f32| rho.max(self_density_simd(Vf::splat(m), Vf::splat(h)).to_array()[0]);
+        let floored = |rho: f32, m: f32, h: f32| match h >= k.hmax {
+            true => rho.max(self_density_simd(Vf::splat(m), Vf::splat(h)).to_array()[0]),
+            false => rho,
+        };
         let mut n_floored = 0;
         for i in 0..n {
             let r = &p;
@@ -581,7 +594,7 @@ mod tests {
             assert_eq!(q.p_peak[i], p.p_peak[i].max(pv), "particle {i}");
             assert_eq!((q.rho_half[i], q.h_half[i], q.u_half[i]), (rh, hh, uh), "particle {i}");
         }
-        assert!(n_floored > n / 20 && n_floored < n / 2, "{n_floored} of {n} particles at the floor");
+        assert!(n_floored > 100 && n_floored < n / 2, "{n_floored} of {n} particles at the floor");
     }
 
     /// A non-finite value anywhere in an evolved field is reported by the closing pass.

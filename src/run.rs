@@ -564,10 +564,8 @@ fn open_resumed(
             setup.planes.names()
         )));
     }
-    let full = snap.to_particles().map_err(|e| RunError::Resume(e.to_string()))?;
     // The snapshot holds the full domain: each body's simulated particles are its first rows.
-    let domain = FullDomain::of_rows(setup.planes, &setup.count(), &full).map_err(resume_err)?;
-    let p = domain.fold(full).map_err(resume_err)?;
+    let (domain, p) = FullDomain::read_simulated(&snap, setup.planes, &setup.count()).map_err(resume_err)?;
     let (t, step) = (snap.header.time_s, snap.header.step);
     let solver =
         Solver::from_setup(setup, &cfg.sph, Start::Resume { p, t, step }).map_err(|e| resume_err(e.to_string()))?;

@@ -1,6 +1,6 @@
 //! `ejecta bench`: whole-step throughput and memory of a config, `name=value` lines.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use ejecta::config::Config;
 use ejecta::io::full_domain::FullDomain;
 use ejecta::io::snapshot::Snapshot;
@@ -37,11 +37,9 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
     let start = match &o.from {
         Some(path) => {
             let snap = Snapshot::open(path)?;
-            let full = snap.to_particles().with_context(|| format!("{}", path.display()))?;
             // A snapshot holds the full domain: the simulated side is each body's first rows.
-            let domain = FullDomain::of_rows(planes, &setup.count(), &full)
+            let (_, p) = FullDomain::read_simulated(&snap, planes, &setup.count())
                 .map_err(|e| anyhow::anyhow!("--from {}: {e}", path.display()))?;
-            let p = domain.fold(full).map_err(|e| anyhow::anyhow!("--from {}: {e}", path.display()))?;
             Some((p, snap.header.time_s, snap.header.step))
         }
         None => None,

@@ -11,6 +11,7 @@
 //!
 //! Without planes a row is the particle itself: the full id is the id.
 
+use crate::io::snapshot::Snapshot;
 use crate::particles::Particles;
 use crate::solver::Planes;
 
@@ -58,32 +59,55 @@ impl FullDomain {
         Self::new(planes, simulated, |id| on_plane(planes, p, slot[id] as usize))
     }
 
-    /// The full domain of `full`, a store of full-domain rows in row order (as a
-    /// snapshot holds them) of bodies with `simulated` particles each, or why the rows
-    /// are not that (with planes; without, the solver's start checks the count).
-    pub fn of_rows(planes: Planes, simulated: &[usize], full: &Particles) -> Result<Self, String> {
+    /// The full domain of a file's rows, whose positions `x` and `y` are given in row
+    /// order (as a snapshot holds them), of bodies with `simulated` particles each, or
+    /// why the rows are not that (with planes; without, the solver's start checks the
+    /// count).
+    pub fn of_rows(planes: Planes, simulated: &[usize], x: &[f32], y: &[f32]) -> Result<Self, String> {
         let mut counts = Vec::with_capacity(simulated.len());
         let mut first = 0;
         for &ns in simulated {
             let own = first..first + ns;
-            if own.end > full.len() {
+            if own.end > x.len() {
                 break;
             }
-            let images = image_count(planes, own, |k| on_plane(planes, full, k));
+            let images = image_count(planes, own, |k| on_plane_at(planes, x[k], y[k]));
             counts.push(ns + images);
             first += ns + images;
         }
         // Without planes every count passes here: the solver's start checks it.
-        if !planes.is_empty() && (counts.len() < simulated.len() || first != full.len()) {
+        if !planes.is_empty() && (counts.len() < simulated.len() || first != x.len()) {
             let n: usize = simulated.iter().sum();
             return Err(format!(
                 "{} particles, and the config's set-up simulates {n} on the kept side of the mirror planes {}: \
                  not a state of this config",
-                full.len(),
+                x.len(),
                 planes.names()
             ));
         }
         Ok(FullDomain { planes, simulated: simulated.to_vec(), full: counts })
+    }
+
+    /// The simulated particles of snapshot `snap` of a run of bodies with `simulated`
+    /// particles each, with their simulated ids, and the full domain they stand for;
+    /// or why the file is not such a state. Only each body's own rows (its first) are
+    /// read, so a resume holds the simulated particles, never the full domain's copy
+    /// (at n_imp = 1e6 a resume through that copy peaked at 9.8 GiB, the run at 4.2).
+    /// Without planes, every row.
+    pub fn read_simulated(snap: &Snapshot, planes: Planes, simulated: &[usize]) -> Result<(Self, Particles), String> {
+        let (x, y) = (snap.f32("x").map_err(|e| e.to_string())?, snap.f32("y").map_err(|e| e.to_string())?);
+        let domain = Self::of_rows(planes, simulated, x, y)?;
+        if planes.is_empty() {
+            return Ok((domain, snap.to_particles().map_err(|e| e.to_string())?));
+        }
+        let mut rows = Vec::with_capacity(simulated.len());
+        let mut f = 0;
+        for (&ns, &nf) in domain.simulated.iter().zip(&domain.full) {
+            rows.push(f..f + ns);
+            f += nf;
+        }
+        let p = snap.to_particles_rows(&rows).map_err(|e| e.to_string())?;
+        Ok((domain, renumber(&rows, p)?))
     }
 
     /// The mirror planes.
@@ -169,30 +193,19 @@ impl FullDomain {
         }
         Rows { index, images }
     }
+}
 
-    /// The simulated particles of `full`, a store of every full-domain row (as a
-    /// snapshot holds them), with their simulated ids: each body's first rows; without
-    /// planes `full` itself. Refused where a row's id is not the row.
-    pub fn fold(&self, mut full: Particles) -> Result<Particles, String> {
-        if self.planes.is_empty() {
-            return Ok(full);
-        }
-        let mut keep = Vec::with_capacity(self.simulated.iter().sum());
-        let mut f = 0;
-        for (&ns, &nf) in self.simulated.iter().zip(&self.full) {
-            keep.extend(f as u32..(f + ns) as u32);
-            f += nf;
-        }
-        if let Some(r) = keep.iter().find(|&&r| full.id[r as usize] != r) {
-            let id = full.id[*r as usize];
-            return Err(format!("the particle at row {r} has id {id}: a snapshot's ids are its rows, each once"));
-        }
-        full.select(&keep);
-        for (k, id) in full.id.iter_mut().enumerate() {
-            *id = k as u32;
-        }
-        Ok(full)
+/// The particles `p` read from the file rows `rows`, with their simulated ids (their
+/// place in `p`); refused where a row's id is not the row.
+fn renumber(rows: &[std::ops::Range<usize>], mut p: Particles) -> Result<Particles, String> {
+    let row_ids = rows.iter().flat_map(|r| r.start as u32..r.end as u32);
+    if let Some((row, id)) = row_ids.zip(&p.id).find(|(row, id)| row != *id) {
+        return Err(format!("the particle at row {row} has id {id}: a snapshot's ids are its rows, each once"));
     }
+    for (k, id) in p.id.iter_mut().enumerate() {
+        *id = k as u32;
+    }
+    Ok(p)
 }
 
 /// The images of the particles `ids`, the one at `k` lying on the planes `on_plane(k)`:
@@ -203,8 +216,13 @@ fn image_count(planes: Planes, ids: std::ops::Range<usize>, on_plane: impl Fn(us
 
 /// The mirror planes that particle `k` of `p` lies on, as a bit mask of axes.
 fn on_plane(planes: Planes, p: &Particles, k: usize) -> u8 {
+    on_plane_at(planes, p.x[k], p.y[k])
+}
+
+/// The mirror planes that a particle at `(x, y)` lies on, as a bit mask of axes.
+fn on_plane_at(planes: Planes, x: f32, y: f32) -> u8 {
     let on = |axis: usize, c: f32| if planes.has(axis) && c == 0.0 { 1 << axis } else { 0 };
-    on(0, p.x[k]) | on(1, p.y[k])
+    on(0, x) | on(1, y)
 }
 
 /// The rows of a full-domain file, as [`FullDomain::rows`] gives them.
@@ -267,19 +285,31 @@ mod tests {
         assert!(d.to_simulated(6).unwrap_err().contains("not a particle"));
     }
 
-    /// Folding the full rows gives back the simulated particles with their ids.
+    /// The simulated particles read back from a half-domain snapshot are the store
+    /// written, with their ids; a file of another set-up, or whose ids are not its
+    /// rows, is refused.
     #[test]
-    fn fold_takes_each_bodys_first_rows() {
-        let mut full = Particles::zeroed(6);
-        for k in 0..6 {
-            full.id[k] = k as u32;
-            full.u[k] = k as f32;
+    fn read_simulated_takes_each_bodys_first_rows() {
+        let mut p = Particles::zeroed(4);
+        for (k, (y, u)) in [(0.5f32, 1.0f32), (0.0, 2.0), (0.25, 3.0), (0.0, 4.0)].into_iter().enumerate() {
+            (p.id[k], p.y[k], p.u[k]) = (k as u32, y, u);
         }
-        let d = FullDomain { planes: Planes(2), simulated: vec![2, 2], full: vec![3, 3] };
-        let mut damaged = full.clone();
-        damaged.id[3] = 0;
-        assert!(d.fold(damaged).unwrap_err().contains("row 3 has id 0"));
-        let p = d.fold(full).unwrap();
-        assert_eq!((p.id.clone(), p.u.clone()), (vec![0, 1, 2, 3], vec![0.0, 1.0, 3.0, 4.0]));
+        let d = FullDomain::of_store(Planes(2), &[2, 2], &p);
+        let dir = std::env::temp_dir().join(format!("ejecta-fold-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("half.ejs");
+        crate::io::snapshot::write_deferred(&path, &p, &d, 7, 1e-6, None).unwrap().finish().unwrap();
+        let snap = Snapshot::open(&path).unwrap();
+        assert_eq!(snap.header.n_particles, 6);
+        let (back_d, back) = FullDomain::read_simulated(&snap, Planes(2), &[2, 2]).unwrap();
+        assert_eq!(back_d, d);
+        assert_eq!((back.id.clone(), back.y.clone(), back.u.clone()), (p.id.clone(), p.y.clone(), p.u.clone()));
+        let err = FullDomain::read_simulated(&snap, Planes(2), &[2, 1]).unwrap_err();
+        assert!(err.contains("6 particles") && err.contains("simulates 3"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let mut damaged = Particles::zeroed(4);
+        damaged.id = vec![0, 1, 3, 3];
+        let err = renumber(&[0..2, 3..5], damaged).unwrap_err();
+        assert!(err.contains("row 4 has id 3"), "{err}");
     }
 }

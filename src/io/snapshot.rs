@@ -456,11 +456,26 @@ impl Snapshot {
 
     /// Reads every snapshot field back into a particle store (id order).
     pub fn to_particles(&self) -> Result<Particles, SnapshotError> {
-        let n = self.header.n_particles as usize;
-        let mut p = Particles::zeroed(n);
+        let all = 0..self.header.n_particles as usize;
+        self.to_particles_rows(std::slice::from_ref(&all))
+    }
+
+    /// Reads the rows `rows` (ranges within the file's rows, in this order) of every
+    /// snapshot field into a particle store: a resume of a run with mirror planes reads
+    /// its simulated rows only and never holds the full domain's copy.
+    pub fn to_particles_rows(&self, rows: &[std::ops::Range<usize>]) -> Result<Particles, SnapshotError> {
+        let n_file = self.header.n_particles as usize;
+        assert!(rows.iter().all(|r| r.start <= r.end && r.end <= n_file), "rows within the file's {n_file}");
+        let mut p = Particles::zeroed(rows.iter().map(|r| r.len()).sum());
         for f in FIELDS.iter().filter(|f| f.in_snapshot) {
             let src = self.checked(self.index(f.name)?)?;
-            p.field_bytes_mut(f.name).expect("field table names a field").copy_from_slice(src);
+            let size = f.dtype.size();
+            let mut dst = p.field_bytes_mut(f.name).expect("field table names a field");
+            for r in rows {
+                let (head, rest) = dst.split_at_mut(r.len() * size);
+                head.copy_from_slice(&src[r.start * size..r.end * size]);
+                dst = rest;
+            }
         }
         Ok(p)
     }
