@@ -92,7 +92,8 @@ impl FullDomain {
     /// particles each, with their simulated ids, and the full domain they stand for;
     /// or why the file is not such a state. Only each body's own rows (its first) are
     /// read, so a resume holds the simulated particles, never the full domain's copy
-    /// (at n_imp = 1e6 a resume through that copy peaked at 9.8 GiB, the run at 4.2).
+    /// (at n_imp = 1e6 a resume through that copy peaked at 9.8 GiB, the run at 4.2;
+    /// with the rows only and each column's pages dropped, 4.0 GiB).
     /// Without planes, every row.
     pub fn read_simulated(snap: &Snapshot, planes: Planes, simulated: &[usize]) -> Result<(Self, Particles), String> {
         let (x, y) = (snap.f32("x").map_err(|e| e.to_string())?, snap.f32("y").map_err(|e| e.to_string())?);

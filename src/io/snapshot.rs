@@ -468,7 +468,8 @@ impl Snapshot {
         assert!(rows.iter().all(|r| r.start <= r.end && r.end <= n_file), "rows within the file's {n_file}");
         let mut p = Particles::zeroed(rows.iter().map(|r| r.len()).sum());
         for f in FIELDS.iter().filter(|f| f.in_snapshot) {
-            let src = self.checked(self.index(f.name)?)?;
+            let k = self.index(f.name)?;
+            let src = self.checked(k)?;
             let size = f.dtype.size();
             let mut dst = p.field_bytes_mut(f.name).expect("field table names a field");
             for r in rows {
@@ -476,8 +477,23 @@ impl Snapshot {
                 head.copy_from_slice(&src[r.start * size..r.end * size]);
                 dst = rest;
             }
+            self.release(&self.header.columns[k]);
         }
         Ok(p)
+    }
+
+    /// Lets the kernel drop this process's mapped pages of column `c`, which a later
+    /// read maps again from the file: a whole-state read then holds one column's pages
+    /// beside its copy, not the file's (the n_imp = 1e6 resume's peak: 8.1 GiB with the
+    /// 5.1 GB file's pages, the run 4.2 GiB). Only an optimisation: a failure is ignored.
+    fn release(&self, c: &Column) {
+        #[cfg(unix)]
+        // SAFETY: the map is a read-only view of a file that does not change while it is
+        // mapped (see `map_file`), so a dropped page comes back with the same bytes; no
+        // reference into the map is invalidated.
+        let _ = unsafe {
+            self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, c.offset as usize, c.len_bytes as usize)
+        };
     }
 }
 
