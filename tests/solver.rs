@@ -430,10 +430,11 @@ fn bench_with_mirror_planes_holds_half_the_particles_and_refuses_asymmetry() {
 /// apart than the kernel reaches at the `h` clamp: in tension (its pressure floored out
 /// of the forces) and without approaching pairs (no viscosity), every particle moves
 /// ballistically, and a kernel sum would end at the self term of an isolated
-/// particle, `m W(0, h_max) = m/(pi h_max^3)`. The continuity density must end there
-/// too. Without its floor it reaches zero in a finite time once `h` sits at the clamp
-/// (the divergence of the receding cluster grows as its densities fall) and the run
-/// stops on a non-finite value: the n_imp = 1e6 run's ejecta at 1.65 us.
+/// particle, `m W(0, h) = m/(pi h^3)`. The continuity density must not end below it,
+/// and the interior, held at the clamp, ends on it. Without its floor it reaches zero
+/// in a finite time once `h` sits at the clamp (the divergence of the receding cluster
+/// grows as its densities fall) and the run stops on a non-finite value: the
+/// n_imp = 1e6 run's ejecta at 1.65 us.
 #[test]
 fn a_freely_expanding_ball_ends_at_the_density_of_isolated_particles() {
     let text = r#"

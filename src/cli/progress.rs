@@ -70,6 +70,7 @@ impl run::Reporter for BarReporter {
             pr.dt * 1e9,
             pr.particle_steps_per_s
         );
+        let is_first = self.first.is_none();
         let first = *self.first.get_or_insert((Instant::now(), frac));
         if let Some((started, last)) = &mut self.plain {
             if last.elapsed().as_secs_f64() >= PLAIN_EVERY_S {
@@ -82,7 +83,7 @@ impl run::Reporter for BarReporter {
             return;
         }
         self.bar.set_position((frac * 1e6) as u64);
-        if first.1 == frac {
+        if is_first {
             // The bar's own rate then counts from the first step's position.
             self.bar.reset_eta();
         }

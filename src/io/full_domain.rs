@@ -63,7 +63,7 @@ impl FullDomain {
     /// order (as a snapshot holds them), of bodies with `simulated` particles each, or
     /// why the rows are not that (with planes; without, the solver's start checks the
     /// count).
-    pub fn of_rows(planes: Planes, simulated: &[usize], x: &[f32], y: &[f32]) -> Result<Self, String> {
+    fn of_rows(planes: Planes, simulated: &[usize], x: &[f32], y: &[f32]) -> Result<Self, String> {
         let mut counts = Vec::with_capacity(simulated.len());
         let mut first = 0;
         for &ns in simulated {
