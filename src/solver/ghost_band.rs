@@ -7,8 +7,8 @@
 //! a ghost only if `d_j < h_j + (h_i - d_i)` for a particle `i` within `2 h_max` of it
 //! along the plane. Cells of `2 h_max` along the plane hold the largest `h_i - d_i` and
 //! the largest `h` of their particles; the band of `j` is `h_j` plus the largest
-//! `h_i - d_i` of its cell and the eight around it, plus a skin of `skin` times their
-//! largest `h` for the motion until the next re-sort. In the dense target the band is
+//! `h_i - d_i` of its cell and the eight around it (the exact reach), plus a
+//! [`Margin`] for the motion until the next re-sort. In the dense target the band is
 //! a few `h0`; near the ejecta, whose `h` grows, it widens with them.
 
 use crate::particles::Particles;
@@ -18,6 +18,16 @@ use rayon::prelude::*;
 /// grow (a wider, still correct, band).
 const MAX_CELLS: usize = 256;
 
+/// What a band adds to the exact reach: `h` times the local largest smoothing length
+/// (for a particle's motion towards the plane) and `cells` rings of cells around a
+/// particle's own (1 is exact; more covers the motion of the large-`h` particles whose
+/// reach widens the band, across cells along the plane).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Margin {
+    pub h: f32,
+    pub cells: usize,
+}
+
 /// The cells along one plane.
 pub(super) struct GhostBand {
     axis: usize,
@@ -25,7 +35,8 @@ pub(super) struct GhostBand {
     origin: [f32; 2],
     dims: [usize; 2],
     /// Per cell: the largest `h_i - d_i` of the simulated particles of the cell and the
-    /// eight around it, plus the skin times their largest `h` (m; `-inf` where none).
+    /// margin's rings around it, plus the margin's `h` times their largest `h` (m;
+    /// `-inf` where none).
     top: Vec<f32>,
 }
 
@@ -38,8 +49,8 @@ fn split(p: &Particles, k: usize, axis: usize) -> ([f32; 2], f32) {
 
 impl GhostBand {
     /// The cells of the plane normal to `axis` for the simulated particles of `p` (ids
-    /// below `n_real`), `2 h_max` wide, with a skin of `skin` local largest `h`.
-    pub(super) fn new(p: &Particles, n_real: u32, axis: usize, h_max: f32, skin: f32) -> Self {
+    /// below `n_real`), `2 h_max` wide, with a margin of `margin`.
+    pub(super) fn new(p: &Particles, n_real: u32, axis: usize, h_max: f32, margin: Margin) -> Self {
         let real = |k: &usize| p.id[*k] < n_real;
         let (lo, hi) = (0..p.len())
             .into_par_iter()
@@ -81,13 +92,14 @@ impl GhostBand {
             .map(|at| {
                 let [a, b] = [at / dims[1], at % dims[1]];
                 let (mut r, mut hh) = (f32::NEG_INFINITY, 0.0f32);
-                for i in a.saturating_sub(1)..(a + 2).min(dims[0]) {
-                    for j in b.saturating_sub(1)..(b + 2).min(dims[1]) {
+                let n = margin.cells;
+                for i in a.saturating_sub(n)..(a + n + 1).min(dims[0]) {
+                    for j in b.saturating_sub(n)..(b + n + 1).min(dims[1]) {
                         r = r.max(reach[i * dims[1] + j]);
                         hh = hh.max(h[i * dims[1] + j]);
                     }
                 }
-                r + skin * hh
+                r + margin.h * hh
             })
             .collect();
         band
@@ -133,7 +145,7 @@ mod tests {
         for (k, (x, y, h)) in sites.into_iter().enumerate() {
             (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
         }
-        let bands = [0.0, 1.0].map(|skin| GhostBand::new(&p, 6, 1, 1.0, skin));
+        let bands = [0.0, 1.0].map(|h| GhostBand::new(&p, 6, 1, 1.0, Margin { h, cells: 1 }));
         let within = |k: usize, skin: f32| bands[skin as usize].within(&p, k);
         // Particle 1 and the image of particle 0's neighbour: 0.25 + 0 >= 0.1 + 0.1.
         assert_eq!([within(1, 0.0), within(1, 1.0), within(2, 1.0)], [false, true, false]);
@@ -141,5 +153,18 @@ mod tests {
         // the skin of one large h; 2.5 beyond.
         assert_eq!([within(4, 0.0), within(4, 1.0), within(5, 1.0)], [false, true, false]);
         assert!(!within(0, 1.0) && !within(3, 1.0), "a particle on the plane has no ghost");
+    }
+
+    /// A second ring of cells: 4.5 m along the plane from a large-h particle on it
+    /// (cells of 2 m), a small particle 0.5 m from the plane is beyond the exact band,
+    /// whose cells reach 2-4 m, and within the band of two rings.
+    #[test]
+    fn a_second_ring_reaches_the_large_particle_two_cells_away() {
+        let mut p = Particles::zeroed(2);
+        for (k, (x, y, h)) in [(10.0f32, 0.0f32, 1.0f32), (14.5, 0.5, 0.1)].into_iter().enumerate() {
+            (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
+        }
+        let within = |cells: usize| GhostBand::new(&p, 2, 1, 1.0, Margin { h: 0.0, cells }).within(&p, 1);
+        assert_eq!([within(1), within(2)], [false, true]);
     }
 }

@@ -9,26 +9,29 @@
 //! gathers is thrown away), and after every pass that changes a particle they are
 //! copied again from their sources, so a ghost is at every moment its source's mirror
 //! image. The set of ghosts is made at each re-sort, for the particles within reach of
-//! a simulated particle across a plane, with a skin of [`SKIN`] local largest `h`
-//! ([`GhostBand`]); a particle that comes within [`ALARM`] of that without a ghost asks
-//! for the next re-sort.
+//! a simulated particle across a plane, with a margin of [`SKIN`] ([`GhostBand`]); a
+//! particle that comes within the margin [`ALARM`] without a ghost asks for the next
+//! re-sort.
 //!
 //! A particle on a plane (its coordinate exactly 0, as lattice sites on it are made)
 //! is its own image: it has no ghost there, and its velocity and acceleration normal
 //! to the plane are held at zero, the symmetric solution that f32 sums in another order
 //! would leave by round-off.
 
-use super::ghost_band::GhostBand;
+use super::ghost_band::{GhostBand, Margin};
 use crate::particles::Particles;
 use rayon::prelude::*;
 
-/// The skin of the ghosts' band: this many of the largest `h` along the plane nearby,
-/// beyond the reach of a pair across it, covers the motion until the next re-sort.
-const SKIN: f32 = 1.0;
+/// The skin of the ghosts' band: one of the largest `h` along the plane nearby, beyond
+/// the reach of a pair across it, covers a particle's motion until the next re-sort,
+/// and a second ring of cells the motion of the large-`h` particles whose reach sets
+/// the band (fast ejecta at the `h` clamp cross a cell of `2 h_max` in tens of steps;
+/// with one ring, each crossing asks for a re-sort).
+const SKIN: Margin = Margin { h: 1.0, cells: 2 };
 
-/// A particle without a ghost within this skin asks for a re-sort; it is still more
+/// A particle without a ghost within this margin asks for a re-sort; it is still more
 /// than a step's motion (`c_cfl h`) from where pairs are missed.
-const ALARM: f32 = 0.5;
+const ALARM: Margin = Margin { h: 0.5, cells: 1 };
 
 /// Mirror planes: bit 0 the plane `x = 0`, bit 1 the plane `y = 0`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -273,8 +276,8 @@ impl Mirror {
         }
     }
 
-    /// Whether a particle without a ghost has come within the band of a plane with a
-    /// skin of [`ALARM`]: the particles that close need as many ghosts of each image as
+    /// Whether a particle without a ghost has come within the band of a plane with the
+    /// margin [`ALARM`]: the particles that close need as many ghosts of each image as
     /// they have.
     pub(super) fn stale(&self, p: &Particles) -> bool {
         let within = self.within_bands(p, ALARM);
@@ -291,12 +294,12 @@ impl Mirror {
     }
 
     /// For each particle of `p`, the planes (a bit mask of axes) in whose ghosts' band
-    /// with a skin of `skin` it lies ([`GhostBand`], from the simulated particles).
-    fn within_bands(&self, p: &Particles, skin: f32) -> Vec<u8> {
+    /// with `margin` it lies ([`GhostBand`], from the simulated particles).
+    fn within_bands(&self, p: &Particles, margin: Margin) -> Vec<u8> {
         let h_max = largest_h(p);
         let mut within = vec![0u8; p.len()];
         for a in (0..2).filter(|&a| self.planes.has(a)) {
-            let band = GhostBand::new(p, self.n_real, a, h_max, skin);
+            let band = GhostBand::new(p, self.n_real, a, h_max, margin);
             within
                 .par_iter_mut()
                 .enumerate()
