@@ -2,8 +2,9 @@
 //! continuity density, and its periodic re-initialisation (docs/physics.md section 1).
 
 use super::pairs::{PairSource, for_each_pair, pair_source};
-use super::passes::DensityPass;
+use super::passes::{DensityPass, still_velocity};
 use super::{CH, Solver};
+use crate::neighbours::split_at_starts;
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -17,13 +18,44 @@ impl Solver {
     /// positions, into `rho_half`.
     pub(super) fn kernel_sums(&mut self) {
         self.build_blocks();
+        self.sum_kernels(None);
+    }
+
+    /// [`Solver::kernel_sums`] of the blocks flagged in `blocks` only (all without; the
+    /// others' `rho_half` stays), the list built.
+    fn sum_kernels(&mut self, blocks: Option<&[bool]>) {
         let clock = Instant::now();
-        let active = self.output_blocks(None);
+        let active = self.output_blocks(blocks);
         let p = &mut self.p;
         // The density term does not read `rho`.
         let pass = DensityPass { src: pair_source!(p, &p.rho) };
         for_each_pair(&self.blocks, &pass, [&mut p.rho_half[..]], active.as_deref(), &mut self.pair_scratch);
         self.timings.rates += clock.elapsed().as_secs_f64();
+    }
+
+    /// The blocks whose kernel sums a re-initialisation takes: all but those that are
+    /// still with every partner block, at one velocity ([`still_velocity`]: no pressure,
+    /// the same velocity to the bit). Such a neighbourhood moves as one rigid piece (in
+    /// an impact: the target ahead of the shock, the projectile before contact), so its
+    /// sums are the ones it started with, which the kernel-sum start made its densities
+    /// (the re-initialisation's fixed point): they would keep them to the bit.
+    fn disturbed_blocks(&self) -> Vec<bool> {
+        let (p, blocks) = (&self.p, &self.blocks);
+        let still: Vec<Option<[f32; 3]>> = (0..blocks.n_blocks())
+            .into_par_iter()
+            .map(|b| still_velocity(&p.p_rho2, [&p.vx, &p.vy, &p.vz], blocks.range(b)))
+            .collect();
+        let mut disturbed: Vec<bool> = still.iter().map(Option::is_none).collect();
+        // Each block pair is listed once, under its first block: both are marked.
+        for a in 0..blocks.n_blocks() {
+            for &b in blocks.neighbours(a) {
+                if still[b as usize] != still[a] {
+                    disturbed[a] = true;
+                    disturbed[b as usize] = true;
+                }
+            }
+        }
+        disturbed
     }
 
     /// Kernel-sum density `rho_i = sum_j m_j W(r_ij, h_ij)` (self included), then
@@ -97,12 +129,17 @@ impl Solver {
     /// plateau).
     pub fn kernel_sum_density(&mut self) -> &[f32] {
         self.kernel_sums();
+        let per_sum = self.density_per_sum();
+        self.p.rho_half.par_iter_mut().for_each(|s| *s *= per_sum);
+        &self.p.rho_half
+    }
+
+    /// `rho_lattice / S_lattice` of [`Solver::kernel_sum_density`].
+    fn density_per_sum(&self) -> f32 {
         let (h0, eta) = (self.params.h0 as f64, self.params.eta as f64);
         // Per unit mass, the lattice's number density.
         let rho_lattice = (eta / h0).powi(3);
-        let per_sum = (rho_lattice / crate::setup::fcc_kernel_sum(1.0, rho_lattice, h0)) as f32;
-        self.p.rho_half.par_iter_mut().for_each(|s| *s *= per_sum);
-        &self.p.rho_half
+        (rho_lattice / crate::setup::fcc_kernel_sum(1.0, rho_lattice, h0)) as f32
     }
 
     /// The kernel-sum re-initialisation of a continuity density
@@ -116,20 +153,28 @@ impl Solver {
     /// 6.6e-4 more at 2.3 h0 from a face of the planar case, and the contact case's
     /// surfaces carry 0.3 GPa before they meet: docs/decisions.md.)
     pub(super) fn reinit_density(&mut self) {
-        self.kernel_sum_density();
+        self.build_blocks();
+        // Without the still skip (timing every pair, testing it), every block.
+        let disturbed = self.skip_still.then(|| self.disturbed_blocks());
+        self.sum_kernels(disturbed.as_deref());
         let clock = Instant::now();
         let (hmin, hmax) = self.params.h_clamp();
+        let per_sum = self.density_per_sum();
         let p = &mut self.p;
-        (p.rho.par_chunks_mut(CH), p.h.par_chunks_mut(CH), p.rho_half.par_chunks(CH)).into_par_iter().for_each(
-            |(rho, h, new)| {
-                for k in 0..rho.len() {
-                    if (new[k] / rho[k] - 1.0).abs() >= FULL_SHARE_TOLERANCE {
-                        h[k] = (h[k] * (rho[k] / new[k]).cbrt()).clamp(hmin, hmax);
-                        rho[k] = new[k];
-                    }
+        let starts = &self.blocks.starts;
+        let [rho, h, sums] = [&mut p.rho, &mut p.h, &mut p.rho_half].map(|f| split_at_starts(f, starts));
+        (rho, h, sums).into_par_iter().enumerate().for_each(|(b, (rho, h, sums))| {
+            if disturbed.as_ref().is_some_and(|d| !d[b]) {
+                return;
+            }
+            for k in 0..rho.len() {
+                let new = sums[k] * per_sum;
+                if (new / rho[k] - 1.0).abs() >= FULL_SHARE_TOLERANCE {
+                    h[k] = (h[k] * (rho[k] / new).cbrt()).clamp(hmin, hmax);
+                    rho[k] = new;
                 }
-            },
-        );
+            }
+        });
         self.timings.rates += clock.elapsed().as_secs_f64();
         self.update_eos(true);
         // The next kick's rates of the new state: those of the old density break the
@@ -218,6 +263,9 @@ mod tests {
         for scale in [1.0f32, 0.985] {
             let sph = crate::config::SphSection { density_reinit_steps: 10, ..cfg.sph.clone() };
             let mut s = Solver::new(&setup, &sph);
+            // Positions scaled by hand, without a velocity: the still skip would take the
+            // lattice at rest for a rigid one and keep its densities.
+            s.skip_still = false;
             let (h0, eta) = (s.params.h0, s.params.eta);
             let reach = 2.0 * h0 as f64;
             let interior = |x: f32, y: f32, z: f32| {
@@ -255,6 +303,64 @@ mod tests {
                 assert!((h / (h_old * (rho0 / rho).cbrt()) - 1.0).abs() < 1e-6, "particle {k}: h {h}");
             }
             assert!(scale == 1.0 || n > 1000, "{n} interior particles");
+        }
+    }
+
+    /// The re-initialisation leaves out the blocks still with all their partners
+    /// ([`Solver::disturbed_blocks`]) and changes nothing by it: the smoke impact
+    /// re-initialised every 2 steps takes 12 steps to the same bits with and without
+    /// the still skip, and most of its blocks (of 32 particles) are left out at the first
+    /// (by the 9th step every block of the small case is disturbed).
+    #[test]
+    fn the_reinitialisation_skips_still_neighbourhoods_to_the_same_bits() {
+        let run = |skip: bool| {
+            let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+            let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+            let sph = crate::config::SphSection { density_reinit_steps: 2, ..cfg.sph.clone() };
+            let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &sph);
+            s.skip_still = skip;
+            s.params.block_size = 32;
+            s.sort();
+            let mut left_out = 0.0f64;
+            for _ in 0..12 {
+                s.advance(1.0).unwrap();
+                let d = s.disturbed_blocks();
+                left_out = left_out.max(d.iter().filter(|&&d| !d).count() as f64 / d.len() as f64);
+            }
+            let bits =
+                [&s.p.x, &s.p.vz, &s.p.u, &s.p.rho, &s.p.h].map(|f| f.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            (bits, s.step, left_out)
+        };
+        let (skipped, all) = (run(true), run(false));
+        assert_eq!(skipped.1, all.1, "the same steps");
+        assert!(skipped.0 == all.0, "the states differ");
+        assert!(skipped.2 > 0.5, "{:.3} of the blocks left out at most", skipped.2);
+    }
+
+    /// A block set moving (one particle's velocity changed, in the target at rest)
+    /// disturbs itself and every block paired with it, those that list it as well as
+    /// those it lists, and no other that was still.
+    #[test]
+    fn a_moving_block_disturbs_its_partners_on_both_sides_of_the_list() {
+        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
+        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+        s.params.block_size = 32;
+        s.sort();
+        s.build_blocks();
+        let before = s.disturbed_blocks();
+        let nb = s.blocks.n_blocks();
+        // A still block in the middle of the store, with partners before and after it.
+        let lists = |a: usize, b: usize| s.blocks.neighbours(a).contains(&(b as u32));
+        let k = (nb / 2..nb)
+            .find(|&k| !before[k] && (0..k).any(|a| lists(a, k)) && s.blocks.neighbours(k).len() > 1)
+            .expect("a still block with partners on both sides");
+        let at = s.blocks.range(k).start;
+        s.p.vx[at] += 1.0;
+        let after = s.disturbed_blocks();
+        for b in 0..nb {
+            let partner = b == k || lists(b, k) || lists(k, b);
+            assert_eq!(after[b], before[b] || partner, "block {b} (partner of {k}: {partner})");
         }
     }
 }

@@ -103,9 +103,16 @@ impl<const SYMMETRIC_U: bool, const EXTRAS: bool> PairPass<6> for RatesPass<'_, 
             return None;
         }
         let s = &self.src;
-        let v = [s.vx[r.start], s.vy[r.start], s.vz[r.start]];
-        r.into_iter().all(|k| s.p_rho2[k] == 0.0 && [s.vx[k], s.vy[k], s.vz[k]] == v).then_some(v)
+        still_velocity(s.p_rho2, [s.vx, s.vy, s.vz], r)
     }
+}
+
+/// The common velocity of the particles `r` where every one has zero (floored)
+/// pressure `p_rho2` and the same velocity `v` ([`RatesPass::still`]).
+pub(super) fn still_velocity(p_rho2: &[f32], v: [&[f32]; 3], r: std::ops::Range<usize>) -> Option<[f32; 3]> {
+    let at = |k: usize| [v[0][k], v[1][k], v[2][k]];
+    let v0 = at(r.start);
+    r.into_iter().all(|k| p_rho2[k] == 0.0 && at(k) == v0).then_some(v0)
 }
 
 /// The velocity divergence and curl pass ([`accumulate_div_curl_simd`]), for the
