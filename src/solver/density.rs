@@ -151,7 +151,9 @@ impl Solver {
     /// start leaves every `h` at `h0`, so its densities are the sums this takes. (With
     /// the start's scaled `h` at a free face, the sum at the larger `h` is another,
     /// 6.6e-4 more at 2.3 h0 from a face of the planar case, and the contact case's
-    /// surfaces carry 0.3 GPa before they meet: docs/decisions.md.)
+    /// surfaces carry 0.3 GPa before they meet: docs/decisions.md.) The blocks still
+    /// with every partner ([`Solver::disturbed_blocks`]) keep their densities without a
+    /// sum.
     pub(super) fn reinit_density(&mut self) {
         self.build_blocks();
         // Without the still skip (timing every pair, testing it), every block.
@@ -308,7 +310,7 @@ mod tests {
 
     /// The re-initialisation leaves out the blocks still with all their partners
     /// ([`Solver::disturbed_blocks`]) and changes nothing by it: the smoke impact
-    /// re-initialised every 2 steps takes 12 steps to the same bits with and without
+    /// re-initialised every 2 steps takes 12 advances to the same bits with and without
     /// the still skip, and most of its blocks (of 32 particles) are left out at the first
     /// (by the 9th step every block of the small case is disturbed).
     #[test]
