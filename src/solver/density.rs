@@ -35,10 +35,11 @@ impl Solver {
 
     /// The blocks whose kernel sums a re-initialisation takes: all but those that are
     /// still with every partner block, at one velocity ([`still_velocity`]: no pressure,
-    /// the same velocity to the bit). Such a neighbourhood moves as one rigid piece (in
-    /// an impact: the target ahead of the shock, the projectile before contact), so its
-    /// sums are the ones it started with, which the kernel-sum start made its densities
-    /// (the re-initialisation's fixed point): they would keep them to the bit.
+    /// the same velocity to the bit). Velocities equal to the bit are those no force has
+    /// changed since the start (in an impact: the target ahead of the shock, the
+    /// projectile before contact), so such a neighbourhood has moved as one rigid piece
+    /// and its sums are the ones it started with, which the kernel-sum start made its
+    /// densities (the re-initialisation's fixed point): they would keep them to the bit.
     fn disturbed_blocks(&self) -> Vec<bool> {
         let (p, blocks) = (&self.p, &self.blocks);
         let still: Vec<Option<[f32; 3]>> = (0..blocks.n_blocks())

@@ -156,8 +156,9 @@ mod tests {
     }
 
     /// A second ring of cells: 4.5 m along the plane from a large-h particle on it
-    /// (cells of 2 m), a small particle 0.5 m from the plane is beyond the exact band,
-    /// whose cells reach 2-4 m, and within the band of two rings.
+    /// (cells of 2 m from it: it is in cell 0, the small particle in cell 2), a small
+    /// particle 0.5 m from the plane is beyond the exact band (cells 1-3) and within the
+    /// band of two rings (cells 0-4), which takes the large particle's reach.
     #[test]
     fn a_second_ring_reaches_the_large_particle_two_cells_away() {
         let mut p = Particles::zeroed(2);
