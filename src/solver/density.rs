@@ -18,12 +18,12 @@ impl Solver {
     /// positions, into `rho_half`.
     pub(super) fn kernel_sums(&mut self) {
         self.build_blocks();
-        self.sum_kernels(None);
+        self.kernel_sums_of(None);
     }
 
     /// [`Solver::kernel_sums`] of the blocks flagged in `blocks` only (all without; the
     /// others' `rho_half` stays), the list built.
-    fn sum_kernels(&mut self, blocks: Option<&[bool]>) {
+    fn kernel_sums_of(&mut self, blocks: Option<&[bool]>) {
         let clock = Instant::now();
         let active = self.output_blocks(blocks);
         let p = &mut self.p;
@@ -159,7 +159,7 @@ impl Solver {
         self.build_blocks();
         // Without the still skip (timing every pair, testing it), every block.
         let disturbed = self.skip_still.then(|| self.disturbed_blocks());
-        self.sum_kernels(disturbed.as_deref());
+        self.kernel_sums_of(disturbed.as_deref());
         let clock = Instant::now();
         let (hmin, hmax) = self.params.h_clamp();
         let per_sum = self.density_per_sum();
@@ -345,9 +345,7 @@ mod tests {
     /// those it lists, and no other that was still.
     #[test]
     fn a_moving_block_disturbs_its_partners_on_both_sides_of_the_list() {
-        let text = std::fs::read_to_string("configs/smoke.toml").unwrap();
-        let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
-        let mut s = Solver::new(&Setup::from_config(&cfg, &lib), &cfg.sph);
+        let mut s = crate::solver::smoke_after(0);
         s.params.block_size = 32;
         s.sort();
         s.build_blocks();
