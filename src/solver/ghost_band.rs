@@ -10,6 +10,13 @@
 //! `h_i - d_i` of its cell and the eight around it (the exact reach), plus a
 //! [`Margin`] for the motion until the next re-sort. In the dense target the band is
 //! a few `h0`; near the ejecta, whose `h` grows, it widens with them.
+//!
+//! Only the particles of the slab within [`GhostBand::depth`] of the plane take part:
+//! no band reaches beyond it, and a particle beyond it has a reach `h_i - d_i` too
+//! short to widen a band (its cells' largest `h`, the margin's scale, is taken over the
+//! slab too: the motion the margin covers is that of the particles near the plane). The
+//! check before each step then looks at a slab of 10-30% of the particles instead of
+//! all of them.
 
 use crate::particles::Particles;
 use rayon::prelude::*;
@@ -30,14 +37,42 @@ pub(super) struct Margin {
 
 /// The cells along one plane.
 pub(super) struct GhostBand {
-    axis: usize,
     cell: f32,
     origin: [f32; 2],
     dims: [usize; 2],
-    /// Per cell: the largest `h_i - d_i` of the simulated particles of the cell and the
+    /// Per cell: the largest `h_i - d_i` of the slab's particles of the cell and the
     /// margin's rings around it, plus the margin's `h` times their largest `h` (m;
     /// `-inf` where none).
     top: Vec<f32>,
+    /// The simulated particles within [`GhostBand::depth`] of the plane (on it
+    /// included), by ascending store index.
+    slab: Vec<Site>,
+}
+
+/// A particle of a band's slab: its store index, coordinates along the plane, distance
+/// to it and smoothing length, held together for the passes over the slab.
+#[derive(Clone, Copy)]
+struct Site {
+    k: u32,
+    c: [f32; 2],
+    d: f32,
+    h: f32,
+}
+
+/// The lowest and highest coordinates along a plane of a set of particles.
+type Bounds = ([f32; 2], [f32; 2]);
+
+/// The bounds of no particle.
+const EMPTY: Bounds = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+
+/// `b` grown to hold the coordinates `c`.
+fn grow(b: Bounds, c: [f32; 2]) -> Bounds {
+    union(b, (c, c))
+}
+
+/// The bounds that hold both `a` and `b`.
+fn union((lo, hi): Bounds, (lo2, hi2): Bounds) -> Bounds {
+    ([lo[0].min(lo2[0]), lo[1].min(lo2[1])], [hi[0].max(hi2[0]), hi[1].max(hi2[1])])
 }
 
 /// The coordinates along the plane normal to `axis` (0: x = 0, 1: y = 0), and the
@@ -48,39 +83,55 @@ fn split(p: &Particles, k: usize, axis: usize) -> ([f32; 2], f32) {
 }
 
 impl GhostBand {
+    /// How far from the plane a particle can lie within a band with `margin` (m):
+    /// `h_j + (h_i - d_i) + margin.h h <= (2 + margin.h) h_max`. A particle `i` beyond it
+    /// reaches `h_i - d_i < -(1 + margin.h) h_max` across the plane, and a band that its
+    /// reach set would end before the plane: it changes no particle's band.
+    pub(super) fn depth(h_max: f32, margin: Margin) -> f32 {
+        (2.0 + margin.h) * h_max
+    }
+
     /// The cells of the plane normal to `axis` for the simulated particles of `p` (ids
-    /// below `n_real`), `2 h_max` wide, with a margin of `margin`.
+    /// below `n_real`) within [`GhostBand::depth`] of it, `2 h_max` wide, with a margin
+    /// of `margin`.
     pub(super) fn new(p: &Particles, n_real: u32, axis: usize, h_max: f32, margin: Margin) -> Self {
-        let real = |k: &usize| p.id[*k] < n_real;
-        let (lo, hi) = (0..p.len())
+        let depth = Self::depth(h_max, margin);
+        // One pass over the store in pieces: each piece's slab sites and their extent
+        // along the plane.
+        let piece = 1 << 14;
+        let normal = if axis == 0 { &p.x } else { &p.y };
+        let pieces: Vec<(Vec<Site>, Bounds)> = (0..p.len().div_ceil(piece))
             .into_par_iter()
-            .with_min_len(1 << 14)
-            .filter(real)
-            .map(|k| split(p, k, axis).0)
-            .fold_with(([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]), |(lo, hi), c| {
-                ([lo[0].min(c[0]), lo[1].min(c[1])], [hi[0].max(c[0]), hi[1].max(c[1])])
+            .map(|i| {
+                let (mut sites, mut bounds) = (Vec::new(), EMPTY);
+                let range = i * piece..((i + 1) * piece).min(p.len());
+                for (k, (&d, &id)) in range.clone().zip(normal[range.clone()].iter().zip(&p.id[range])) {
+                    if d < depth && id < n_real {
+                        let c = split(p, k, axis).0;
+                        sites.push(Site { k: k as u32, c, d, h: p.h[k] });
+                        bounds = grow(bounds, c);
+                    }
+                }
+                (sites, bounds)
             })
-            .reduce(
-                || ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]),
-                |a, b| ([a.0[0].min(b.0[0]), a.0[1].min(b.0[1])], [a.1[0].max(b.1[0]), a.1[1].max(b.1[1])]),
-            );
+            .collect();
+        let (lo, hi) = pieces.iter().fold(EMPTY, |a, (_, b)| union(a, *b));
+        let slab: Vec<Site> = pieces.into_iter().flat_map(|(s, _)| s).collect();
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(0.0);
         let cell = (2.0 * h_max).max(extent / MAX_CELLS as f32).max(f32::MIN_POSITIVE);
         let dims = [0, 1].map(|d| (((hi[d] - lo[d]).max(0.0) / cell) as usize + 1).min(MAX_CELLS + 1));
-        let mut band = GhostBand { axis, cell, origin: lo, dims, top: Vec::new() };
+        let mut band = GhostBand { cell, origin: lo, dims, top: Vec::new(), slab: Vec::new() };
         let cells = dims[0] * dims[1];
         let empty = || (vec![f32::NEG_INFINITY; cells], vec![0.0f32; cells]);
         // A few grids a thread: each piece of the fold makes one.
-        let piece = (p.len() / (4 * rayon::current_num_threads())).max(1 << 14);
-        let (reach, h) = (0..p.len())
-            .into_par_iter()
+        let piece = (slab.len() / (4 * rayon::current_num_threads())).max(1 << 14);
+        let (reach, h) = slab
+            .par_iter()
             .with_min_len(piece)
-            .filter(real)
-            .fold(empty, |(mut r, mut h), k| {
-                let (c, d) = split(p, k, axis);
-                let at = band.index(band.cell_of(c));
-                r[at] = r[at].max(p.h[k] - d);
-                h[at] = h[at].max(p.h[k]);
+            .fold(empty, |(mut r, mut h), s| {
+                let at = band.index(band.cell_of(s.c));
+                r[at] = r[at].max(s.h - s.d);
+                h[at] = h[at].max(s.h);
                 (r, h)
             })
             .reduce(empty, |(mut r, mut h), (r2, h2)| {
@@ -102,7 +153,15 @@ impl GhostBand {
                 r + margin.h * hh
             })
             .collect();
+        band.slab = slab;
         band
+    }
+
+    /// The store indices of the particles off the plane on the kept side and within
+    /// the band, ascending.
+    pub(super) fn members(&self) -> Vec<u32> {
+        let within = |s: &Site| s.d > 0.0 && s.d < s.h + self.top[self.index(self.cell_of(s.c))];
+        self.slab.par_iter().with_min_len(1 << 12).filter(|s| within(s)).map(|s| s.k).collect()
     }
 
     /// The cell of in-plane coordinates `c`, clamped to the grid.
@@ -114,13 +173,6 @@ impl GhostBand {
     #[inline(always)]
     fn index(&self, c: [usize; 2]) -> usize {
         c[0] * self.dims[1] + c[1]
-    }
-
-    /// Whether particle `k` of `p` is off the plane on the kept side and within its band.
-    #[inline(always)]
-    pub(super) fn within(&self, p: &Particles, k: usize) -> bool {
-        let (c, d) = split(p, k, self.axis);
-        d > 0.0 && d < p.h[k] + self.top[self.index(self.cell_of(c))]
     }
 }
 
@@ -145,8 +197,8 @@ mod tests {
         for (k, (x, y, h)) in sites.into_iter().enumerate() {
             (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
         }
-        let bands = [0.0, 1.0].map(|h| GhostBand::new(&p, 6, 1, 1.0, Margin { h, cells: 1 }));
-        let within = |k: usize, skin: f32| bands[skin as usize].within(&p, k);
+        let bands = [0.0, 1.0].map(|h| GhostBand::new(&p, 6, 1, 1.0, Margin { h, cells: 1 }).members());
+        let within = |k: u32, skin: f32| bands[skin as usize].contains(&k);
         // Particle 1 and the image of particle 0's neighbour: 0.25 + 0 >= 0.1 + 0.1.
         assert_eq!([within(1, 0.0), within(1, 1.0), within(2, 1.0)], [false, true, false]);
         // Beside the large particle: 1.5 >= 1.0 + 0.1 apart from its image, but within
@@ -165,7 +217,40 @@ mod tests {
         for (k, (x, y, h)) in [(10.0f32, 0.0f32, 1.0f32), (14.5, 0.5, 0.1)].into_iter().enumerate() {
             (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
         }
-        let within = |cells: usize| GhostBand::new(&p, 2, 1, 1.0, Margin { h: 0.0, cells }).within(&p, 1);
+        let within = |cells: usize| GhostBand::new(&p, 2, 1, 1.0, Margin { h: 0.0, cells }).members().contains(&1);
         assert_eq!([within(1), within(2)], [false, true]);
+    }
+
+    /// Every particle with a partner across the plane (`|r_i - r_j'| < h_i + h_j`) is
+    /// in the exact band (no margin, one ring): a random cloud with `h` from 0.05 to 1,
+    /// most of it beyond the slab, whose large-`h` particles take no part.
+    #[test]
+    fn the_band_holds_every_particle_with_a_partner_across_the_plane() {
+        let n = 2000;
+        let mut p = Particles::zeroed(n);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for k in 0..n {
+            (p.x[k], p.z[k], p.y[k]) = (10.0 * uniform(), 10.0 * uniform(), 10.0 * uniform().powi(2));
+            (p.h[k], p.id[k]) = (0.05 + 0.95 * uniform().powi(3), k as u32);
+        }
+        let h_max = p.h.iter().copied().fold(0.0, f32::max);
+        let band = GhostBand::new(&p, n as u32, 1, h_max, Margin { h: 0.0, cells: 1 });
+        assert!(band.slab.len() < n / 2, "the slab is the part near the plane: {}", band.slab.len());
+        let members = band.members();
+        let partner = |j: usize| {
+            (0..n).any(|i| {
+                let (dx, dy, dz) = (p.x[i] - p.x[j], p.y[i] + p.y[j], p.z[i] - p.z[j]);
+                (dx * dx + dy * dy + dz * dz).sqrt() < p.h[i] + p.h[j]
+            })
+        };
+        let needing: Vec<u32> = (0..n).filter(|&j| partner(j)).map(|j| j as u32).collect();
+        assert!(needing.len() > 50, "{} particles with a partner across", needing.len());
+        let missed: Vec<&u32> = needing.iter().filter(|j| !members.contains(j)).collect();
+        assert!(missed.is_empty(), "particles with a partner across the plane outside the band: {missed:?}");
+        assert!(members.len() < 2 * needing.len(), "the band is near the exact reach: {} members", members.len());
     }
 }

@@ -168,13 +168,13 @@ impl Mirror {
                 reflect(p, k, image);
             }
         }
-        let within = self.within_bands(p, SKIN);
+        let (within, members) = self.within_bands(p, SKIN);
         let mut sources = Vec::new();
         let mut ids = Vec::new();
         for image in self.planes.images() {
-            for k in (0..p.len()).filter(|&k| within[k] & image == image) {
-                sources.push(k as u32);
-                ids.push(self.n_real * image as u32 + p.id[k]);
+            for k in Self::within_image(&within, &members, image) {
+                sources.push(k);
+                ids.push(self.n_real * image as u32 + p.id[k as usize]);
             }
         }
         let first = p.len();
@@ -280,33 +280,39 @@ impl Mirror {
     /// margin [`ALARM`]: the particles that close need as many ghosts of each image as
     /// they have.
     pub(super) fn stale(&self, p: &Particles) -> bool {
-        let within = self.within_bands(p, ALARM);
-        let real = |k: usize| p.id[k] < self.n_real;
+        let (within, members) = self.within_bands(p, ALARM);
         self.planes.images().any(|image| {
-            let near = |k: usize| within[k] & image == image;
-            let need = (0..p.len()).into_par_iter().with_min_len(1 << 14).filter(|&k| real(k) && near(k)).count();
+            let need = Self::within_image(&within, &members, image).count();
+            let near = |k: u32| within[k as usize] & image == image;
             let have = (self.sources.par_iter().zip(&self.ghost_ids))
                 .with_min_len(1 << 14)
-                .filter(|&(&s, &id)| self.image_of(id) == image && near(s as usize))
+                .filter(|&(&s, &id)| self.image_of(id) == image && near(s))
                 .count();
             need > have
         })
     }
 
     /// For each particle of `p`, the planes (a bit mask of axes) in whose ghosts' band
-    /// with `margin` it lies ([`GhostBand`], from the simulated particles).
-    fn within_bands(&self, p: &Particles, margin: Margin) -> Vec<u8> {
+    /// with `margin` it lies ([`GhostBand`], from the simulated particles), and per
+    /// plane the store indices of the particles in its band, ascending (empty for an
+    /// axis without a plane).
+    fn within_bands(&self, p: &Particles, margin: Margin) -> (Vec<u8>, [Vec<u32>; 2]) {
         let h_max = largest_h(p);
         let mut within = vec![0u8; p.len()];
-        for a in (0..2).filter(|&a| self.planes.has(a)) {
-            let band = GhostBand::new(p, self.n_real, a, h_max, margin);
-            within
-                .par_iter_mut()
-                .enumerate()
-                .with_min_len(1 << 12)
-                .for_each(|(k, w)| *w |= u8::from(band.within(p, k)) << a);
+        let members = [0, 1].map(|a| {
+            if self.planes.has(a) { GhostBand::new(p, self.n_real, a, h_max, margin).members() } else { Vec::new() }
+        });
+        for (a, m) in members.iter().enumerate() {
+            m.iter().for_each(|&k| within[k as usize] |= 1 << a);
         }
-        within
+        (within, members)
+    }
+
+    /// The particles within the bands of every plane of `image`, ascending: the members
+    /// of its first plane's band that lie in the others' too.
+    fn within_image<'a>(within: &'a [u8], members: &'a [Vec<u32>; 2], image: u8) -> impl Iterator<Item = u32> + 'a {
+        let first = &members[image.trailing_zeros() as usize];
+        first.iter().copied().filter(move |&k| within[k as usize] & image == image)
     }
 }
 
