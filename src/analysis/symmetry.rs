@@ -236,7 +236,12 @@ pub fn symmetry_report(out: &Path, runs: &[PathBuf]) -> Result<(PathBuf, Vec<Sym
             if p.pass() { "pass" } else { "**fail**" }
         );
     }
-    let _ = writeln!(md, "\nEjecta masses at t = {:.1} us; the full run's value first.\n", pairs[0].t_ejecta_us);
+    let _ = writeln!(
+        md,
+        "\nEjecta masses at t = {:.1} us; the full run's value first. Wall times from the runs' logs: one run each, \
+         which a shared machine moves by 10% or more; `benches/interleave-runs.sh` gives medians of interleaved runs.\n",
+        pairs[0].t_ejecta_us
+    );
     let _ = writeln!(
         md,
         "NCC per frame, the mirrored run against the full one and, beside it, the full run's side y >= 0 against \
