@@ -87,7 +87,7 @@ impl GhostBand {
     /// `h_j + (h_i - d_i) + margin.h h <= (2 + margin.h) h_max`. A particle `i` beyond it
     /// reaches `h_i - d_i < -(1 + margin.h) h_max` across the plane, and a band that its
     /// reach set would end before the plane: it changes no particle's band.
-    pub(super) fn depth(h_max: f32, margin: Margin) -> f32 {
+    fn depth(h_max: f32, margin: Margin) -> f32 {
         (2.0 + margin.h) * h_max
     }
 
