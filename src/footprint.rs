@@ -12,10 +12,11 @@ use std::path::Path;
 pub const HELD_BYTES_PER_PARTICLE: f64 = 150.0;
 
 /// Bytes a run with one and with two mirror planes holds per simulated particle, at
-/// most, its ghosts included: 153.2 (half domain, ghosts 8% of the particles at 2.0 us)
-/// and 189.7 (quarter, 16%) at n_imp = 1e4, 127.6 at the start of the 1e6 half domain
-/// (ghosts 1.6%), measured by `ejecta bench` (docs/performance.md).
-pub const HELD_BYTES_PER_SIMULATED_PARTICLE_WITH_PLANES: [f64; 2] = [160.0, 195.0];
+/// most, its ghosts included: 129.2-138.6 (half domain) and 139.1-148.5 (quarter, ghosts
+/// up to 17% of the particles) over the 26 snapshot states of the n_imp = 1e4 runs,
+/// 127.6 at the start of the 1e6 half domain (ghosts 1.6%), measured by `ejecta bench`
+/// (docs/performance.md).
+pub const HELD_BYTES_PER_SIMULATED_PARTICLE_WITH_PLANES: [f64; 2] = [145.0, 155.0];
 
 /// Bytes a full snapshot takes per particle (19 f32 fields, a u32 id and a u8 material).
 pub const SNAPSHOT_BYTES_PER_PARTICLE: f64 = 81.0;

@@ -581,7 +581,7 @@ fn smoke_after(steps: usize) -> Solver {
 
 #[cfg(test)]
 mod tests {
-    use super::pairs::TILES;
+    use super::pairs::tile_count;
     use super::*;
 
     /// `skip_still = false` evaluates the still pairs too, with the same results.
@@ -611,7 +611,8 @@ mod tests {
         // Blocks small enough for the smoke case to span every tile.
         s.params.block_size = 64;
         s.sort();
-        assert!(s.blocks.n_blocks() > TILES, "the case must span every tile");
+        let nb = s.blocks.n_blocks();
+        assert!(tile_count(nb) > 1 && nb >= 2 * tile_count(nb), "the case must span several tiles of blocks");
         let rates = |threads: usize, s: &mut Solver| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| s.compute_rates());

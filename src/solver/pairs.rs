@@ -8,10 +8,27 @@ use ejecta_kernels::pair::PairLanes;
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use rayon::prelude::*;
 
-/// Tiles of the symmetric pair loop: contiguous runs of blocks, each worked through by
-/// one thread in a fixed order. A fixed count (not one per thread) makes every sum come
-/// out the same whatever the number of threads.
-pub(super) const TILES: usize = 64;
+/// Tiles of the symmetric pair loop for `nb` blocks: contiguous runs of blocks, each
+/// worked through by one thread in a fixed order. A count set by the blocks alone (not
+/// by the threads) makes every sum come out the same whatever the number of threads.
+/// A tile of at least [`TILE_BLOCKS`] blocks keeps its rows for later tiles small beside
+/// the particles (a tile's boundary shrinks against its volume); from 64 tiles on, more
+/// would split the work no better and hold more rows.
+pub(super) fn tile_count(nb: usize) -> usize {
+    (nb / TILE_BLOCKS).clamp(MIN_TILES, 64).min(nb).max(1)
+}
+
+/// The fewest blocks a tile holds once there are [`MIN_TILES`] tiles. The rows take 30
+/// bytes a simulated particle in 64 tiles of the n_imp = 1e4 half domain at 2.0 us
+/// (5,214 blocks) and 11 in 10, where the store takes 118 (`ejecta bench`, Zen 3):
+/// with 512 the mirrored 1e4 runs hold at most 139 (half) and 149 (quarter) bytes a
+/// simulated particle over their 26 snapshot states, against 166 and 201 with 64 tiles,
+/// at the same speed on two threads. From 32,768 blocks on (n_imp = 1e5 and above) the
+/// count is 64.
+const TILE_BLOCKS: usize = 512;
+
+/// The fewest tiles, so that small cases still spread over the threads.
+const MIN_TILES: usize = 4;
 
 /// The i-vectors a partner reaches are evaluated `GROUP` at a time
 /// ([`PairPass::pairs`]). On the AVX2 Zen 2 machine 2 took 0.96 of the time of one at a
@@ -102,7 +119,7 @@ pub(super) fn for_each_pair<P: PairPass<N>, const N: usize>(
     scratch.still.clear();
     scratch.still.par_extend((0..nb).into_par_iter().map(|b| pass.still(blocks.range(b))));
     let (pool, still) = (&mut scratch.rows, &scratch.still[..]);
-    let nt = TILES.min(nb).max(1);
+    let nt = tile_count(nb);
     let bounds: Vec<usize> = (0..=nt).map(|t| t * nb / nt).collect();
     let tile_starts: Vec<u32> = bounds.iter().map(|&b| blocks.starts[b]).collect();
     fn per_tile<'a, const N: usize>(outputs: &'a mut [&mut [f32]; N], starts: &[u32]) -> Vec<[&'a mut [f32]; N]> {
