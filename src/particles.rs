@@ -139,19 +139,6 @@ macro_rules! particle_fields {
                 } )*
             }
 
-            /// Copies every field of particle `from[k]` onto particle `to[k]`, the
-            /// fields in parallel.
-            pub fn copy_particles(&mut self, from: &[u32], to: &[u32]) {
-                rayon::scope(|sc| {
-                    $( let f = &mut self.$name;
-                    sc.spawn(move |_| {
-                        if !f.is_empty() {
-                            from.iter().zip(to).for_each(|(&s, &d)| f[d as usize] = f[s as usize]);
-                        }
-                    }); )*
-                });
-            }
-
             /// The bytes of field `name`, in the store's current order.
             pub fn field_bytes(&self, name: &str) -> Option<&[u8]> {
                 match name {

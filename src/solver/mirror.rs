@@ -207,21 +207,34 @@ impl Mirror {
         }
     }
 
-    /// Makes every ghost its source's image again, after holding the particles on a
-    /// plane there.
+    /// Makes every ghost's state its source's image again, after holding the particles
+    /// on a plane there: the fields that a pass over the particles changes and that
+    /// anything but the ghost's own integration reads (the pair passes, the time step
+    /// and the bands). The rest is the ghost's own: its rates come from
+    /// [`Mirror::refresh_rates`], its mass, material and id from its making, and its
+    /// half-step values and peak pressure are written by its own integration from the
+    /// refreshed state and read by nothing else. The results are the same bits as
+    /// with every field copied; the 1e4 quarter domain's integration passes at 2.0 us
+    /// take 3.4-4.1 against 4.5 ms a step (Zen 3, docs/decisions.md).
     pub(super) fn refresh(&self, p: &mut Particles) {
         self.hold_on_plane(p);
-        p.copy_particles(&self.sources, &self.ghosts);
-        let Particles { x, y, vx, vy, ax, ay, vx_half, vy_half, id, .. } = p;
-        let reflected = [[x, vx, ax, vx_half], [y, vy, ay, vy_half]];
-        rayon::scope(|sc| {
-            for (axis, fields) in reflected.into_iter().enumerate().filter(|&(a, _)| self.planes.has(a)) {
-                for f in fields {
-                    sc.spawn(move |_| self.negate_in_ghosts(f, axis));
-                }
-            }
-            sc.spawn(|_| self.ghosts.iter().zip(&self.ghost_ids).for_each(|(&g, &i)| id[g as usize] = i));
-        });
+        let Particles { x, y, z, vx, vy, vz, h, rho, u, p: pressure, c, p_rho2, .. } = p;
+        let fields = [
+            (x, Some(0)),
+            (y, Some(1)),
+            (z, None),
+            (vx, Some(0)),
+            (vy, Some(1)),
+            (vz, None),
+            (h, None),
+            (rho, None),
+            (u, None),
+            (pressure, None),
+            (c, None),
+            (p_rho2, None),
+        ];
+        // `p_rho2` is empty while released for a sort.
+        fields.into_par_iter().filter(|(f, _)| !f.is_empty()).for_each(|(f, axis)| self.copy_from_sources(f, axis));
     }
 
     /// Makes every ghost's rates (`drho`, `a`, `du`, `mu_max`: what a rates pass
@@ -245,19 +258,6 @@ impl Mirror {
         for ((&g, &s), &id) in self.ghosts.iter().zip(&self.sources).zip(&self.ghost_ids) {
             let flip = axis.is_some_and(|a| self.reflects(id, a));
             f[g as usize] = if flip { -f[s as usize] } else { f[s as usize] };
-        }
-    }
-
-    /// Negates `f` (a component along `axis`; empty while released for a sort) of the
-    /// ghosts whose image reflects it.
-    fn negate_in_ghosts(&self, f: &mut [f32], axis: usize) {
-        if f.is_empty() {
-            return;
-        }
-        for (&g, &id) in self.ghosts.iter().zip(&self.ghost_ids) {
-            if self.reflects(id, axis) {
-                f[g as usize] = -f[g as usize];
-            }
         }
     }
 
