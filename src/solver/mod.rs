@@ -608,7 +608,7 @@ mod tests {
     #[test]
     fn rates_do_not_depend_on_the_thread_count() {
         let mut s = smoke_after(5);
-        // Blocks small enough for the smoke case to span every tile.
+        // Blocks small enough for the smoke case to span several tiles.
         s.params.block_size = 64;
         s.sort();
         let nb = s.blocks.n_blocks();
