@@ -233,8 +233,7 @@ impl Mirror {
             (c, None),
             (p_rho2, None),
         ];
-        // `p_rho2` is empty while released for a sort.
-        fields.into_par_iter().filter(|(f, _)| !f.is_empty()).for_each(|(f, axis)| self.copy_from_sources(f, axis));
+        self.copy_fields(fields);
     }
 
     /// Makes every ghost's rates (`drho`, `a`, `du`, `mu_max`: what a rates pass
@@ -242,8 +241,14 @@ impl Mirror {
     pub(super) fn refresh_rates(&self, p: &mut Particles) {
         self.hold_on_plane(p);
         let Particles { drho, ax, ay, az, du, mu_max, .. } = p;
-        let fields = [(drho, None), (ax, Some(0)), (ay, Some(1)), (az, None), (du, None), (mu_max, None)];
-        fields.into_par_iter().for_each(|(f, axis)| self.copy_from_sources(f, axis));
+        self.copy_fields([(drho, None), (ax, Some(0)), (ay, Some(1)), (az, None), (du, None), (mu_max, None)]);
+    }
+
+    /// [`Mirror::copy_from_sources`] for each of `fields` (a field and the axis of its
+    /// component, if a vector's), the fields in parallel; a field released for a sort
+    /// (empty, as `p_rho2` is then) is left out.
+    fn copy_fields<const N: usize>(&self, fields: [(&mut Vec<f32>, Option<usize>); N]) {
+        fields.into_par_iter().filter(|(f, _)| !f.is_empty()).for_each(|(f, axis)| self.copy_from_sources(f, axis));
     }
 
     /// Copies a per-particle value of the store (the Balsara factor) from each source
