@@ -6,9 +6,15 @@
 //! acceleration and half-step velocity components normal to the plane reflected, and
 //! the id `n_real * image + id`. Ghosts are ordinary particles of the store for the
 //! pair passes (the symmetric loop adds a pair's terms to both particles; what a ghost
-//! gathers is thrown away), and after every pass that changes a particle they are
-//! copied again from their sources, so a ghost is at every moment its source's mirror
-//! image. The set of ghosts is made at each re-sort, for the particles within reach of
+//! gathers is thrown away), and a ghost is at every moment its source's mirror image,
+//! to the bit. Its rates are copied from its source after every rates pass. Its state
+//! is copied after the passes that do not act alike on both (a density or EOS pass,
+//! whose pair sums a ghost does not gather, and a two-level cycle's integration, where
+//! a ghost's block and its source's may take different kicks). A global step's
+//! integration needs no copy: it acts on each particle alone, and from mirrored
+//! values it computes mirrored values exactly (IEEE arithmetic rounds `-a` to `-round(a)`,
+//! so negated inputs give negated sums and products), so the ghost's own integration
+//! keeps it its source's image. The set of ghosts is made at each re-sort, for the particles within reach of
 //! a simulated particle across a plane, with a margin of [`SKIN`] ([`GhostBand`]); a
 //! particle that comes within the margin [`ALARM`] without a ghost asks for the next
 //! re-sort.
@@ -212,10 +218,10 @@ impl Mirror {
     /// anything but the ghost's own integration reads (the pair passes, the time step
     /// and the bands). The rest is the ghost's own: its rates come from
     /// [`Mirror::refresh_rates`], its mass, material and id from its making, and its
-    /// half-step values and peak pressure are written by its own integration from the
-    /// refreshed state and read by nothing else. The results are the same bits as
-    /// with every field copied; the 1e4 quarter domain's integration passes at 2.0 us
-    /// take 3.4-4.1 against 4.5 ms a step (Zen 3, docs/decisions.md).
+    /// half-step values and peak pressure are written by its own integration and read
+    /// by nothing else. The results are the same bits as with every field copied; the
+    /// 1e4 quarter domain's integration passes at 2.0 us take 3.4-4.1 against 4.5 ms a
+    /// step (Zen 3, docs/decisions.md).
     pub(super) fn refresh(&self, p: &mut Particles) {
         self.hold_on_plane(p);
         let Particles { x, y, z, vx, vy, vz, h, rho, u, p: pressure, c, p_rho2, .. } = p;
@@ -232,6 +238,26 @@ impl Mirror {
             (pressure, None),
             (c, None),
             (p_rho2, None),
+        ];
+        self.copy_fields(fields);
+    }
+
+    /// [`Mirror::refresh`] and the integrator's own fields (the half-step values and
+    /// `drho`, which a slow block's kick re-expresses): after the last pass of a
+    /// two-level cycle, where a ghost's block and its source's may take different
+    /// kicks, so that the global steps after the cycle start from exact images
+    /// ([`Mirror`]).
+    pub(super) fn refresh_integrated(&self, p: &mut Particles) {
+        self.refresh(p);
+        let Particles { vx_half, vy_half, vz_half, u_half, rho_half, h_half, drho, .. } = p;
+        let fields = [
+            (vx_half, Some(0)),
+            (vy_half, Some(1)),
+            (vz_half, None),
+            (u_half, None),
+            (rho_half, None),
+            (h_half, None),
+            (drho, None),
         ];
         self.copy_fields(fields);
     }
@@ -374,5 +400,69 @@ mod tests {
         assert_eq!(Planes(2).weight(1.0, 0.0), 1.0);
         assert_eq!(both.images().collect::<Vec<_>>(), vec![1, 2, 3]);
         assert_eq!(Planes(2).images().collect::<Vec<_>>(), vec![2]);
+    }
+
+    /// Through global steps and two-level cycles, a ghost of the vertical smoke impact
+    /// on its quarter domain (images about x = 0, y = 0 and both) stays its source's
+    /// image to the bit in every field that the integrator evolves or reads (its peak
+    /// pressure is its own, and read by nothing), with copies of its state only where
+    /// the integration may differ (a cycle) and of its rates after each rates pass.
+    #[test]
+    fn ghosts_stay_exact_images_through_steps_and_cycles() {
+        use crate::config::Config;
+        use crate::physics::materials::MaterialLibrary;
+        let text =
+            std::fs::read_to_string("configs/smoke.toml").unwrap().replace("angle_deg = 45.0", "angle_deg = 90.0");
+        let text = format!("{text}\n[symmetry]\nplanes = [\"x\", \"y\"]\n");
+        let (cfg, lib) = Config::parse(&text, std::path::Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let setup = crate::setup::Setup::from_config(&cfg, &lib).with_planes(cfg.planes()).unwrap();
+        let mut s = crate::solver::Solver::new(&setup, &cfg.sph);
+        let (mut global, mut cycles) = (0, 0);
+        for _ in 0..60 {
+            let before = s.step;
+            s.advance(1.0).unwrap();
+            if s.step == before + 1 {
+                global += 1
+            } else {
+                cycles += 1
+            }
+            let m = s.mirror.as_ref().unwrap();
+            let p = &s.p;
+            let fields: [(&str, &Vec<f32>, Option<usize>); 23] = [
+                ("x", &p.x, Some(0)),
+                ("y", &p.y, Some(1)),
+                ("z", &p.z, None),
+                ("vx", &p.vx, Some(0)),
+                ("vy", &p.vy, Some(1)),
+                ("vz", &p.vz, None),
+                ("vx_half", &p.vx_half, Some(0)),
+                ("vy_half", &p.vy_half, Some(1)),
+                ("vz_half", &p.vz_half, None),
+                ("ax", &p.ax, Some(0)),
+                ("ay", &p.ay, Some(1)),
+                ("az", &p.az, None),
+                ("u", &p.u, None),
+                ("u_half", &p.u_half, None),
+                ("rho", &p.rho, None),
+                ("rho_half", &p.rho_half, None),
+                ("h", &p.h, None),
+                ("h_half", &p.h_half, None),
+                ("drho", &p.drho, None),
+                ("du", &p.du, None),
+                ("p", &p.p, None),
+                ("c", &p.c, None),
+                ("p_rho2", &p.p_rho2, None),
+            ];
+            for ((&g, &src), &id) in m.ghosts.iter().zip(&m.sources).zip(&m.ghost_ids) {
+                for (name, f, axis) in fields {
+                    let want = if axis.is_some_and(|a| m.reflects(id, a)) { -f[src as usize] } else { f[src as usize] };
+                    assert_eq!(f[g as usize].to_bits(), want.to_bits(), "{name} of ghost {id} at step {}", s.step);
+                }
+            }
+        }
+        assert!(global > 0 && cycles > 0, "{global} global steps and {cycles} cycles");
+        let m = s.mirror.as_ref().unwrap();
+        let images: std::collections::BTreeSet<u8> = m.ghost_ids.iter().map(|&id| m.image_of(id)).collect();
+        assert_eq!(images.into_iter().collect::<Vec<_>>(), [1, 2, 3], "ghosts of every image");
     }
 }

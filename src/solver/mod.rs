@@ -361,11 +361,20 @@ impl Solver {
         Some(std::borrow::Cow::Owned(mask))
     }
 
-    /// With mirror planes, makes every ghost its source's image again: after every
-    /// pass that changes particles, before anything reads them.
+    /// With mirror planes, makes every ghost's state its source's image again
+    /// ([`Mirror::refresh`]): after a pass that changes particles and that a ghost does
+    /// not follow alike, before anything reads them.
     fn refresh_ghosts(&mut self) {
         if let Some(m) = &self.mirror {
             m.refresh(&mut self.p);
+        }
+    }
+
+    /// [`Solver::refresh_ghosts`] with the integrator's own fields
+    /// ([`Mirror::refresh_integrated`]): after a two-level cycle's last integration pass.
+    fn refresh_integrated(&mut self) {
+        if let Some(m) = &self.mirror {
+            m.refresh_integrated(&mut self.p);
         }
     }
 

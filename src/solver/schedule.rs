@@ -69,8 +69,8 @@ impl Solver {
             return self.cycle(&fast, steps, d1, k.step(d1), clock);
         }
         self.last_dt = dt;
+        // A ghost's own integration keeps it its source's image (mirror.rs).
         integrate::predict(&mut self.p, &k);
-        self.refresh_ghosts();
         self.timings.integrate += clock.elapsed().as_secs_f64();
         if !continuity {
             self.compute_density();
@@ -79,7 +79,6 @@ impl Solver {
         self.compute_rates();
         let clock = Instant::now();
         let finite = integrate::close(&mut self.p, &k);
-        self.refresh_ghosts();
         self.end_fine_step(dt, finite, clock)?;
         Ok(dt)
     }
@@ -113,7 +112,10 @@ impl Solver {
         let tau = before + d;
         let stages = runs(&self.blocks, fast, (Some(step), None), (Some(first.step(tau)), None));
         let finite = integrate::pass(&mut self.p, &stages);
-        self.refresh_ghosts();
+        // Within the cycle a ghost's own integration may differ from its source's, and
+        // its state is copied after each pass; after the last, its integrator's fields
+        // too, so that the global steps after the cycle keep it an exact image.
+        self.refresh_integrated();
         self.end_fine_step(d, finite, clock)?;
         Ok(tau)
     }
