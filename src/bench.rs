@@ -51,7 +51,8 @@ pub struct BenchReport {
     /// Block pairs in the list at the end, per block.
     pub block_pairs_per_block: f64,
     /// Bytes per particle held by the store, the sort buffers, the pair list and vector
-    /// boxes, and the pair loop's buffers (rows of partner sums, the blocks' stillness).
+    /// boxes, the pair loop's buffers (rows of partner sums, the blocks' stillness) and,
+    /// with mirror planes, the index of the ghosts.
     pub bytes_per_particle: f64,
     /// Peak resident set size, MiB (VmHWM).
     pub peak_rss_mib: f64,
@@ -154,7 +155,7 @@ pub fn bench(
         still_call_share: (s.still_calls - still0) as f64 / (s.kernel_calls - calls0).max(1) as f64,
         list_builds_per_step: (s.blocks.builds - builds0) as f64 / steps as f64,
         block_pairs_per_block: s.blocks.list.len() as f64 / s.blocks.n_blocks() as f64,
-        bytes_per_particle: (store * stored + blocks + s.pair_loop_bytes()) as f64 / n as f64,
+        bytes_per_particle: (store * stored + blocks + s.pair_loop_bytes() + s.mirror_bytes()) as f64 / n as f64,
         peak_rss_mib: peak_rss_mib(),
         timings,
         snapshot_write_s,

@@ -12,10 +12,10 @@ use std::path::Path;
 pub const HELD_BYTES_PER_PARTICLE: f64 = 150.0;
 
 /// Bytes a run with one and with two mirror planes holds per simulated particle, at
-/// most, its ghosts included: 129.2-138.6 (half domain) and 139.1-148.5 (quarter, ghosts
-/// up to 17% of the particles) over the 26 snapshot states of the n_imp = 1e4 runs,
-/// 127.6 at the start of the 1e6 half domain (ghosts 1.6%), measured by `ejecta bench`
-/// (docs/performance.md).
+/// most, its ghosts and their index included: 129.9-139.3 (half domain) and 140.5-149.9
+/// (quarter, ghosts up to 17% of the particles) over the 26 snapshot states of the
+/// n_imp = 1e4 runs, 127.6 at the start of the 1e6 half domain (ghosts 1.6%), measured
+/// by `ejecta bench` (docs/performance.md).
 pub const HELD_BYTES_PER_SIMULATED_PARTICLE_WITH_PLANES: [f64; 2] = [145.0, 155.0];
 
 /// Bytes a full snapshot takes per particle (19 f32 fields, a u32 id and a u8 material).

@@ -150,6 +150,9 @@ pub struct BlockPairs {
     vectors: Vec<VectorBox>,
     /// Index of each block's first vector box, plus the end.
     first_vector: Vec<u32>,
+    /// Whether `vectors` are the boxes of the current partition (made by an update
+    /// since the last [`BlockPairs::partition`]).
+    boxed: bool,
     /// Lists built (for the benchmarks).
     pub builds: u64,
 }
@@ -198,6 +201,7 @@ impl BlockPairs {
             split(keys, 0, self.n, ejecta_kernels::morton::BITS_PER_AXIS, block_size, &mut self.starts);
         }
         self.starts.push(self.n as u32);
+        self.boxed = false;
         self.first_vector.clear();
         self.first_vector.push(0);
         for w in self.starts.windows(2) {
@@ -215,6 +219,13 @@ impl BlockPairs {
     /// The boxes of block `b`'s vectors at the last update.
     pub fn vector_boxes(&self, b: usize) -> &[VectorBox] {
         &self.vectors[self.first_vector[b] as usize..self.first_vector[b + 1] as usize]
+    }
+
+    /// Whether the vector boxes belong to the current partition of `n` particles: an
+    /// update has made them since the last [`BlockPairs::partition`]. They hold the
+    /// positions of that update.
+    pub fn has_boxes(&self, n: usize) -> bool {
+        self.boxed && self.n == n
     }
 
     /// Bytes of the pair list and the vector boxes.
@@ -265,6 +276,7 @@ impl BlockPairs {
         assert_eq!(self.n, x.len(), "partition() must follow a change of particle count");
         let nv = self.first_vector.last().map_or(0, |&n| n as usize);
         self.vectors.resize(nv, VectorBox::default());
+        self.boxed = true;
         let starts = &self.starts;
         split_at_starts(&mut self.vectors, &self.first_vector).into_par_iter().enumerate().for_each(|(b, out)| {
             let (start, end) = (starts[b] as usize, starts[b + 1] as usize);

@@ -18,7 +18,9 @@
 //! check before each step then looks at the slab (14% of the 1e4 half domain's
 //! particles at 2.0 us) instead of the whole store.
 
+use crate::neighbours::BlockPairs;
 use crate::particles::Particles;
+use ejecta_kernels::simd::LANES;
 use rayon::prelude::*;
 
 /// At most this many cells along each of the plane's two directions: beyond, the cells
@@ -93,28 +95,58 @@ impl GhostBand {
 
     /// The cells of the plane normal to `axis` for the simulated particles of `p` (ids
     /// below `n_real`) within [`GhostBand::depth`] of it, `2 h_max` wide, with a margin
-    /// of `margin`.
-    pub(super) fn new(p: &Particles, n_real: u32, axis: usize, h_max: f32, margin: Margin) -> Self {
+    /// of `margin`. With `boxes`, blocks whose vector boxes hold the current positions
+    /// ([`BlockPairs::has_boxes`], and no particle moved since their update), the
+    /// vectors whose box lies beyond the depth are passed over unread.
+    pub(super) fn new(
+        p: &Particles,
+        n_real: u32,
+        axis: usize,
+        h_max: f32,
+        margin: Margin,
+        boxes: Option<&BlockPairs>,
+    ) -> Self {
         let depth = Self::depth(h_max, margin);
-        // One pass over the store in pieces: each piece's slab sites and their extent
-        // along the plane.
-        let piece = 1 << 14;
         let normal = if axis == 0 { &p.x } else { &p.y };
-        let pieces: Vec<(Vec<Site>, Bounds)> = (0..p.len().div_ceil(piece))
-            .into_par_iter()
-            .map(|i| {
-                let (mut sites, mut bounds) = (Vec::new(), EMPTY);
-                let range = i * piece..((i + 1) * piece).min(p.len());
-                for (k, (&d, &id)) in range.clone().zip(normal[range.clone()].iter().zip(&p.id[range])) {
-                    if d < depth && id < n_real {
-                        let c = split(p, k, axis).0;
-                        sites.push(Site { k: k as u32, c, d, h: p.h[k] });
-                        bounds = grow(bounds, c);
-                    }
+        // The slab's sites of the particles `range`, and their extent along the plane.
+        let collect = |range: std::ops::Range<usize>, (sites, bounds): &mut (Vec<Site>, Bounds)| {
+            for (k, (&d, &id)) in range.clone().zip(normal[range.clone()].iter().zip(&p.id[range])) {
+                if d < depth && id < n_real {
+                    let c = split(p, k, axis).0;
+                    sites.push(Site { k: k as u32, c, d, h: p.h[k] });
+                    *bounds = grow(*bounds, c);
                 }
-                (sites, bounds)
-            })
-            .collect();
+            }
+        };
+        let new_piece = || (Vec::new(), EMPTY);
+        // One pass over the store in pieces (in store order), or over the near vectors.
+        let pieces: Vec<(Vec<Site>, Bounds)> = match boxes.filter(|b| b.has_boxes(p.len())) {
+            Some(bp) => (0..bp.n_blocks())
+                .into_par_iter()
+                .with_min_len(64)
+                .fold(new_piece, |mut piece, b| {
+                    let range = bp.range(b);
+                    for (v, vb) in bp.vector_boxes(b).iter().enumerate() {
+                        let s = range.start + v * LANES;
+                        if vb.lo[axis] < depth {
+                            collect(s..(s + LANES).min(range.end), &mut piece);
+                        }
+                    }
+                    piece
+                })
+                .collect(),
+            None => {
+                let piece = 1 << 14;
+                (0..p.len().div_ceil(piece))
+                    .into_par_iter()
+                    .map(|i| {
+                        let mut out = new_piece();
+                        collect(i * piece..((i + 1) * piece).min(p.len()), &mut out);
+                        out
+                    })
+                    .collect()
+            }
+        };
         let (lo, hi) = pieces.iter().fold(EMPTY, |a, (_, b)| union(a, *b));
         let slab: Vec<Site> = pieces.into_iter().flat_map(|(s, _)| s).collect();
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(0.0);
@@ -197,7 +229,7 @@ mod tests {
         for (k, (x, y, h)) in sites.into_iter().enumerate() {
             (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
         }
-        let bands = [0.0, 1.0].map(|h| GhostBand::new(&p, 6, 1, 1.0, Margin { h, cells: 1 }).members());
+        let bands = [0.0, 1.0].map(|h| GhostBand::new(&p, 6, 1, 1.0, Margin { h, cells: 1 }, None).members());
         let within = |k: u32, skin: f32| bands[skin as usize].contains(&k);
         // Particle 1 and the image of particle 0's neighbour: 0.25 + 0 >= 0.1 + 0.1.
         assert_eq!([within(1, 0.0), within(1, 1.0), within(2, 1.0)], [false, true, false]);
@@ -217,7 +249,8 @@ mod tests {
         for (k, (x, y, h)) in [(10.0f32, 0.0f32, 1.0f32), (14.5, 0.5, 0.1)].into_iter().enumerate() {
             (p.x[k], p.y[k], p.h[k], p.id[k]) = (x, y, h, k as u32);
         }
-        let within = |cells: usize| GhostBand::new(&p, 2, 1, 1.0, Margin { h: 0.0, cells }).members().contains(&1);
+        let within =
+            |cells: usize| GhostBand::new(&p, 2, 1, 1.0, Margin { h: 0.0, cells }, None).members().contains(&1);
         assert_eq!([within(1), within(2)], [false, true]);
     }
 
@@ -238,7 +271,7 @@ mod tests {
             (p.h[k], p.id[k]) = (0.05 + 0.95 * uniform().powi(3), k as u32);
         }
         let h_max = p.h.iter().copied().fold(0.0, f32::max);
-        let band = GhostBand::new(&p, n as u32, 1, h_max, Margin { h: 0.0, cells: 1 });
+        let band = GhostBand::new(&p, n as u32, 1, h_max, Margin { h: 0.0, cells: 1 }, None);
         assert!(band.slab.len() < n / 2, "the slab is the part near the plane: {}", band.slab.len());
         let members = band.members();
         let partner = |j: usize| {

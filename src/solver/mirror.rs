@@ -25,6 +25,7 @@
 //! would leave by round-off.
 
 use super::ghost_band::{GhostBand, Margin};
+use crate::neighbours::BlockPairs;
 use crate::particles::Particles;
 use rayon::prelude::*;
 
@@ -118,20 +119,33 @@ pub(super) struct Mirror {
     planes: Planes,
     /// Particles of the kept side: ids `0..n_real`.
     n_real: u32,
-    /// Store indices of the ghosts and of their sources in the current order, and the
-    /// ghosts' ids.
+    /// Store indices of the ghosts in the current order, and of their sources with the
+    /// ghosts' images (their planes, as a bit mask) in the top bits ([`tagged`]).
     ghosts: Vec<u32>,
     sources: Vec<u32>,
-    ghost_ids: Vec<u32>,
-    /// Store indices of particles on a plane, with the axes of the planes they lie on.
-    on_plane: Vec<(u32, u8)>,
+    /// Store indices of particles on a plane, with the axes of the planes they lie on
+    /// in the top bits.
+    on_plane: Vec<u32>,
+}
+
+/// Bits of a store index in [`Mirror`]'s lists; the two above hold a set of planes.
+const INDEX_BITS: u32 = 30;
+
+/// A store index below `2^INDEX_BITS` with the planes `planes` in the top bits.
+fn tagged(k: usize, planes: u8) -> u32 {
+    k as u32 | (planes as u32) << INDEX_BITS
+}
+
+/// The store index and the planes of a [`tagged`] entry.
+fn untagged(t: u32) -> (usize, u8) {
+    ((t & ((1 << INDEX_BITS) - 1)) as usize, (t >> INDEX_BITS) as u8)
 }
 
 impl Mirror {
     /// The ghosts for the planes of `planes` of a store of `n_real` particles.
     pub(super) fn new(planes: Planes, n_real: usize) -> Self {
-        let (ghosts, sources, ghost_ids, on_plane) = Default::default();
-        Mirror { planes, n_real: n_real as u32, ghosts, sources, ghost_ids, on_plane }
+        let (ghosts, sources, on_plane) = Default::default();
+        Mirror { planes, n_real: n_real as u32, ghosts, sources, on_plane }
     }
 
     /// Particles of the kept side.
@@ -149,14 +163,14 @@ impl Mirror {
         (id / self.n_real) as u8
     }
 
-    /// Whether the image of ghost `id` reflects the component along `axis`.
-    fn reflects(&self, id: u32, axis: usize) -> bool {
-        Planes(self.image_of(id)).has(axis)
-    }
-
     /// Ghosts held now.
     pub(super) fn n_ghosts(&self) -> usize {
         self.ghosts.len()
+    }
+
+    /// Bytes held by the index of the ghosts and of the particles on a plane.
+    pub(super) fn bytes(&self) -> usize {
+        (self.ghosts.capacity() + self.sources.capacity() + self.on_plane.capacity()) * 4
     }
 
     /// Before a sort: drops the ghosts, brings a particle that round-off put on the
@@ -174,7 +188,7 @@ impl Mirror {
                 reflect(p, k, image);
             }
         }
-        let (within, members) = self.within_bands(p, SKIN);
+        let (within, members) = self.within_bands(p, SKIN, None);
         let mut sources = Vec::new();
         let mut ids = Vec::new();
         for image in self.planes.images() {
@@ -192,25 +206,26 @@ impl Mirror {
     }
 
     /// After a sort: where each ghost's source is, and which particles lie on a plane.
+    /// The lists are held at their length (the ghosts' count is known from the store).
     pub(super) fn index(&mut self, p: &Particles) {
         let slot = crate::particles::slots(&p.id, self.n_real as usize);
-        self.ghosts.clear();
-        self.sources.clear();
-        self.ghost_ids.clear();
+        let n = p.len() - self.n_real as usize;
+        assert!(p.len() < 1 << INDEX_BITS, "a store of {} particles exceeds the mirror's index", p.len());
+        (self.ghosts, self.sources) = (Vec::with_capacity(n), Vec::with_capacity(n));
         self.on_plane.clear();
         for (k, &id) in p.id.iter().enumerate() {
             if id >= self.n_real {
                 self.ghosts.push(k as u32);
-                self.sources.push(slot[(id % self.n_real) as usize]);
-                self.ghost_ids.push(id);
+                self.sources.push(tagged(slot[(id % self.n_real) as usize] as usize, self.image_of(id)));
             } else {
                 let on = (0..2).filter(|&a| self.planes.has(a) && coord(p, k, a) == 0.0);
                 let axes = on.fold(0u8, |m, a| m | 1 << a);
                 if axes != 0 {
-                    self.on_plane.push((k as u32, axes));
+                    self.on_plane.push(tagged(k, axes));
                 }
             }
         }
+        self.on_plane.shrink_to_fit();
     }
 
     /// Makes every ghost's state its source's image again, after holding the particles
@@ -286,20 +301,22 @@ impl Mirror {
     /// `f` of each ghost from its source's, negated where the ghost's image reflects
     /// the component along `axis`.
     fn copy_from_sources(&self, f: &mut [f32], axis: Option<usize>) {
-        for ((&g, &s), &id) in self.ghosts.iter().zip(&self.sources).zip(&self.ghost_ids) {
-            let flip = axis.is_some_and(|a| self.reflects(id, a));
-            f[g as usize] = if flip { -f[s as usize] } else { f[s as usize] };
+        for (&g, &t) in self.ghosts.iter().zip(&self.sources) {
+            let (s, image) = untagged(t);
+            let flip = axis.is_some_and(|a| Planes(image).has(a));
+            f[g as usize] = if flip { -f[s] } else { f[s] };
         }
     }
 
     /// Holds the velocity, acceleration and half-step velocity of the particles on a
     /// plane at zero normal to it.
     fn hold_on_plane(&self, p: &mut Particles) {
-        for &(k, axes) in &self.on_plane {
+        for &t in &self.on_plane {
+            let (k, axes) = untagged(t);
             for axis in (0..2).filter(|&a| Planes(axes).has(a)) {
                 let [_, v, a, vh] = components(p, axis);
                 for f in [v, a, vh] {
-                    if let Some(x) = f.get_mut(k as usize) {
+                    if let Some(x) = f.get_mut(k) {
                         *x = 0.0;
                     }
                 }
@@ -309,15 +326,18 @@ impl Mirror {
 
     /// Whether a particle without a ghost has come within the band of a plane with the
     /// margin [`ALARM`]: the particles that close need as many ghosts of each image as
-    /// they have.
-    pub(super) fn stale(&self, p: &Particles) -> bool {
-        let (within, members) = self.within_bands(p, ALARM);
+    /// they have. `boxes`: the blocks, whose vector boxes let the scan pass over the
+    /// particles far from the planes where they hold the current positions (at the
+    /// start of a step: the last pass that moved particles was followed by a rates
+    /// pass, which updates them).
+    pub(super) fn stale(&self, p: &Particles, boxes: &BlockPairs) -> bool {
+        let (within, members) = self.within_bands(p, ALARM, Some(boxes));
         self.planes.images().any(|image| {
             let need = Self::within_image(&within, &members, image).count();
             let near = |k: u32| within[k as usize] & image == image;
-            let have = (self.sources.par_iter().zip(&self.ghost_ids))
+            let have = (self.sources.par_iter())
                 .with_min_len(1 << 14)
-                .filter(|&(&s, &id)| self.image_of(id) == image && near(s))
+                .filter(|&&t| untagged(t).1 == image && near(untagged(t).0 as u32))
                 .count();
             need > have
         })
@@ -327,11 +347,15 @@ impl Mirror {
     /// with `margin` it lies ([`GhostBand`], from the simulated particles), and per
     /// plane the store indices of the particles in its band, ascending (empty for an
     /// axis without a plane).
-    fn within_bands(&self, p: &Particles, margin: Margin) -> (Vec<u8>, [Vec<u32>; 2]) {
+    fn within_bands(&self, p: &Particles, margin: Margin, boxes: Option<&BlockPairs>) -> (Vec<u8>, [Vec<u32>; 2]) {
         let h_max = largest_h(p);
         let mut within = vec![0u8; p.len()];
         let members = [0, 1].map(|a| {
-            if self.planes.has(a) { GhostBand::new(p, self.n_real, a, h_max, margin).members() } else { Vec::new() }
+            if self.planes.has(a) {
+                GhostBand::new(p, self.n_real, a, h_max, margin, boxes).members()
+            } else {
+                Vec::new()
+            }
         });
         for (a, m) in members.iter().enumerate() {
             m.iter().for_each(|&k| within[k as usize] |= 1 << a);
@@ -386,9 +410,9 @@ mod tests {
         m.refresh(&mut p);
         assert_eq!((p.u[3], p.y[3], p.id[3]), (7.0, -0.25, 6));
         assert_eq!(p.vy[2], 0.0, "a particle on the plane moves along it");
-        assert!(!m.stale(&p));
+        assert!(!m.stale(&p, &BlockPairs::default()));
         p.y[1] = 1.0;
-        assert!(m.stale(&p), "a particle near the plane without a ghost");
+        assert!(m.stale(&p, &BlockPairs::default()), "a particle near the plane without a ghost");
         m.remake(&mut p);
         assert_eq!(p.len(), 5);
     }
@@ -409,14 +433,7 @@ mod tests {
     /// the integration may differ (a cycle) and of its rates after each rates pass.
     #[test]
     fn ghosts_stay_exact_images_through_steps_and_cycles() {
-        use crate::config::Config;
-        use crate::physics::materials::MaterialLibrary;
-        let text =
-            std::fs::read_to_string("configs/smoke.toml").unwrap().replace("angle_deg = 45.0", "angle_deg = 90.0");
-        let text = format!("{text}\n[symmetry]\nplanes = [\"x\", \"y\"]\n");
-        let (cfg, lib) = Config::parse(&text, std::path::Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
-        let setup = crate::setup::Setup::from_config(&cfg, &lib).with_planes(cfg.planes()).unwrap();
-        let mut s = crate::solver::Solver::new(&setup, &cfg.sph);
+        let mut s = quarter_smoke();
         let (mut global, mut cycles) = (0, 0);
         for _ in 0..60 {
             let before = s.step;
@@ -453,16 +470,61 @@ mod tests {
                 ("c", &p.c, None),
                 ("p_rho2", &p.p_rho2, None),
             ];
-            for ((&g, &src), &id) in m.ghosts.iter().zip(&m.sources).zip(&m.ghost_ids) {
+            for (&g, &t) in m.ghosts.iter().zip(&m.sources) {
+                let (src, image) = untagged(t);
                 for (name, f, axis) in fields {
-                    let want = if axis.is_some_and(|a| m.reflects(id, a)) { -f[src as usize] } else { f[src as usize] };
-                    assert_eq!(f[g as usize].to_bits(), want.to_bits(), "{name} of ghost {id} at step {}", s.step);
+                    let flip = axis.is_some_and(|a| Planes(image).has(a));
+                    let want = if flip { -f[src] } else { f[src] };
+                    assert_eq!(
+                        f[g as usize].to_bits(),
+                        want.to_bits(),
+                        "{name} of ghost {} at step {}",
+                        p.id[g as usize],
+                        s.step
+                    );
                 }
             }
         }
         assert!(global > 0 && cycles > 0, "{global} global steps and {cycles} cycles");
         let m = s.mirror.as_ref().unwrap();
-        let images: std::collections::BTreeSet<u8> = m.ghost_ids.iter().map(|&id| m.image_of(id)).collect();
+        let images: std::collections::BTreeSet<u8> = m.sources.iter().map(|&t| untagged(t).1).collect();
         assert_eq!(images.into_iter().collect::<Vec<_>>(), [1, 2, 3], "ghosts of every image");
+    }
+
+    /// The vertical smoke impact on its quarter domain (planes x = 0 and y = 0).
+    fn quarter_smoke() -> crate::solver::Solver {
+        use crate::config::Config;
+        use crate::physics::materials::MaterialLibrary;
+        let text =
+            std::fs::read_to_string("configs/smoke.toml").unwrap().replace("angle_deg = 45.0", "angle_deg = 90.0");
+        let text = format!("{text}\n[symmetry]\nplanes = [\"x\", \"y\"]\n");
+        let (cfg, lib) = Config::parse(&text, std::path::Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
+        let setup = crate::setup::Setup::from_config(&cfg, &lib).with_planes(cfg.planes()).unwrap();
+        crate::solver::Solver::new(&setup, &cfg.sph)
+    }
+
+    /// At the start of each step the bands from the blocks' vector boxes (the far
+    /// vectors passed over) hold the same particles as those from a scan of the whole
+    /// store, for both planes, in small blocks that leave many vectors far from them.
+    #[test]
+    fn the_check_over_the_near_vectors_finds_the_bands_of_the_whole_store() {
+        let mut s = quarter_smoke();
+        s.params.block_size = 64;
+        s.sort();
+        let mut passed_over = 0;
+        for _ in 0..30 {
+            s.advance(1.0).unwrap();
+            let m = s.mirror.as_ref().unwrap();
+            assert!(s.blocks.has_boxes(s.p.len()), "the boxes of the current partition at step {}", s.step);
+            let h_max = largest_h(&s.p);
+            for axis in 0..2 {
+                let band = |boxes| GhostBand::new(&s.p, m.n_real, axis, h_max, ALARM, boxes).members();
+                assert_eq!(band(Some(&s.blocks)), band(None), "plane {axis} at step {}", s.step);
+            }
+            let depth = (2.0 + ALARM.h) * h_max;
+            let far = (0..s.blocks.n_blocks()).flat_map(|b| s.blocks.vector_boxes(b)).filter(|v| v.lo[1] >= depth);
+            passed_over += far.count();
+        }
+        assert!(passed_over > 0, "some vectors lie beyond the slab");
     }
 }

@@ -381,7 +381,7 @@ impl Solver {
     /// Whether a particle has come near a plane without a ghost ([`Mirror::stale`]).
     fn ghosts_stale(&mut self) -> bool {
         let clock = Instant::now();
-        let stale = self.mirror.as_ref().is_some_and(|m| m.stale(&self.p));
+        let stale = self.mirror.as_ref().is_some_and(|m| m.stale(&self.p, &self.blocks));
         self.timings.mirror += clock.elapsed().as_secs_f64();
         stale
     }
@@ -492,6 +492,12 @@ impl Solver {
     /// blocks' stillness.
     pub fn pair_loop_bytes(&self) -> usize {
         self.pair_scratch.bytes()
+    }
+
+    /// Bytes held by the mirror planes' index of ghosts and their sources (0 without
+    /// planes).
+    pub fn mirror_bytes(&self) -> usize {
+        self.mirror.as_ref().map_or(0, Mirror::bytes)
     }
 
     /// The time step allowed by every particle (s): CFL and acceleration criteria.
