@@ -47,8 +47,8 @@ pub(super) struct GhostBand {
     /// `-inf` where none).
     top: Vec<f32>,
     /// The simulated particles within [`GhostBand::depth`] of the plane (on it
-    /// included), by ascending store index.
-    slab: Vec<Site>,
+    /// included), by ascending store index, in the pieces the scan made them.
+    slab: Vec<Vec<Site>>,
 }
 
 /// A particle of a band's slab: its store index, coordinates along the plane, distance
@@ -148,23 +148,23 @@ impl GhostBand {
             }
         };
         let (lo, hi) = pieces.iter().fold(EMPTY, |a, (_, b)| union(a, *b));
-        let slab: Vec<Site> = pieces.into_iter().flat_map(|(s, _)| s).collect();
+        let slab: Vec<Vec<Site>> = pieces.into_iter().map(|(s, _)| s).collect();
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(0.0);
         let cell = (2.0 * h_max).max(extent / MAX_CELLS as f32).max(f32::MIN_POSITIVE);
         let dims = [0, 1].map(|d| (((hi[d] - lo[d]).max(0.0) / cell) as usize + 1).min(MAX_CELLS + 1));
         let mut band = GhostBand { cell, origin: lo, dims, top: Vec::new(), slab: Vec::new() };
         let cells = dims[0] * dims[1];
         let empty = || (vec![f32::NEG_INFINITY; cells], vec![0.0f32; cells]);
-        // A few grids a thread: each piece of the fold makes one.
-        let piece = (slab.len() / (4 * rayon::current_num_threads())).max(1 << 14);
+        // A grid for each piece of the fold over the scan's pieces.
         let (reach, h) = slab
             .par_iter()
-            .with_min_len(piece)
-            .fold(empty, |(mut r, mut h), s| {
-                let at = band.index(band.cell_of(s.c));
-                r[at] = r[at].max(s.h - s.d);
-                h[at] = h[at].max(s.h);
-                (r, h)
+            .fold(empty, |grids, sites| {
+                sites.iter().fold(grids, |(mut r, mut h), s| {
+                    let at = band.index(band.cell_of(s.c));
+                    r[at] = r[at].max(s.h - s.d);
+                    h[at] = h[at].max(s.h);
+                    (r, h)
+                })
             })
             .reduce(empty, |(mut r, mut h), (r2, h2)| {
                 r.iter_mut().zip(&r2).for_each(|(a, &b)| *a = a.max(b));
@@ -193,7 +193,7 @@ impl GhostBand {
     /// the band, ascending.
     pub(super) fn members(&self) -> Vec<u32> {
         let within = |s: &Site| s.d > 0.0 && s.d < s.h + self.top[self.index(self.cell_of(s.c))];
-        self.slab.par_iter().with_min_len(1 << 12).filter(|s| within(s)).map(|s| s.k).collect()
+        self.slab.par_iter().flat_map_iter(|sites| sites.iter().filter(|s| within(s)).map(|s| s.k)).collect()
     }
 
     /// The cell of in-plane coordinates `c`, clamped to the grid.
@@ -272,7 +272,8 @@ mod tests {
         }
         let h_max = p.h.iter().copied().fold(0.0, f32::max);
         let band = GhostBand::new(&p, n as u32, 1, h_max, Margin { h: 0.0, cells: 1 }, None);
-        assert!(band.slab.len() < n / 2, "the slab is the part near the plane: {}", band.slab.len());
+        let slab: usize = band.slab.iter().map(Vec::len).sum();
+        assert!(slab < n / 2, "the slab is the part near the plane: {slab}");
         let members = band.members();
         let partner = |j: usize| {
             (0..n).any(|i| {
