@@ -333,7 +333,8 @@ impl Mirror {
     pub(super) fn stale(&self, p: &Particles, boxes: &BlockPairs) -> bool {
         let (within, members) = self.within_bands(p, ALARM, Some(boxes));
         self.planes.images().any(|image| {
-            let need = Self::within_image(&within, &members, image).count();
+            let first = &members[image.trailing_zeros() as usize];
+            let need = first.par_iter().with_min_len(1 << 14).filter(|&&k| within[k as usize] & image == image).count();
             let near = |k: u32| within[k as usize] & image == image;
             let have = (self.sources.par_iter())
                 .with_min_len(1 << 14)
@@ -349,17 +350,21 @@ impl Mirror {
     /// axis without a plane).
     fn within_bands(&self, p: &Particles, margin: Margin, boxes: Option<&BlockPairs>) -> (Vec<u8>, [Vec<u32>; 2]) {
         let h_max = largest_h(p);
+        let band = |a: usize| match self.planes.has(a) {
+            true => GhostBand::new(p, self.n_real, a, h_max, margin, boxes).members(),
+            false => Vec::new(),
+        };
+        let members: [Vec<u32>; 2] = rayon::join(|| band(0), || band(1)).into();
+        // In pieces of the store, each from the members within it (they ascend).
+        let piece = 1 << 14;
         let mut within = vec![0u8; p.len()];
-        let members = [0, 1].map(|a| {
-            if self.planes.has(a) {
-                GhostBand::new(p, self.n_real, a, h_max, margin, boxes).members()
-            } else {
-                Vec::new()
+        within.par_chunks_mut(piece).enumerate().for_each(|(c, w)| {
+            let (lo, hi) = ((c * piece) as u32, (c * piece + w.len()) as u32);
+            for (a, m) in members.iter().enumerate() {
+                let from = m.partition_point(|&k| k < lo);
+                m[from..].iter().take_while(|&&k| k < hi).for_each(|&k| w[(k - lo) as usize] |= 1 << a);
             }
         });
-        for (a, m) in members.iter().enumerate() {
-            m.iter().for_each(|&k| within[k as usize] |= 1 << a);
-        }
         (within, members)
     }
 
