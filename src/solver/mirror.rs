@@ -12,12 +12,12 @@
 //! whose pair sums a ghost does not gather, and a two-level cycle's integration, where
 //! a ghost's block and its source's may take different kicks). A global step's
 //! integration needs no copy: it acts on each particle alone, and from mirrored
-//! values it computes mirrored values exactly (IEEE arithmetic rounds `-a` to `-round(a)`,
-//! so negated inputs give negated sums and products), so the ghost's own integration
-//! keeps it its source's image. The set of ghosts is made at each re-sort, for the particles within reach of
-//! a simulated particle across a plane, with a margin of [`SKIN`] ([`GhostBand`]); a
-//! particle that comes within the margin [`ALARM`] without a ghost asks for the next
-//! re-sort.
+//! values it computes mirrored values exactly (IEEE arithmetic rounds `-a` to
+//! `-round(a)`, so negated inputs give negated sums and products), so the ghost's own
+//! integration keeps it its source's image. The set of ghosts is made at each re-sort,
+//! for the particles within reach of a simulated particle across a plane, with a margin
+//! of [`SKIN`] ([`GhostBand`]); a particle that comes within the margin [`ALARM`]
+//! without a ghost asks for the next re-sort.
 //!
 //! A particle on a plane (its coordinate exactly 0, as lattice sites on it are made)
 //! is its own image: it has no ghost there, and its velocity and acceleration normal
@@ -192,7 +192,7 @@ impl Mirror {
         let mut sources = Vec::new();
         let mut ids = Vec::new();
         for image in self.planes.images() {
-            for k in Self::within_image(&within, &members, image) {
+            for k in Self::within_image(&within, &members, image).collect::<Vec<_>>() {
                 sources.push(k);
                 ids.push(self.n_real * image as u32 + p.id[k as usize]);
             }
@@ -333,12 +333,13 @@ impl Mirror {
     pub(super) fn stale(&self, p: &Particles, boxes: &BlockPairs) -> bool {
         let (within, members) = self.within_bands(p, ALARM, Some(boxes));
         self.planes.images().any(|image| {
-            let first = &members[image.trailing_zeros() as usize];
-            let need = first.par_iter().with_min_len(1 << 14).filter(|&&k| within[k as usize] & image == image).count();
-            let near = |k: u32| within[k as usize] & image == image;
+            let need = Self::within_image(&within, &members, image).count();
             let have = (self.sources.par_iter())
                 .with_min_len(1 << 14)
-                .filter(|&&t| untagged(t).1 == image && near(untagged(t).0 as u32))
+                .filter(|&&t| {
+                    let (s, i) = untagged(t);
+                    i == image && within[s] & image == image
+                })
                 .count();
             need > have
         })
@@ -368,11 +369,15 @@ impl Mirror {
         (within, members)
     }
 
-    /// The particles within the bands of every plane of `image`, ascending: the members
-    /// of its first plane's band that lie in the others' too.
-    fn within_image<'a>(within: &'a [u8], members: &'a [Vec<u32>; 2], image: u8) -> impl Iterator<Item = u32> + 'a {
+    /// The particles within the bands of every plane of `image`, ascending (as collected):
+    /// the members of its first plane's band that lie in the others' too.
+    fn within_image<'a>(
+        within: &'a [u8],
+        members: &'a [Vec<u32>; 2],
+        image: u8,
+    ) -> impl ParallelIterator<Item = u32> + 'a {
         let first = &members[image.trailing_zeros() as usize];
-        first.iter().copied().filter(move |&k| within[k as usize] & image == image)
+        first.par_iter().with_min_len(1 << 14).copied().filter(move |&k| within[k as usize] & image == image)
     }
 }
 
