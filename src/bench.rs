@@ -58,8 +58,11 @@ pub struct BenchReport {
     pub peak_rss_mib: f64,
     /// Time per part over the timed steps, s.
     pub timings: StepTimings,
-    /// Writing one snapshot (to the system temp dir), s.
+    /// Writing one snapshot (to the system temp dir) up to the point where a run goes
+    /// on with its steps (gathering, checksums, the writes into the page cache), s.
     pub snapshot_write_s: f64,
+    /// The same snapshot's disk sync and rename, which a run leaves to another thread, s.
+    pub snapshot_sync_s: f64,
     /// Snapshot bytes per particle.
     pub snapshot_bytes_per_particle: f64,
 }
@@ -130,10 +133,11 @@ pub fn bench(
     let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
     let domain = crate::io::full_domain::FullDomain::of_store(s.planes(), &[n], &s.p);
-    crate::io::snapshot::write_deferred(&snap, &s.p, &domain, s.step, s.t, None)
-        .and_then(|w| w.finish())
-        .expect("temp dir is writable");
+    let pending = crate::io::snapshot::write_deferred(&snap, &s.p, &domain, s.step, s.t, None);
     let snapshot_write_s = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    pending.and_then(|w| w.finish()).expect("temp dir is writable");
+    let snapshot_sync_s = clock.elapsed().as_secs_f64();
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);
     let blocks = s.blocks.bytes();
@@ -159,6 +163,7 @@ pub fn bench(
         peak_rss_mib: peak_rss_mib(),
         timings,
         snapshot_write_s,
+        snapshot_sync_s,
         snapshot_bytes_per_particle: snapshot_bytes as f64 / n as f64,
     })
 }
@@ -194,6 +199,7 @@ impl BenchReport {
             ("integrate_s_per_step".into(), per_step(t.integrate)),
             ("mirror_s_per_step".into(), per_step(t.mirror)),
             ("snapshot_write_s".into(), format!("{:.3}", self.snapshot_write_s)),
+            ("snapshot_sync_s".into(), format!("{:.3}", self.snapshot_sync_s)),
             ("snapshot_bytes_per_particle".into(), format!("{:.1}", self.snapshot_bytes_per_particle)),
         ]
     }
@@ -297,6 +303,7 @@ mod tests {
             peak_rss_mib: 1.0,
             timings: StepTimings::default(),
             snapshot_write_s: 0.0,
+            snapshot_sync_s: 0.0,
             snapshot_bytes_per_particle: 85.0,
         }
     }

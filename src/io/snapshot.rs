@@ -27,11 +27,12 @@
 //! Writers write to a temporary name, flush and rename, so a final name never holds a
 //! partial file.
 
-use crate::io::full_domain::FullDomain;
+use crate::io::full_domain::{FullDomain, Rows};
 use crate::particles::{Dtype, FIELDS, FieldInfo, Particles, gather_into};
 use memmap2::Mmap;
+use rayon::prelude::*;
 use std::fs::File;
-use std::io::Write;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 /// Snapshot magic.
@@ -537,8 +538,10 @@ impl Drop for PendingSnapshot {
     }
 }
 
-/// Particles a snapshot's writer gathers at a time (4 MiB of a 4-byte column).
-const WRITE_CHUNK: usize = 1 << 20;
+/// Particles a snapshot's writer gathers, checksums and writes as one piece (256 KiB
+/// of a 4-byte column): the pieces of a column go out in parallel, each thread with
+/// one buffer of this size.
+const WRITE_CHUNK: usize = 1 << 16;
 
 /// [`write`] of the full domain of `p` (its simulated particles, ids `0..n`, and the
 /// images of the mirror planes of `domain`; the store's ghosts are left out) and the
@@ -561,52 +564,64 @@ pub fn write_deferred(
         .collect();
     let mut columns = layout(&fields);
     let info = HeaderInfo { version: FORMAT_VERSION, n: n as u64, step, time_s, planes: domain.planes().0 };
-    let header = encode_header(MAGIC, info, &columns);
     let tmp = path.with_extension("ejs.tmp");
     let file = File::create(&tmp).map_err(io)?;
-    let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
-    // A header without the checksums holds the place of the final one.
-    w.write_all(&header).map_err(io)?;
-    let mut at = header.len() as u64;
-    // One buffer of WRITE_CHUNK words, reused: a column goes out a chunk at a time
-    // (a whole column's buffer was 4 bytes a particle more at the run's peak).
-    let mut buf = Vec::with_capacity(WRITE_CHUNK.min(n));
+    // The file at its final length first (the gaps between columns read as zeros), so
+    // that each piece is written at its own offset by whichever thread gathers it.
+    let end = columns.iter().map(|c| c.offset + c.len_bytes).max().unwrap_or(0);
+    file.set_len(end.max(header_size(columns.len()) as u64)).map_err(io)?;
     for c in &mut columns {
-        w.write_all(&vec![0u8; (c.offset - at) as usize]).map_err(io)?;
         let src = p.field_bytes(&c.name).expect("snapshot fields exist");
-        let mut crc = crc32fast::Hasher::new();
-        for (chunk, at) in rows.index.chunks(WRITE_CHUNK).zip((0..).step_by(WRITE_CHUNK)) {
-            // In row order: a parallel gather through the rows' store indices; the id
-            // of a row is its index, an image's values its source's mirrored.
-            let bytes: &[u8] = match c.dtype {
-                Dtype::U32 if c.name == "id" => {
-                    buf.clear();
-                    buf.extend(at as u32..(at + chunk.len()) as u32);
-                    bytemuck::cast_slice(&buf)
-                }
-                Dtype::F32 => {
-                    let v = gather_into::<f32>(bytemuck::cast_slice(src), chunk, &mut buf);
-                    rows.mirror(&c.name, at, v);
-                    bytemuck::cast_slice(v)
-                }
-                Dtype::U32 => bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), chunk, &mut buf)),
-                Dtype::U8 => gather_into(src, chunk, &mut buf),
-            };
-            crc.update(bytes);
-            w.write_all(bytes).map_err(io)?;
-        }
-        c.crc32 = Some(crc.finalize());
-        at = c.offset + c.len_bytes;
+        c.crc32 = Some(write_column(&file, c, src, &rows).map_err(io)?);
     }
-    let file = w.into_inner().map_err(|e| io(e.into_error()))?;
     let header = encode_header(MAGIC, info, &columns);
-    std::os::unix::fs::FileExt::write_all_at(&file, &header, 0).map_err(io)?;
+    file.write_all_at(&header, 0).map_err(io)?;
     let path = path.to_owned();
     Ok(PendingSnapshot(Some(std::thread::spawn(move || {
         let io = |source| SnapshotError::Io { path: path.clone(), source };
         file.sync_all().map_err(io)?;
         std::fs::rename(&tmp, &path).map_err(io)
     }))))
+}
+
+/// Writes column `c` of the rows `rows` from the store's bytes `src` into `file` at the
+/// column's offset, a [`WRITE_CHUNK`] of rows a piece, the pieces in parallel; returns
+/// the CRC-32 of the column (the pieces' checksums combined in row order).
+fn write_column(file: &File, c: &Column, src: &[u8], rows: &Rows) -> std::io::Result<u32> {
+    let size = c.dtype.size();
+    let pieces: Vec<std::io::Result<crc32fast::Hasher>> = rows
+        .index
+        .par_chunks(WRITE_CHUNK)
+        .enumerate()
+        .map_init(Vec::new, |buf, (k, chunk)| {
+            let at = k * WRITE_CHUNK;
+            // In row order: a gather through the rows' store indices; the id of a row
+            // is its index, an image's values its source's mirrored.
+            let bytes: &[u8] = match c.dtype {
+                Dtype::U32 if c.name == "id" => {
+                    buf.clear();
+                    buf.extend(at as u32..(at + chunk.len()) as u32);
+                    bytemuck::cast_slice(buf)
+                }
+                Dtype::F32 => {
+                    let v = gather_into::<f32>(bytemuck::cast_slice(src), chunk, buf);
+                    rows.mirror(&c.name, at, v);
+                    bytemuck::cast_slice(v)
+                }
+                Dtype::U32 => bytemuck::cast_slice(gather_into::<u32>(bytemuck::cast_slice(src), chunk, buf)),
+                Dtype::U8 => gather_into(src, chunk, buf),
+            };
+            file.write_all_at(bytes, c.offset + (at * size) as u64)?;
+            let mut crc = crc32fast::Hasher::new();
+            crc.update(bytes);
+            Ok(crc)
+        })
+        .collect();
+    let mut crc = crc32fast::Hasher::new();
+    for piece in pieces {
+        crc.combine(&piece?);
+    }
+    Ok(crc.finalize())
 }
 
 /// The snapshots of `run` that open, `(index, snapshot)` in index order, and those that
