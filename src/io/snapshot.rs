@@ -511,8 +511,9 @@ pub fn write(path: &Path, p: &Particles, step: u64, time_s: f64) -> Result<(), S
 
 /// A snapshot whose bytes are written (to `path.tmp`) while another thread waits for
 /// them to reach the disk and then renames the file into place: a run goes on with its
-/// next steps meanwhile. The wait is about half of a snapshot's time at n_imp = 1e4
-/// (79 of 164 ms for 54 MB), time the run's two cores would otherwise idle.
+/// next steps meanwhile. The sync is about two thirds of a snapshot's time at
+/// n_imp = 1e4 (60-79 of 95-110 ms for 52 MB, Zen 3), time the run's two cores would
+/// otherwise idle.
 /// [`PendingSnapshot::finish`] waits for the rename and reports its error; dropping the
 /// handle waits too, so a run that stops on an error still leaves its last snapshot
 /// complete.
