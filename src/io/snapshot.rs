@@ -567,22 +567,37 @@ pub fn write_deferred(
     let info = HeaderInfo { version: FORMAT_VERSION, n: n as u64, step, time_s, planes: domain.planes().0 };
     let tmp = path.with_extension("ejs.tmp");
     let file = File::create(&tmp).map_err(io)?;
-    // The file at its final length first (the gaps between columns read as zeros), so
-    // that each piece is written at its own offset by whichever thread gathers it.
-    let end = columns.iter().map(|c| c.offset + c.len_bytes).max().unwrap_or(0);
-    file.set_len(end.max(header_size(columns.len()) as u64)).map_err(io)?;
-    for c in &mut columns {
-        let src = p.field_bytes(&c.name).expect("snapshot fields exist");
-        c.crc32 = Some(write_column(&file, c, src, &rows).map_err(io)?);
+    if let Err(e) = write_file(&file, &mut columns, info, p, &rows) {
+        // A partial file is of no use to anyone; on a full disk it holds the space a
+        // user needs to recover.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
     }
-    let header = encode_header(MAGIC, info, &columns);
-    file.write_all_at(&header, 0).map_err(io)?;
     let path = path.to_owned();
     Ok(PendingSnapshot(Some(std::thread::spawn(move || {
         let io = |source| SnapshotError::Io { path: path.clone(), source };
         file.sync_all().map_err(io)?;
         std::fs::rename(&tmp, &path).map_err(io)
     }))))
+}
+
+/// Writes `columns` of the rows `rows` of `p` into `file`, each at its offset, then the
+/// header with the columns' checksums; the gaps between columns read as zeros.
+fn write_file(
+    file: &File,
+    columns: &mut [Column],
+    info: HeaderInfo,
+    p: &Particles,
+    rows: &Rows,
+) -> std::io::Result<()> {
+    for c in columns.iter_mut() {
+        let src = p.field_bytes(&c.name).expect("snapshot fields exist");
+        c.crc32 = Some(write_column(file, c, src, rows)?);
+    }
+    // Empty columns past the last written byte still lie within the file.
+    let end = columns.iter().map(|c| c.offset + c.len_bytes).max().unwrap_or(0);
+    file.set_len(end.max(header_size(columns.len()) as u64))?;
+    file.write_all_at(&encode_header(MAGIC, info, columns), 0)
 }
 
 /// Writes column `c` of the rows `rows` from the store's bytes `src` into `file` at the
@@ -699,6 +714,15 @@ mod tests {
         let whole = FullDomain::whole(p.len());
         drop(write_deferred(&path, &p, &whole, 3, 1e-6, None).unwrap());
         assert!(!dir.join("a.ejs.tmp").exists());
+        // A full disk: the temporary name leads to /dev/full, whose writes fail with
+        // ENOSPC. The error names the snapshot, the partial file is gone, the earlier
+        // snapshot is untouched.
+        let full = dir.join("f.ejs");
+        std::os::unix::fs::symlink("/dev/full", dir.join("f.ejs.tmp")).unwrap();
+        let err = write_deferred(&full, &p, &whole, 5, 3e-6, None).err().expect("a write to a full disk fails");
+        assert!(err.to_string().contains("f.ejs"), "{err}");
+        assert!(std::fs::symlink_metadata(dir.join("f.ejs.tmp")).is_err() && !full.exists());
+        assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
         assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
         // A non-empty directory under the final name: the rename must fail.
         let blocked = dir.join("b.ejs");
