@@ -25,7 +25,7 @@
 //! the file and casts each column to a typed slice (`bytemuck`); numpy can do the same
 //! with `np.memmap(path, dtype, offset=offset, shape=(n,))` from `ejecta inspect --json`.
 //! Writers write to a temporary name, flush and rename, so a final name never holds a
-//! partial file.
+//! partial file; a write that fails removes its temporary file.
 
 use crate::io::full_domain::{FullDomain, Rows};
 use crate::particles::{Dtype, FIELDS, FieldInfo, Particles, gather_into};
