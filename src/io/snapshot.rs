@@ -723,7 +723,6 @@ mod tests {
         assert!(err.to_string().contains("f.ejs"), "{err}");
         assert!(std::fs::symlink_metadata(dir.join("f.ejs.tmp")).is_err() && !full.exists());
         assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
-        assert_eq!(Snapshot::open(&path).unwrap().header.n_particles, 500);
         // A non-empty directory under the final name: the rename must fail.
         let blocked = dir.join("b.ejs");
         std::fs::create_dir_all(blocked.join("keep")).unwrap();
