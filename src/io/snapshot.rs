@@ -596,7 +596,7 @@ fn write_file(
     }
     // Empty columns past the last written byte still lie within the file.
     let end = columns.iter().map(|c| c.offset + c.len_bytes).max().unwrap_or(0);
-    file.set_len(end.max(header_size(columns.len()) as u64))?;
+    file.set_len(end)?;
     file.write_all_at(&encode_header(MAGIC, info, columns), 0)
 }
 
