@@ -189,7 +189,8 @@ fn histories_slices_and_laboratory_frames() {
 /// `validate findings` on the smoke impact (45 degrees) given as both runs: the oblique
 /// impact throws more ejecta mass downstream than upstream (the paper's finding, and the
 /// momentum of the projectile's horizontal component), and the vertical-symmetry
-/// figures of a 45-degree run show its asymmetry. Missing runs are a one-line error.
+/// figures of a 45-degree run show its asymmetry. Missing runs, and `resolution` given
+/// runs of two impacts, are one-line errors.
 #[test]
 fn findings_on_an_oblique_run() {
     let run = smoke_run("analysis_findings");
@@ -206,4 +207,23 @@ fn findings_on_an_oblique_run() {
     assert_one_line_error(&one, &["findings needs --runs OBLIQUE,VERTICAL"]);
     let res = ejecta(&["validate", "resolution", "--runs", r]);
     assert_one_line_error(&res, &["resolution needs two or more finished runs"]);
+    // The same run recorded as a 4.18 km/s impact: not a resolution of the first.
+    let other = run.with_file_name("run_418");
+    std::fs::create_dir_all(other.join("snapshots")).unwrap();
+    for f in ["bodies.toml", "log.csv"] {
+        std::fs::copy(run.join(f), other.join(f)).unwrap();
+    }
+    for e in std::fs::read_dir(run.join("snapshots")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), other.join("snapshots").join(e.file_name())).unwrap();
+    }
+    let cfg = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(cfg.contains("speed_km_s = 3.56"), "{cfg}");
+    std::fs::write(other.join("config.toml"), cfg.replace("speed_km_s = 3.56", "speed_km_s = 4.18")).unwrap();
+    let o = other.to_str().unwrap();
+    let two = ejecta(&["validate", "resolution", "--runs", &format!("{r},{o}"), "--out", out_dir.to_str().unwrap()]);
+    assert_one_line_error(
+        &two,
+        &["resolution compares runs of one impact", "45-degree, 3.56 km/s", "45-degree, 4.18 km/s"],
+    );
 }

@@ -32,6 +32,8 @@ pub struct RunFigures {
     pub dir: PathBuf,
     /// Particles.
     pub particles: usize,
+    /// The impact: angle from the surface (degrees) and speed (km/s).
+    pub impact: (f64, f64),
     /// NCC of its binary image with the first run's.
     pub ncc: f64,
     /// Fastest ejecta over `v_i`.
@@ -72,9 +74,20 @@ fn edge_frames(t_us: f64) -> Vec<f64> {
     (0..=5).rev().map(|k| t_us - 0.2 * k as f64).filter(|&t| t >= -1e-9).collect()
 }
 
+/// A run's impact: angle from the surface (degrees) and speed (km/s); zeros for a run
+/// without one (which [`Run::impact_speed`] refuses).
+fn impact_of(run: &Run) -> (f64, f64) {
+    run.cfg.impact.as_ref().map_or((0.0, 0.0), |i| (i.angle_deg, i.speed_km_s))
+}
+
+/// An impact as a title names it: "45-degree, 3.56 km/s".
+fn impact_name((angle_deg, speed_km_s): (f64, f64)) -> String {
+    format!("{angle_deg}-degree, {speed_km_s} km/s")
+}
+
 /// Measures one run at `t_us` (images and ejecta) with the paper's image settings.
-fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), AnalysisError> {
-    let run = Run::open(dir, &MaterialLibrary::builtin())?;
+fn measure(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(RunFigures, GrayImage), AnalysisError> {
+    let dir = &run.dir;
     let vi = run.impact_speed()?;
     let s = run.at(t_us)?;
     let binary = snapshot_edge(&s, fov, gamma)?.1.processed;
@@ -83,7 +96,7 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
         return Err(AnalysisError::Empty(format!("{}: no ejecta at t = {t_us} us", dir.display())));
     }
     let v_max = e.cumulative.first().map_or(0.0, |c| c.0);
-    let p_peak = contact_peak(&run)?;
+    let p_peak = contact_peak(run)?;
     let mut frames = Vec::new();
     for t in edge_frames(t_us) {
         let sf = run.at(t)?;
@@ -94,6 +107,7 @@ fn measure(dir: &Path, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(
     let fig = RunFigures {
         dir: dir.to_owned(),
         particles: s.header.n_particles as usize,
+        impact: impact_of(run),
         ncc: 1.0,
         v_max,
         n_vi: e.faster_than_vi.0,
@@ -168,10 +182,21 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
     }
     std::fs::create_dir_all(out).map_err(output(out))?;
     let fov = Fov { x0: -30e-3, x1: 20e-3, z0: 0.0, z1: 31.25e-3, nx: 400, nz: 250 };
+    let opened: Vec<Run> =
+        runs.iter().map(|dir| Run::open(dir, &MaterialLibrary::builtin())).collect::<Result<_, _>>()?;
+    if let Some(other) = opened.iter().find(|r| impact_of(r) != impact_of(&opened[0])) {
+        return Err(AnalysisError::Run(format!(
+            "resolution compares runs of one impact: {} is {}, {} is {}",
+            opened[0].dir.display(),
+            impact_name(impact_of(&opened[0])),
+            other.dir.display(),
+            impact_name(impact_of(other))
+        )));
+    }
     let mut figs = Vec::new();
     let mut images = Vec::new();
-    for dir in runs {
-        let (f, img) = measure(dir, t_us, &fov, 3, 500.0)?;
+    for run in &opened {
+        let (f, img) = measure(run, t_us, &fov, 3, 500.0)?;
         figs.push(f);
         images.push(img);
     }
@@ -183,7 +208,7 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         .save(&png)
         .map_err(|e| AnalysisError::Output { path: png.clone(), message: e.to_string() })?;
     let mut md = String::new();
-    let _ = writeln!(md, "# Resolution study: the 45-degree, 3.56 km/s impact\n");
+    let _ = writeln!(md, "# Resolution study: the {} impact\n", impact_name(figs[0].impact));
     let _ = writeln!(
         md,
         "Runs, lowest resolution first, compared at t = {t_us} us with the paper's image settings (field of view \
