@@ -204,7 +204,8 @@ fn reading_a_few_particles_maps_a_few_pages() {
 }
 
 /// Each history frame at a snapshot's step holds the snapshot's values, for every
-/// selected particle; `track --history` prints them.
+/// selected particle; `track --history` prints them; `track` refuses a bad id or field
+/// before it prints anything.
 #[test]
 fn history_frames_agree_with_snapshots() {
     let dir = scratch("history");
@@ -233,6 +234,15 @@ fn history_frames_agree_with_snapshots() {
     assert_eq!(text.lines().count(), 1 + h.n_frames());
     let missing = ejecta(&["track", run.to_str().unwrap(), "--history", "--ids", "999999"]);
     assert_one_line_error(&missing, &["history.ejh", "999999", "not in the history selection"]);
+    // Across the snapshots, a bad id or field is refused before any line is printed.
+    let r = run.to_str().unwrap();
+    for (args, needle) in
+        [(["--ids", "999999", "--fields", "p"], "no particle id 999999"), (["--ids", "3", "--fields", "q"], "q")]
+    {
+        let bad = ejecta(&[&["track", r][..], &args].concat());
+        assert_one_line_error(&bad, &["snap_00000.ejs", needle]);
+        assert!(bad.stdout.is_empty(), "printed before the error: {}", String::from_utf8_lossy(&bad.stdout));
+    }
 }
 
 /// With `every_steps = 4` the history takes one frame in each run of four steps, also

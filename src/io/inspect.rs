@@ -146,6 +146,10 @@ pub fn track(out: &mut impl Write, run: &Path, ids: &[u32], fields: &[String]) -
         return Err(SnapshotError::Format { path: run.join("snapshots"), problem: "no snapshots".into() });
     }
     let w = |e: std::io::Error| SnapshotError::Io { path: run.to_owned(), source: e };
+    // A bad id or field is refused before any line goes out.
+    let first = Snapshot::open(&snaps[0].1)?;
+    ids.iter().try_for_each(|&id| check_id(&first, id))?;
+    fields.iter().try_for_each(|f| first.column(f).map(|_| ()))?;
     writeln!(out, "t_us,snapshot,id,{}", fields.join(",")).map_err(w)?;
     for (k, path) in &snaps {
         let s = Snapshot::open(path)?;
