@@ -180,8 +180,6 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
             "resolution needs two or more finished runs of one impact: --runs LOW,HIGH".into(),
         ));
     }
-    std::fs::create_dir_all(out).map_err(output(out))?;
-    let fov = Fov { x0: -30e-3, x1: 20e-3, z0: 0.0, z1: 31.25e-3, nx: 400, nz: 250 };
     let opened: Vec<Run> =
         runs.iter().map(|dir| Run::open(dir, &MaterialLibrary::builtin())).collect::<Result<_, _>>()?;
     if let Some(other) = opened.iter().find(|r| impact_of(r) != impact_of(&opened[0])) {
@@ -193,6 +191,8 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
             impact_name(impact_of(other))
         )));
     }
+    std::fs::create_dir_all(out).map_err(output(out))?;
+    let fov = Fov { x0: -30e-3, x1: 20e-3, z0: 0.0, z1: 31.25e-3, nx: 400, nz: 250 };
     let mut figs = Vec::new();
     let mut images = Vec::new();
     for run in &opened {
