@@ -11,7 +11,7 @@ fn main() -> std::process::ExitCode {
 /// threshold to the size of each large block freed (up to 32 MiB), so that the blocks
 /// of a few MB a run frees at every snapshot and re-sort (a snapshot's row index, a
 /// sort's buffers) then come from the heap and stay in the process: a 1e5 quarter-domain
-/// run held 430 MiB by 2.0 us that way, against 280 MiB with the threshold fixed at
+/// run held 420 MiB by 2.0 us that way, against 278 MiB with the threshold fixed at
 /// 4 MiB (docs/decisions.md). Blocks below it (a step's pieces of a few hundred KB) are
 /// reused from the heap, whose top is trimmed only above 64 MiB free: glibc's default
 /// trim of 128 KiB doubles a 1e4 run's system time.
