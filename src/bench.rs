@@ -9,8 +9,36 @@ use crate::config::Config;
 use crate::order::Orderer;
 use crate::particles::Particles;
 use crate::setup::Setup;
-use crate::solver::{Solver, Start, StartError, StepTimings};
+use crate::solver::{NonFinite, Solver, Start, StartError, StepTimings};
+use std::path::PathBuf;
 use std::time::Instant;
+
+/// Why a benchmark did not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// The state to start from is not one of the config's.
+    #[error(transparent)]
+    Start(#[from] StartError),
+    /// A step gave a non-finite value.
+    #[error(transparent)]
+    Step(#[from] NonFinite),
+    /// The temporary directory cannot hold the snapshot whose write is measured.
+    #[error(
+        "the benchmark writes a snapshot of about {need} into {} ({free} free): point TMPDIR at a directory with room for it",
+        dir.display()
+    )]
+    NoRoom {
+        /// The directory.
+        dir: PathBuf,
+        /// The snapshot's size, formatted.
+        need: String,
+        /// The free space, formatted.
+        free: String,
+    },
+    /// The snapshot's write failed.
+    #[error("the benchmark's snapshot: {0}")]
+    Snapshot(String),
+}
 
 /// The figures of one benchmark.
 #[derive(Clone, Debug)]
@@ -90,6 +118,19 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
     }
 }
 
+/// Whether `free` bytes in `dir` hold a snapshot of `need` bytes (`free` unknown: the
+/// write itself will tell).
+fn room_for_snapshot(dir: &std::path::Path, need: f64, free: Option<f64>) -> Result<(), BenchError> {
+    match free {
+        Some(free) if free < need => Err(BenchError::NoRoom {
+            dir: dir.to_owned(),
+            need: crate::footprint::gb(need),
+            free: crate::footprint::gb(free),
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Runs the benchmark on the current rayon pool, from the initial state of `setup` (of
 /// `cfg`, possibly with mirror planes) or from `start` (particles, time in s and step of
 /// a snapshot of a run of `cfg`); with `all_pairs`, the pairs of still blocks are
@@ -101,7 +142,12 @@ pub fn bench(
     steps: u64,
     start: Option<(Particles, f64, u64)>,
     all_pairs: bool,
-) -> Result<BenchReport, StartError> {
+) -> Result<BenchReport, BenchError> {
+    // A full snapshot of the full domain goes to the temporary directory: at 1e6 it is
+    // 5.1 GB, so a directory without room for it is refused before any work.
+    let dir = std::env::temp_dir();
+    let need = setup.volume_count() / setup.planes.share() * crate::footprint::SNAPSHOT_BYTES_PER_PARTICLE;
+    room_for_snapshot(&dir, need, crate::footprint::available_disk(&dir))?;
     let clock = Instant::now();
     let mut s = match start {
         None => Solver::new(setup, &cfg.sph),
@@ -110,17 +156,18 @@ pub fn bench(
     let setup_s = clock.elapsed().as_secs_f64();
     s.skip_still = !all_pairs;
     // Steps are fine steps: a two-level cycle takes two or three.
-    let run = |s: &mut Solver, n: u64| {
+    let run = |s: &mut Solver, n: u64| -> Result<(), NonFinite> {
         let end = s.step + n;
         while s.step < end {
-            s.advance(f64::INFINITY).expect("benchmark steps stay finite");
+            s.advance(f64::INFINITY)?;
         }
+        Ok(())
     };
-    run(&mut s, warmup);
+    run(&mut s, warmup)?;
     let (before, step0, t0, updates0, builds0) = (s.timings, s.step, s.t, s.particle_updates, s.blocks.builds);
     let (calls0, still0) = (s.kernel_calls, s.still_calls);
     let clock = Instant::now();
-    run(&mut s, steps);
+    run(&mut s, steps)?;
     let wall_s = clock.elapsed().as_secs_f64();
     let steps = s.step - step0;
     let timings = minus(s.timings, before);
@@ -130,13 +177,13 @@ pub fn bench(
     // A sort's buffers take the place of the step scratch it frees.
     let sorting = Orderer::bytes_per_particle().saturating_sub(Particles::step_scratch_bytes_per_particle());
     let store = Particles::bytes_per_particle() + sorting;
-    let snap = std::env::temp_dir().join(format!("ejecta-bench-{}.ejs", std::process::id()));
+    let snap = dir.join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
     let domain = crate::io::full_domain::FullDomain::of_store(s.planes(), &[n], &s.p);
     let pending = crate::io::snapshot::write_deferred(&snap, &s.p, &domain, s.step, s.t, None);
     let snapshot_write_s = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
-    pending.and_then(|w| w.finish()).expect("temp dir is writable");
+    pending.and_then(|w| w.finish()).map_err(|e| BenchError::Snapshot(e.to_string()))?;
     let snapshot_sync_s = clock.elapsed().as_secs_f64();
     let snapshot_bytes = std::fs::metadata(&snap).map_or(0, |m| m.len());
     let _ = std::fs::remove_file(&snap);
@@ -281,6 +328,19 @@ pub fn record(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A temporary directory with less room than the snapshot is refused with both sizes
+    /// and the remedy; with room, or where the free space is unknown, the benchmark goes on.
+    #[test]
+    fn a_snapshot_that_does_not_fit_is_refused_before_the_benchmark() {
+        let dir = std::path::Path::new("/tmp/small");
+        let err = room_for_snapshot(dir, 5.1e9, Some(3.3e9)).unwrap_err().to_string();
+        for part in ["5.1 GB", "/tmp/small", "3.3 GB free", "TMPDIR"] {
+            assert!(err.contains(part), "{err} lacks {part}");
+        }
+        assert!(room_for_snapshot(dir, 5.1e9, Some(5.2e9)).is_ok());
+        assert!(room_for_snapshot(dir, 5.1e9, None).is_ok());
+    }
 
     fn report(particles: usize, threads: usize, step_s: f64) -> BenchReport {
         BenchReport {

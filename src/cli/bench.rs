@@ -45,9 +45,9 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
         None => None,
     };
     let report =
-        ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match &o.from {
-            Some(f) => anyhow::anyhow!("--from {}: {e}", f.display()),
-            None => anyhow::anyhow!(e),
+        ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match (&e, &o.from) {
+            (ejecta::bench::BenchError::Start(_), Some(f)) => anyhow::anyhow!("--from {}: {e}", f.display()),
+            _ => anyhow::anyhow!(e),
         })?;
     let lines = report.lines();
     if o.json {
