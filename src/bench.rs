@@ -118,6 +118,15 @@ fn minus(a: StepTimings, b: StepTimings) -> StepTimings {
     }
 }
 
+/// The temporary directory, where the benchmark writes the full-domain snapshot whose
+/// write it times (5.1 GB at 1e6), or why it has no room for it.
+pub fn snapshot_room(setup: &Setup) -> Result<PathBuf, BenchError> {
+    let dir = std::env::temp_dir();
+    let need = setup.volume_count() / setup.planes.share() * crate::footprint::SNAPSHOT_BYTES_PER_PARTICLE;
+    room_for_snapshot(&dir, need, crate::footprint::available_disk(&dir))?;
+    Ok(dir)
+}
+
 /// Whether `free` bytes in `dir` hold a snapshot of `need` bytes (`free` unknown: the
 /// write itself will tell).
 fn room_for_snapshot(dir: &std::path::Path, need: f64, free: Option<f64>) -> Result<(), BenchError> {
@@ -143,11 +152,7 @@ pub fn bench(
     start: Option<(Particles, f64, u64)>,
     all_pairs: bool,
 ) -> Result<BenchReport, BenchError> {
-    // A full snapshot of the full domain goes to the temporary directory: at 1e6 it is
-    // 5.1 GB, so a directory without room for it is refused before any work.
-    let dir = std::env::temp_dir();
-    let need = setup.volume_count() / setup.planes.share() * crate::footprint::SNAPSHOT_BYTES_PER_PARTICLE;
-    room_for_snapshot(&dir, need, crate::footprint::available_disk(&dir))?;
+    let dir = snapshot_room(setup)?;
     let clock = Instant::now();
     let mut s = match start {
         None => Solver::new(setup, &cfg.sph),

@@ -34,6 +34,8 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
     let setup = Setup::from_config(cfg, lib)
         .with_planes(planes)
         .map_err(|e| anyhow::anyhow!("{key}: {}: {e}", config.display()))?;
+    // Refused before a large state is read from --from.
+    ejecta::bench::snapshot_room(&setup)?;
     let start = match &o.from {
         Some(path) => {
             let snap = Snapshot::open(path)?;
