@@ -143,7 +143,8 @@ fn room_for_snapshot(dir: &std::path::Path, need: f64, free: Option<f64>) -> Res
 /// Runs the benchmark on the current rayon pool, from the initial state of `setup` (of
 /// `cfg`, possibly with mirror planes) or from `start` (particles, time in s and step of
 /// a snapshot of a run of `cfg`); with `all_pairs`, the pairs of still blocks are
-/// evaluated too ([`Solver::skip_still`]).
+/// evaluated too ([`Solver::skip_still`]). The timed snapshot goes into `tmp`, the
+/// directory [`snapshot_room`] gives.
 pub fn bench(
     cfg: &Config,
     setup: &Setup,
@@ -151,8 +152,8 @@ pub fn bench(
     steps: u64,
     start: Option<(Particles, f64, u64)>,
     all_pairs: bool,
+    tmp: &std::path::Path,
 ) -> Result<BenchReport, BenchError> {
-    let dir = snapshot_room(setup)?;
     let clock = Instant::now();
     let mut s = match start {
         None => Solver::new(setup, &cfg.sph),
@@ -182,7 +183,7 @@ pub fn bench(
     // A sort's buffers take the place of the step scratch it frees.
     let sorting = Orderer::bytes_per_particle().saturating_sub(Particles::step_scratch_bytes_per_particle());
     let store = Particles::bytes_per_particle() + sorting;
-    let snap = dir.join(format!("ejecta-bench-{}.ejs", std::process::id()));
+    let snap = tmp.join(format!("ejecta-bench-{}.ejs", std::process::id()));
     let clock = Instant::now();
     let domain = crate::io::full_domain::FullDomain::of_store(s.planes(), &[n], &s.p);
     let pending = crate::io::snapshot::write_deferred(&snap, &s.p, &domain, s.step, s.t, None);

@@ -35,7 +35,7 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
         .with_planes(planes)
         .map_err(|e| anyhow::anyhow!("{key}: {}: {e}", config.display()))?;
     // Refused before a large state is read from --from.
-    ejecta::bench::snapshot_room(&setup)?;
+    let tmp = ejecta::bench::snapshot_room(&setup)?;
     let start = match &o.from {
         Some(path) => {
             let snap = Snapshot::open(path)?;
@@ -47,9 +47,11 @@ pub fn bench(out: &mut impl Write, config: &Path, cfg: &Config, lib: &MaterialLi
         None => None,
     };
     let report =
-        ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs).map_err(|e| match (&e, &o.from) {
-            (ejecta::bench::BenchError::Start(_), Some(f)) => anyhow::anyhow!("--from {}: {e}", f.display()),
-            _ => anyhow::anyhow!(e),
+        ejecta::bench::bench(cfg, &setup, o.warmup, o.steps, start, o.all_pairs, &tmp).map_err(|e| {
+            match (&e, &o.from) {
+                (ejecta::bench::BenchError::Start(_), Some(f)) => anyhow::anyhow!("--from {}: {e}", f.display()),
+                _ => anyhow::anyhow!(e),
+            }
         })?;
     let lines = report.lines();
     if o.json {
