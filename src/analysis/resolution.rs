@@ -32,8 +32,6 @@ pub struct RunFigures {
     pub dir: PathBuf,
     /// Particles.
     pub particles: usize,
-    /// The impact: angle from the surface (degrees) and speed (km/s).
-    pub impact: (f64, f64),
     /// NCC of its binary image with the first run's.
     pub ncc: f64,
     /// Fastest ejecta over `v_i`.
@@ -107,7 +105,6 @@ fn measure(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(R
     let fig = RunFigures {
         dir: dir.to_owned(),
         particles: s.header.n_particles as usize,
-        impact: impact_of(run),
         ncc: 1.0,
         v_max,
         n_vi: e.faster_than_vi.0,
@@ -208,7 +205,7 @@ pub fn resolution_report(out: &Path, runs: &[PathBuf], t_us: f64) -> Result<(Pat
         .save(&png)
         .map_err(|e| AnalysisError::Output { path: png.clone(), message: e.to_string() })?;
     let mut md = String::new();
-    let _ = writeln!(md, "# Resolution study: the {} impact\n", impact_name(figs[0].impact));
+    let _ = writeln!(md, "# Resolution study: the {} impact\n", impact_name(impact_of(&opened[0])));
     let _ = writeln!(
         md,
         "Runs, lowest resolution first, compared at t = {t_us} us with the paper's image settings (field of view \
