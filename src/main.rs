@@ -3,7 +3,7 @@
 mod cli;
 
 fn main() -> std::process::ExitCode {
-    fix_mmap_threshold();
+    fix_malloc_thresholds();
     cli::main()
 }
 
@@ -16,7 +16,7 @@ fn main() -> std::process::ExitCode {
 /// reused from the heap, whose top is trimmed only above 64 MiB free: glibc's default
 /// trim of 128 KiB doubles a 1e4 run's system time.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn fix_mmap_threshold() {
+fn fix_malloc_thresholds() {
     // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
@@ -26,4 +26,4 @@ fn fix_mmap_threshold() {
 
 /// Other allocators keep their own policy.
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-fn fix_mmap_threshold() {}
+fn fix_malloc_thresholds() {}
