@@ -157,9 +157,14 @@ pub enum DensityMethod {
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum ContinuityForm {
-    /// `drho_i/dt = rho_i sum_j (m_j/rho_j) v_ij . grad W` (`-rho div v`): an expanding
-    /// particle's density decays, never reaches zero.
+    /// `drho_i/dt = sum_j m_j (rho_i/rho_j)^k v_ij . grad W` with `k = 0` where the pair
+    /// closes and `k = 1` where it opens (docs/physics.md): the kernel sum's derivative in
+    /// compression, the volume form's decay in expansion.
     #[default]
+    Hybrid,
+    /// `drho_i/dt = rho_i sum_j (m_j/rho_j) v_ij . grad W` (`-rho div v`): an expanding
+    /// particle's density decays, never reaches zero; over-compresses behind a strong
+    /// shock.
     Volume,
     /// `drho_i/dt = sum_j m_j v_ij . grad W` (docs/physics.md): runs the density of sparse
     /// vapour to zero at n_imp = 1e5 once `h` sits at its clamp.
@@ -229,7 +234,7 @@ pub struct SphSection {
     pub density: DensityMethod,
     /// `"symmetric"` (default) or `"asymmetric"`.
     pub energy_equation: EnergyEquation,
-    /// `"volume"` (default) or `"standard"`.
+    /// `"hybrid"` (default), `"volume"` or `"standard"`.
     pub continuity: ContinuityForm,
     /// `"kernel_sum"` (default) or `"uniform"`: where a continuity density starts.
     pub initial_density: InitialDensity,
@@ -259,7 +264,7 @@ impl Default for SphSection {
             two_level_steps: true,
             density: DensityMethod::Continuity,
             energy_equation: EnergyEquation::Symmetric,
-            continuity: ContinuityForm::Volume,
+            continuity: ContinuityForm::Hybrid,
             initial_density: InitialDensity::KernelSum,
             conductivity: 0.0,
             balsara: false,

@@ -12,14 +12,20 @@
 //! Pi_ij  = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij
 //! ```
 //!
-//! `k = 0` is the standard continuity equation (docs/physics.md); `k = 1` the volume form
-//! `drho_i/dt = -rho_i (div v)_i` with the SPH divergence `sum_j (m_j/rho_j) v_ji . grad W`
-//! (Monaghan 1992, section 2.4): its relative rate does not grow as `rho_i` falls, so a
-//! particle expanding among denser neighbours cannot run its density to zero, which the
-//! standard form does once `h` sits at its clamp (n_imp = 1e5 at 1.26 us: a vapour
-//! particle went from 11 to 0 kg/m^3 in ten steps at a constant `drho/dt`). A cluster
-//! expanding together still can (the rate grows as the neighbours' `rho_j` fall): the
-//! integrator floors the density at the kernel's self term
+//! `k = 0` is the standard continuity equation (docs/physics.md), the time derivative of
+//! the kernel sum at fixed `h`; `k = 1` the volume form `drho_i/dt = -rho_i (div v)_i` with
+//! the SPH divergence `sum_j (m_j/rho_j) v_ji . grad W` (Monaghan 1992, section 2.4): its
+//! relative rate does not grow as `rho_i` falls, so a particle expanding among denser
+//! neighbours cannot run its density to zero, which the standard form does once `h` sits
+//! at its clamp (n_imp = 1e5 at 1.26 us: a vapour particle went from 11 to 0 kg/m^3 in ten
+//! steps at a constant `drho/dt`). Across a shock front the volume form over-compresses:
+//! the particle behind the front takes its less dense partners ahead at `rho_i/rho_j > 1`,
+//! by more the stronger the shock. [`Continuity::Hybrid`] (the default) takes `k = 0` for
+//! a closing pair (`v_ij . r_ij < 0`) and `k = 1` for an opening one: the kernel sum's
+//! derivative in compression, the volume form's decay in expansion; the weight changes
+//! where `v_ij . r_ij = 0`, where the term is zero, so the rate is continuous. A cluster
+//! expanding together can still run its density down (the rate grows as the neighbours'
+//! `rho_j` fall): the integrator floors the density at the kernel's self term
 //! (`crate::continuity::self_density_simd`).
 //!
 //! `w = 1/2` is the symmetric energy equation of the paper's code family (docs/physics.md);
@@ -67,13 +73,49 @@ pub struct PairParams {
     /// Share `w` of particle i's own `P_i/rho_i^2` in its energy equation: 1/2
     /// symmetric (default, the paper's form), 1 asymmetric.
     pub u_self_weight: f32,
-    /// Exponent `k` of `(rho_i/rho_j)^k` in the continuity term: 0 standard, 1 the
-    /// volume form (default).
-    pub drho_volume: f32,
+    /// The continuity term's weight.
+    pub continuity: Continuity,
     /// Conductivity coefficient `alpha_u` (0: off).
     pub conductivity: f32,
     /// Whether the viscosity takes the particles' Balsara factors.
     pub balsara: bool,
+}
+
+/// The weight `(rho_i/rho_j)^k` of the continuity term `m_j (rho_i/rho_j)^k v_ij . grad_i W_ij`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Continuity {
+    /// `k = 0`.
+    Standard,
+    /// `k = 1`.
+    Volume,
+    /// `k = 0` where the pair closes (`v_ij . r_ij < 0`), 1 where it opens.
+    Hybrid,
+}
+
+impl Continuity {
+    /// The weight of a pair closing at `v_ij . r_ij = vr` between densities `rho_i`, `rho_j`.
+    #[inline]
+    pub fn weight(self, vr: f32, rho_i: f32, rho_j: f32) -> f32 {
+        match self {
+            Continuity::Standard => 1.0,
+            Continuity::Hybrid if vr < 0.0 => 1.0,
+            Continuity::Volume | Continuity::Hybrid => rho_i / rho_j,
+        }
+    }
+
+    /// Whether the sums carry `m/rho` for the partners (`g` of [`PairLanes`]) rather than `m`.
+    #[inline]
+    fn partner_volume(self) -> bool {
+        self != Continuity::Standard
+    }
+
+    /// Whether a particle's continuity sum is multiplied by its own density at the end
+    /// ([`PairSums::rates`]): the volume form's `rho_i sum_j (m_j/rho_j) ...`; the hybrid
+    /// applies `rho_i` per opening pair instead.
+    #[inline]
+    fn times_own_density(self) -> bool {
+        self == Continuity::Volume
+    }
 }
 
 impl PairParams {
@@ -164,8 +206,7 @@ pub fn accumulate_pair(i: &PairParticle, j: &PairParticle, pp: PairParams, acc: 
     let v_dot_grad = f * vr;
     let coef = j.m * (i.p_rho2 + j.p_rho2 + pi) * f;
     let w = pp.u_self_weight;
-    let k = pp.drho_volume;
-    acc.drho += j.m * v_dot_grad * (k * (i.rho / j.rho) + (1.0 - k));
+    acc.drho += j.m * v_dot_grad * pp.continuity.weight(vr, i.rho, j.rho);
     acc.ax -= coef * dx;
     acc.ay -= coef * dy;
     acc.az -= coef * dz;
@@ -204,7 +245,8 @@ pub struct PairLanes {
     pub p_rho2: Vf,
     /// Sound speed (m/s).
     pub c: Vf,
-    /// `g = m (k/rho + 1 - k)`: the continuity weight this particle gives its partners.
+    /// `g`: the continuity weight this particle gives its partners, `m/rho` (volume and
+    /// hybrid forms) or `m` (standard).
     pub g: Vf,
     /// `(1 - w) P/rho^2`: the share of its pressure this particle gives its partners'
     /// energy equations.
@@ -267,8 +309,8 @@ impl PairLanes {
     /// With the factors `g` and `pw` of [`accumulate_pair_simd`] for parameters `pp`.
     #[inline]
     pub fn with_factors(self, pp: PairParams) -> Self {
-        let k = Vf::splat(pp.drho_volume);
-        Self { g: self.m * (k / self.rho + (Vf::ONE - k)), pw: Vf::splat(1.0 - pp.u_self_weight) * self.p_rho2, ..self }
+        let g = if pp.continuity.partner_volume() { self.m / self.rho } else { self.m };
+        Self { g, pw: Vf::splat(1.0 - pp.u_self_weight) * self.p_rho2, ..self }
     }
 }
 
@@ -294,7 +336,7 @@ pub struct PairRatesLanes {
 /// end, and a sum over `b`, so that one evaluation of a pair serves both particles.
 ///
 /// ```text
-/// g  = sum_b g_b fvr                  drho_a = (k rho_a + 1 - k) g      (k = 0 or 1)
+/// g  = sum_b g'_b fvr                 drho_a = rho_a g (volume form), g (the others)
 /// m  = sum_b m_b fvr                  du_a   = w (P_a/rho_a^2) m + u
 /// u  = sum_b m_b fvr (pw_b + Pi/2)    dv_a   = -sum_b m_b q (r_a - r_b)
 /// fvr = F(r, h_ab) v_ab . r_ab        q      = (P_a/rho_a^2 + P_b/rho_b^2 + Pi) F
@@ -304,6 +346,9 @@ pub struct PairRatesLanes {
 /// the energy term is half the work of the force, `du_a = u/2` with
 /// `u = sum_b m_b q v_ab . r_ab`, and `m` stays zero: one FMA a side instead of two
 /// products, an FMA and two additions.
+///
+/// `g'_b` is `g_b` of [`PairLanes`], but for the hybrid form `m_b` where the pair closes
+/// and `rho_a g_b` where it opens.
 ///
 /// The sums hold `F / SHAPE_SCALE` ([`grad_shape_of_q_simd`]); the rates apply the
 /// constant once.
@@ -329,10 +374,10 @@ impl PairSums {
     /// The rates of the particles `p` in lanes from their sums.
     #[inline]
     pub fn rates(&self, p: &PairLanes, pp: PairParams) -> PairRatesLanes {
-        let k = Vf::splat(pp.drho_volume);
         let scale = Vf::splat(SHAPE_SCALE);
+        let g = if pp.continuity.times_own_density() { p.rho * self.g } else { self.g };
         PairRatesLanes {
-            drho: (k * p.rho + (Vf::ONE - k)) * self.g * scale,
+            drho: g * scale,
             ax: self.ax * scale,
             ay: self.ay * scale,
             az: self.az * scale,
@@ -350,9 +395,9 @@ impl PairSums {
     #[inline]
     pub fn rates_of_one(&self, rho: f32, p_rho2: f32, pp: PairParams) -> PairRates {
         let [g, m, u, ax, ay, az, _, _] = sum8([self.g, self.m, self.u, self.ax, self.ay, self.az, Vf::ZERO, Vf::ZERO]);
-        let k = pp.drho_volume;
+        let g = if pp.continuity.times_own_density() { rho * g } else { g };
         PairRates {
-            drho: (k * rho + (1.0 - k)) * g * SHAPE_SCALE,
+            drho: g * SHAPE_SCALE,
             ax: ax * SHAPE_SCALE,
             ay: ay * SHAPE_SCALE,
             az: az * SHAPE_SCALE,
@@ -523,12 +568,18 @@ fn pair_terms<const SYMMETRIC_U: bool, const EXTRAS: bool>(
         sj.m += mfv_i;
         sj.u = mfv_i.mul_add(i.pw + half_pi, sj.u);
     }
-    si.g = j.g.mul_add(fvr, si.g);
+    let (gj, gi) = if pp.continuity == Continuity::Hybrid {
+        let closing = vr.simd_lt(Vf::ZERO);
+        (closing.select(j.m, j.g * i.rho), closing.select(i.m, i.g * j.rho))
+    } else {
+        (j.g, i.g)
+    };
+    si.g = gj.mul_add(fvr, si.g);
     si.ax = qi.mul_neg_add(dx, si.ax);
     si.ay = qi.mul_neg_add(dy, si.ay);
     si.az = qi.mul_neg_add(dz, si.az);
     si.mu_max = si.mu_max.fast_max(mu);
-    sj.g = i.g.mul_add(fvr, sj.g);
+    sj.g = gi.mul_add(fvr, sj.g);
     sj.ax = qj.mul_add(dx, sj.ax);
     sj.ay = qj.mul_add(dy, sj.ay);
     sj.az = qj.mul_add(dz, sj.az);
@@ -643,12 +694,12 @@ mod tests {
         }
     }
 
-    /// The parameters of a trial: both energy forms, both continuity forms, and the
+    /// The parameters of a trial: both energy forms, the three continuity forms, and the
     /// options (conductivity, the Balsara switch) off, each alone, and both.
     fn trial_params(trial: usize) -> PairParams {
         PairParams {
             u_self_weight: if trial.is_multiple_of(2) { 0.5 } else { 1.0 },
-            drho_volume: if trial.is_multiple_of(3) { 0.0 } else { 1.0 },
+            continuity: [Continuity::Standard, Continuity::Volume, Continuity::Hybrid][trial % 3],
             conductivity: if trial % 5 >= 3 { 1.0 } else { 0.0 },
             balsara: trial % 5 == 2 || trial % 5 == 4,
             ..paper_params()
@@ -689,10 +740,12 @@ mod tests {
                 "energy not conserved: work {work_i} + {work_j}, heat {heat}"
             );
             assert_eq!(ri.mu_max, rj.mu_max);
-            // Continuity: m_j (rho_i/rho_j)^k v_ij.grad W is symmetric up to those factors.
-            let k = visc.drho_volume;
-            let fi = pj.m * (k * pi.rho / pj.rho + 1.0 - k);
-            let fj = pi.m * (k * pj.rho / pi.rho + 1.0 - k);
+            // Continuity: m_j (rho_i/rho_j)^k v_ij.grad W is symmetric up to those factors
+            // (v_ij.r_ij the same for both).
+            let vr =
+                (pi.vx - pj.vx) * (pi.x - pj.x) + (pi.vy - pj.vy) * (pi.y - pj.y) + (pi.vz - pj.vz) * (pi.z - pj.z);
+            let fi = pj.m * visc.continuity.weight(vr, pi.rho, pj.rho);
+            let fj = pi.m * visc.continuity.weight(vr, pj.rho, pi.rho);
             assert!(rel_diff((ri.drho / fi) as f64, (rj.drho / fj) as f64, 1e-30) < 1e-5);
         }
         assert!(tested > 1000, "too few interacting pairs ({tested})");

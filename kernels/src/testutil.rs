@@ -1,7 +1,7 @@
 //! A small deterministic random generator for the lane-by-lane tests (no dependency),
 //! and the paper's pair parameters.
 
-use crate::pair::{PairParams, Viscosity};
+use crate::pair::{Continuity, PairParams, Viscosity};
 
 /// SplitMix64: good enough to scatter test inputs, reproducible across runs.
 pub struct Rng(u64);
@@ -31,12 +31,12 @@ pub fn rel_diff(a: f64, b: f64, scale: f64) -> f64 {
 }
 
 /// The paper's viscosity (alpha = 1, beta = 2, eps = 0.01), the symmetric energy
-/// equation and the volume continuity form: the defaults of the `[sph]` config.
+/// equation and the hybrid continuity form: the defaults of the `[sph]` config.
 pub fn paper_params() -> PairParams {
     PairParams {
         visc: Viscosity { alpha: 1.0, beta: 2.0, eps: 0.01 },
         u_self_weight: 0.5,
-        drho_volume: 1.0,
+        continuity: Continuity::Hybrid,
         conductivity: 0.0,
         balsara: false,
     }

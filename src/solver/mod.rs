@@ -36,7 +36,7 @@ use crate::particles::Particles;
 use crate::setup::Setup;
 pub use diagnostics::Diagnostics;
 use ejecta_kernels::eos::Eos;
-use ejecta_kernels::pair::{PairParams, Viscosity, balsara_factor};
+use ejecta_kernels::pair::{Continuity, PairParams, Viscosity, balsara_factor};
 use ejecta_kernels::simd::{LANES, Vf, load, tail_mask};
 use ejecta_kernels::timestep::Timestep;
 use mirror::Mirror;
@@ -113,9 +113,10 @@ impl Params {
                     EnergyEquation::Symmetric => 0.5,
                     EnergyEquation::Asymmetric => 1.0,
                 },
-                drho_volume: match s.continuity {
-                    ContinuityForm::Volume => 1.0,
-                    ContinuityForm::Standard => 0.0,
+                continuity: match s.continuity {
+                    ContinuityForm::Hybrid => Continuity::Hybrid,
+                    ContinuityForm::Volume => Continuity::Volume,
+                    ContinuityForm::Standard => Continuity::Standard,
                 },
                 conductivity: s.conductivity as f32,
                 balsara: s.balsara,
