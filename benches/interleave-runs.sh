@@ -29,7 +29,7 @@ mkdir -p "$dir"
 for r in $(seq "$reps"); do
   for b in "${bins[@]}"; do
     for c in "$@"; do
-      name=$(basename "$b")-$(basename "$c" .toml)
+      name=$(basename "$b")-$(echo "${c%.toml}" | tr / _)
       line=$("$b" run "$c" --out "$dir/$name-$r" --force 2>&1 | grep '^done:') ||
         { echo "error: $b run $c printed no done: line" >&2; exit 1; }
       wall=$(echo "$line" | sed -E 's/.* steps in ([0-9.]+) s .*/\1/')
