@@ -4,7 +4,7 @@ mod common;
 use common::{ejecta_ok, scratch};
 
 /// At the quick lattice (a = 0.15 mm, seven particles across the shocked plateau) the
-/// plateau pressure is 7-11% low (it converges with resolution: -3.5% at 0.1 mm, -1.9%
+/// plateau pressure is 7-11% low (it converges with resolution: -3.6% at 0.1 mm, -2.0%
 /// at 0.07 mm; see docs/validation/planar.md), so the bound here is 12%; the shock
 /// speed, fitted over many steps, is within 5%.
 #[test]
@@ -28,7 +28,7 @@ fn quick_planar_validation_writes_its_report_and_agrees_with_the_hugoniot() {
 /// material 0.3-0.5 mm deep and nothing reaches 0.1 GPa across the gap, head-on and
 /// sliding, at 2, 2.52 and 4.18 km/s (the report's criteria). The depth's peak
 /// pressure is left to the report: with the paper's viscosity (alpha = 1) the shock
-/// front overshoots the Hugoniot by 10-13% at any resolution (docs/validation/contact.md).
+/// front overshoots the Hugoniot by 10-14% at any resolution (docs/validation/contact.md).
 #[test]
 fn quick_contact_validation_closes_gaps_without_a_pressure_spike() {
     let dir = scratch("validate_contact");
@@ -60,9 +60,9 @@ fn csv_rows(out: &str, header_start: &str) -> Vec<Vec<f64>> {
 /// strong-shock limit 4 (+10% for f32 and summation noise); energy conserved to 2e-3 (the
 /// kernel-sum density is not exactly consistent with the P dV work of the energy
 /// equation: -5e-4 measured at two resolutions). The same bounds hold for the impact
-/// configs' formulation (continuity density: measured -0.1 to -5.6% in R, peak 1.6-2.2,
-/// energy -3.7e-4) and for it with the kernel-sum re-initialisation every 10 steps
-/// (+0.1 to +2.8%, peak 1.8-2.4, energy +3.5e-4).
+/// configs' formulation (continuity density in the hybrid form: measured +5.0 to -5.7% in
+/// R, peak 1.5-2.0, energy -3.8e-4) and for it with the kernel-sum re-initialisation
+/// every 10 steps (+1.8 to +5.1%, peak 1.8-2.4, energy +2.4e-4).
 #[test]
 fn quick_sedov_blast_follows_the_similarity_solution() {
     let dir = scratch("validate_sedov");

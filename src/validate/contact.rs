@@ -223,8 +223,23 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
 
 /// The report's cases: 2, 2.52 and 4.18 km/s, each head-on and sliding at `v_t = v_n`.
 pub fn contact_cases() -> Vec<ContactCase> {
-    [2.0e3, 2.52e3, 4.18e3].into_iter().flat_map(|v| [0.0, v].map(|t| ContactCase { v_n: v, v_t: t })).collect()
+    cases_at(&[2.0e3, 2.52e3, 4.18e3])
 }
+
+/// The cases beyond the paper's speeds, 10 and 20 km/s, head-on and sliding: where the
+/// continuity forms part (the shock compresses 2.2 and 3.0 times).
+pub fn fast_cases() -> Vec<ContactCase> {
+    cases_at(&[10e3, 20e3])
+}
+
+/// Each normal speed head-on and sliding at `v_t = v_n`.
+fn cases_at(speeds: &[f64]) -> Vec<ContactCase> {
+    speeds.iter().flat_map(|&v| [0.0, v].map(|t| ContactCase { v_n: v, v_t: t })).collect()
+}
+
+/// The formulations of the table beyond the paper's speeds (indices into
+/// [`formulations`]): the default, the volume and standard forms, summation density.
+const FAST_FORMULATIONS: [usize; 4] = [0, 1, 2, 5];
 
 /// A formulation the report compares: its label and `[sph]` section.
 pub struct Formulation {
@@ -239,7 +254,11 @@ pub fn formulations() -> Vec<Formulation> {
     use crate::config::{ContinuityForm, DensityMethod, InitialDensity};
     let d = SphSection::default;
     vec![
-        Formulation { label: "default: continuity (volume), kernel-sum start", sph: d() },
+        Formulation { label: "default: continuity (hybrid), kernel-sum start", sph: d() },
+        Formulation {
+            label: "continuity (volume), kernel-sum start",
+            sph: SphSection { continuity: ContinuityForm::Volume, ..d() },
+        },
         Formulation {
             label: "continuity (standard), kernel-sum start",
             sph: SphSection { continuity: ContinuityForm::Standard, ..d() },
@@ -297,7 +316,23 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
     write_intro(&mut md, g, quick);
     write_results(&mut md, runs[0].label, &default);
     if !quick {
-        write_candidates(&mut md, runs, &default, &candidates);
+        let rows = std::iter::once(default.iter().map(Ok).collect()).chain(candidates.iter().map(|v| as_refs(v)));
+        let labels: Vec<&str> = runs.iter().map(|f| f.label).collect();
+        let _ = writeln!(md, "\n## Candidates\n");
+        write_table(&mut md, &contact_cases(), &labels, rows.collect());
+        write_findings(&mut md);
+        let fast: Vec<Vec<Result<ContactResult, ValidateError>>> = FAST_FORMULATIONS
+            .iter()
+            .map(|&k| fast_cases().into_iter().map(|c| run_contact(c, g, &all[k].sph)).collect())
+            .collect();
+        let _ = writeln!(md, "\n## Beyond the paper's speeds\n");
+        write_table(
+            &mut md,
+            &fast_cases(),
+            &FAST_FORMULATIONS.map(|k| all[k].label),
+            fast.iter().map(|v| as_refs(v)).collect(),
+        );
+        write_fast_findings(&mut md);
     }
     plot_profiles(out, g, runs, &default, &candidates)?;
     let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
@@ -362,22 +397,23 @@ fn write_results(md: &mut String, label: &str, default: &[ContactResult]) {
     }
 }
 
-/// Every formulation's figures per case, and what they say.
-fn write_candidates(
+/// A row of results as references.
+fn as_refs(v: &[Result<ContactResult, ValidateError>]) -> Vec<Result<&ContactResult, &ValidateError>> {
+    v.iter().map(Result::as_ref).collect()
+}
+
+/// Each formulation's figures (`rows`, one per label) per case.
+fn write_table(
     md: &mut String,
-    runs: &[Formulation],
-    default: &[ContactResult],
-    candidates: &[Vec<Result<ContactResult, ValidateError>>],
+    cases: &[ContactCase],
+    labels: &[&str],
+    rows: Vec<Vec<Result<&ContactResult, &ValidateError>>>,
 ) {
-    let _ = writeln!(md, "\n## Candidates\n");
     let _ = writeln!(md, "Each cell: surface/depth, depth/P_H, early (GPa), u first / u_H.\n");
-    let head: Vec<String> =
-        contact_cases().iter().map(|c| format!("{:.2} / {:.2}", c.v_n / 1e3, c.v_t / 1e3)).collect();
+    let head: Vec<String> = cases.iter().map(|c| format!("{:.2} / {:.2}", c.v_n / 1e3, c.v_t / 1e3)).collect();
     let _ = writeln!(md, "| formulation | {} |", head.join(" | "));
     let _ = writeln!(md, "|---|{}", "---|".repeat(head.len()));
-    let rows = std::iter::once(default.iter().map(Ok).collect::<Vec<_>>())
-        .chain(candidates.iter().map(|v| v.iter().map(Result::as_ref).collect()));
-    for (f, rs) in runs.iter().zip(rows) {
+    for (label, rs) in labels.iter().zip(rows) {
         let cells: Vec<String> = rs
             .iter()
             .map(|r| match r {
@@ -391,25 +427,56 @@ fn write_candidates(
                 Err(e) => format!("stopped: {e}"),
             })
             .collect();
-        let _ = writeln!(md, "| {} | {} |", f.label, cells.join(" | "));
+        let _ = writeln!(md, "| {} | {} |", label, cells.join(" | "));
     }
+}
+
+/// What the table beyond the paper's speeds says.
+fn write_fast_findings(md: &mut String) {
+    let _ = writeln!(
+        md,
+        "\nWhat the table says:\n\n\
+         - **The volume form over-compresses a strong shock.** Its rate weights each partner by \
+         rho_i/rho_j: a particle just behind the front takes the less dense partners ahead at a weight above \
+         one, and its density runs ahead of the kernel sum of the positions, by more the stronger the shock. \
+         At 10 and 20 km/s its depth ends 19 and 25% above the Hugoniot head-on (23 and 30% sliding), its \
+         surface 13 and 38% above the depth. The hybrid form (the default) weights closing pairs, where the \
+         shock is, by the partner's mass alone, as the standard form and the kernel sum do: its depth stays \
+         within the overshoot it has at the paper's speeds (+10 to +16%), with the standard form and summation \
+         density, and its head-on surface within 7% of the depth. Its sliding surface at 20 km/s is 13% above \
+         the depth (standard 5%, summation 1%).\n\
+         - **The pressure across the gap** reaches 0.6 GPa at 10 km/s and 3-4 GPa at 20 km/s in every form: the \
+         flyer closes a large share of a lattice spacing per step (the step follows the sound speed of the \
+         material at rest, not the closing speed), so the last step before the bodies are within a spacing \
+         already overlaps their kernels. A step limit on closing pairs (dt <= C h / |v_ij|) lowers it (3.9 to \
+         2.9 and 0.98 GPa at 20 km/s for C = 0.3 and 0.15) and leaves the surface and the depth within 0.5%: \
+         what the table measures at the contact does not come from it.\n"
+    );
+}
+
+/// What the candidates' table says.
+fn write_findings(md: &mut String) {
     let _ = writeln!(
         md,
         "\nWhat the tables say:\n\n\
          - **The closing contact.** With the uniform start a free-surface particle starts at the body density \
          while its own body's kernel sum gives it only 0.5-0.75 of it; when the flyer comes within 2h the \
          continuity equation integrates the new cross-body overlap as compression, so pressure appears across \
-         the gap and the first planes end 17-29% above the depth. The kernel-sum start gives the free surface its \
+         the gap and the first planes end 17-24% above the depth. The kernel-sum start gives the free surface its \
          deficit (zero pressure under the tension floor), which the overlap fills as the bodies meet: no early \
          pressure, and the surface peaks with the depth. Summation density does the same for the surface, but bodies \
          at rest do not stay so: their lattice kernel sum is 0.2% below rho0 (no pressure at the start), and \
          within five steps the particles' movement raises 0.35 GPa, the same in every case.\n\
+         - **The continuity forms.** At the paper's speeds the hybrid form (the default) and the standard form \
+         agree within 0.1 points in every case: the shock is carried by closing pairs, which both weight by the \
+         partner's mass. The volume form's depth is 1.4-3.1 points higher, the start of its over-compression of \
+         strong shocks (below).\n\
          - **The depth against the Hugoniot.** In every formulation the peak pressure 0.3-0.5 mm deep overshoots \
-         the Hugoniot by 6-19% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
+         the Hugoniot by 5-17% at the paper's alpha = 1, beta = 2: the shock front rings (particle speed up to \
          1.11 u_p) and the running maximum keeps the first swing; the swings settle about the Hugoniot, as \
          `validate planar` measures on the plateau. The ringing does not shrink with the lattice (a = 0.15 and \
          0.1 mm) or the time step (C_cfl 0.1), and alpha = 2, beta = 4 removes most of it.\n\
-         - **The first plane's energy** is 2.2-2.4 times the Hugoniot energy head-on (wall heating, the start-up \
+         - **The first plane's energy** is 2.2-2.6 times the Hugoniot energy head-on (wall heating, the start-up \
          error of a shock at a wall) and 3.8-4.1 times with sliding (shear heating by the viscosity, which acts on \
          any approaching pair), in every density formulation. Conductivity (alpha_u = 1, Price 2008's \
          v_sig = sqrt(|P_i - P_j| / rhobar)) spreads the wall heat into the planes below; the Balsara switch \
@@ -417,7 +484,7 @@ fn write_candidates(
          the Hugoniot energy, each alone only the head-on (conductivity) or part of the sliding excess \
          (Balsara), which in turn lets the sliding surface ring above the depth. With alpha_u = 2 and the \
          switch every first plane is within 1.4 times the Hugoniot energy (the criterion's 1.5), the sliding \
-         surfaces 11-17% above the depth.\n\
+         surfaces 9-10% above the depth.\n\
          - **Kernel-sum re-initialisation** (every 10 steps, the start keeping h0 at the free faces, so that \
          it is the re-initialisation's fixed point) keeps the surface with the depth and no pressure across the \
          gap, like the default; the depth and the first plane's energy stay within 6% of the default's.\n"
@@ -484,5 +551,24 @@ mod tests {
         assert!(old.p_early > 0.2e9, "uniform: {} Pa across the gap", old.p_early);
         assert!((new.p_surface / new.p_deep - 1.0).abs() < 0.10, "surface {} depth {}", new.p_surface, new.p_deep);
         assert!(new.p_early < 0.1e9, "kernel-sum start: {} Pa across the gap", new.p_early);
+    }
+
+    /// Behind a strong shock (20 km/s head-on, compression 3) the volume form's partner
+    /// weight rho_i/rho_j > 1 over-compresses: the depth ends far above the Hugoniot and
+    /// the surface far above the depth. The hybrid form (the default) keeps the depth
+    /// within the overshoot the front has at the paper's speeds (10-16%, the report).
+    #[test]
+    fn the_volume_form_over_compresses_a_strong_shock_and_the_hybrid_form_does_not() {
+        use crate::config::ContinuityForm;
+        let case = ContactCase { v_n: 20e3, v_t: 0.0 };
+        let g = ContactGeometry::quick();
+        let volume = SphSection { continuity: ContinuityForm::Volume, ..SphSection::default() };
+        let old = run_contact(case, g, &volume).unwrap();
+        let new = run_contact(case, g, &SphSection::default()).unwrap();
+        let p_h = new.hugoniot.p;
+        assert!(old.p_deep / p_h > 1.2, "volume: depth {} against P_H {p_h}", old.p_deep);
+        assert!(old.p_surface / old.p_deep > 1.2, "volume: surface {} depth {}", old.p_surface, old.p_deep);
+        assert!(new.p_deep / p_h < 1.16, "hybrid: depth {} against P_H {p_h}", new.p_deep);
+        assert!(new.p_surface / new.p_deep < 1.15, "hybrid: surface {} depth {}", new.p_surface, new.p_deep);
     }
 }

@@ -227,9 +227,16 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
     );
     let _ = writeln!(
         md,
-        "| v (km/s) | particles | u_p SPH / v/2 | P SPH (GPa) | P Tillotson (GPa) | dP | U_s SPH (km/s) | U_s Tillotson | dU_s | U_s LASL | Tillotson vs LASL | pass | wall (s) |"
+        "| v (km/s) | particles | u_p SPH / v/2 | P SPH (GPa) | P Tillotson (GPa) | dP | P Tillotson at u_p SPH | dP at u_p SPH | U_s SPH (km/s) | U_s Tillotson | dU_s | U_s LASL | Tillotson vs LASL | pass | wall (s) |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let lib = MaterialLibrary::builtin();
+    let m = lib.get("polycarbonate").expect("built in");
+    let rho0 = m.rho0().expect("solid");
+    // The Hugoniot pressure at the plateau's own particle speed: what the EOS gives the
+    // state the plateau's kinematics reached.
+    let p_at_up =
+        |r: &PlanarResult| hugoniot::state_from_particle_velocity(&m.eos, rho0, r.end.up).map_or(f64::NAN, |s| s.p);
     for r in &results {
         let dp = r.end.p / r.hugoniot.p - 1.0;
         let dus = r.us / r.hugoniot.us - 1.0;
@@ -237,13 +244,15 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
         let pass = dp.abs() < 0.03 && dus.abs() < 0.03;
         let _ = writeln!(
             md,
-            "| {:.0} | {} | {:.4} | {:.3} | {:.3} | {:+.1}% | {:.3} | {:.3} | {:+.1}% | {:.3} | {:+.1}% | {} | {:.0} |",
+            "| {:.0} | {} | {:.4} | {:.3} | {:.3} | {:+.1}% | {:.3} | {:+.1}% | {:.3} | {:.3} | {:+.1}% | {:.3} | {:+.1}% | {} | {:.0} |",
             r.v / 1e3,
             r.particles,
             r.end.up / (0.5 * r.v),
             r.end.p / 1e9,
             r.hugoniot.p / 1e9,
             100.0 * dp,
+            p_at_up(r) / 1e9,
+            100.0 * (r.end.p / p_at_up(r) - 1.0),
             r.us / 1e3,
             r.hugoniot.us / 1e3,
             100.0 * dus,
@@ -253,9 +262,6 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
             r.wall_s
         );
     }
-    let lib = MaterialLibrary::builtin();
-    let m = lib.get("polycarbonate").expect("built in");
-    let rho0 = m.rho0().expect("solid");
     let curve: Vec<(f64, f64)> = (1..=60)
         .filter_map(|k| hugoniot::state_from_particle_velocity(&m.eos, rho0, 50.0 * k as f64).ok())
         .map(|s| (s.up / 1e3, s.p / 1e9))
@@ -295,7 +301,11 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
         let _ = writeln!(
             md,
             "\nThe pressure deficit shrinks as the lattice is refined: a resolution effect of the shocked \
-             plateau (post-shock ringing and the width of the ramp).\n"
+             plateau (post-shock ringing and the width of the ramp). The plateau's particle speed lies up to \
+             {:.1}% below v/2; at its own u_p its pressure is within {:.1}% of the Hugoniot (the table's \
+             `dP at u_p SPH`).\n",
+            results.iter().map(|r| 100.0 * (1.0 - r.end.up / (0.5 * r.v))).fold(0.0, f64::max),
+            results.iter().map(|r| 100.0 * (r.end.p / p_at_up(r) - 1.0).abs()).fold(0.0, f64::max)
         );
     }
     let path = out.join("planar.md");
@@ -427,8 +437,8 @@ pub enum SedovForm {
     /// The case's own (`configs/verify/sedov.toml`): kernel-sum density, asymmetric
     /// energy equation.
     Case = 0,
-    /// The impact configs' `[sph]`: continuity density from a kernel-sum start, the
-    /// symmetric energy equation.
+    /// The impact configs' `[sph]`: continuity density in the hybrid form from a
+    /// kernel-sum start, the symmetric energy equation.
     Impact = 1,
     /// [`SedovForm::Impact`] with the density re-initialised from the kernel sum every
     /// [`REINIT_STEPS`] steps (`sph.density_reinit_steps`).
@@ -441,8 +451,8 @@ impl SedovForm {
         match self {
             SedovForm::Case => "the case's own formulation",
             SedovForm::Impact => {
-                "the impact configs' formulation (`[sph]` defaults: continuity density from a kernel-sum start, \
-                 the symmetric energy equation)"
+                "the impact configs' formulation (`[sph]` defaults: continuity density in the hybrid form from a \
+                 kernel-sum start, the symmetric energy equation)"
             }
             SedovForm::ImpactReinit => {
                 "the impact configs' formulation with a kernel-sum re-initialisation of the density every 10 steps \

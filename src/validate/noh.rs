@@ -51,8 +51,8 @@ pub enum NohForm {
     /// The gas case's own (`configs/verify/noh.toml`): kernel-sum density, asymmetric
     /// energy equation, no conductivity.
     Case = 0,
-    /// The impact configs' `[sph]` (continuity density from a kernel-sum start,
-    /// symmetric energy equation) with conductivity `alpha_u = 1`.
+    /// The impact configs' `[sph]` (continuity density in the hybrid form from a
+    /// kernel-sum start, symmetric energy equation) with conductivity `alpha_u = 1`.
     ImpactConductivity = 1,
     /// [`NohForm::ImpactConductivity`] with the density re-initialised from the kernel
     /// sum every [`super::REINIT_STEPS`] steps.
@@ -65,7 +65,7 @@ impl NohForm {
         match self {
             NohForm::Case => "kernel-sum density, asymmetric energy equation",
             NohForm::ImpactConductivity => {
-                "impact default (continuity density, kernel-sum start) with conductivity alpha_u = 1"
+                "impact default (continuity density in the hybrid form, kernel-sum start) with conductivity alpha_u = 1"
             }
             NohForm::ImpactReinit => {
                 "impact default with conductivity alpha_u = 1 and a kernel-sum re-initialisation every 10 steps"
