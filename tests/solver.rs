@@ -317,8 +317,9 @@ fn a_run_keeps_the_materials_it_was_given() {
 /// The smoke impact simulated on the kept side of mirror `planes` (bit 0 x = 0, bit 1
 /// y = 0) against the full domain, `steps` steps each with `two_level` as given:
 /// the largest difference of each field over the kept particles, as a share of the
-/// field's range in the full domain.
-fn mirror_against_full(angle: f64, planes: u8, steps: usize, two_level: bool) -> Vec<(&'static str, f64)> {
+/// field's range in the full domain. With global steps each step's length is asserted
+/// within `bound` (relative) of the other's.
+fn mirror_against_full(angle: f64, planes: u8, steps: usize, two_level: bool, bound: f64) -> Vec<(&'static str, f64)> {
     use ejecta::solver::Planes;
     let text = std::fs::read_to_string("configs/smoke.toml").unwrap().replace("45.0", &format!("{angle:.1}"));
     let (cfg, lib) = Config::parse(&text, Path::new("smoke.toml"), &MaterialLibrary::builtin()).unwrap();
@@ -347,7 +348,9 @@ fn mirror_against_full(angle: f64, planes: u8, steps: usize, two_level: bool) ->
     } else {
         for _ in 0..steps {
             let (a, b) = (full.advance(1.0).unwrap(), half.advance(1.0).unwrap());
-            assert!((a / b - 1.0).abs() < 1e-6, "steps of {a} and {b} s");
+            // A step is its limiting particle's h / signal or sqrt(h / |a|): the largest
+            // signal or |a|, whose round-off is the fields' own.
+            assert!((a / b - 1.0).abs() < bound, "steps of {a} and {b} s");
         }
     }
     assert!((full.t / half.t - 1.0).abs() < 1e-6);
@@ -383,14 +386,14 @@ fn mirror_against_full(angle: f64, planes: u8, steps: usize, two_level: bool) ->
 /// one (planes x = 0 and y = 0) equal the full domain field by field for every kept
 /// particle: with global steps to f32 round-off (the same sums in another order) over
 /// 100 steps, through the contact at t = 0 to 1.9 us (measured at most 2.3e-6 of a
-/// field's range); with two-level steps each run takes the cycles of its own blocks,
+/// field's range, the step lengths within 1.4e-6 of each other); with two-level steps each run takes the cycles of its own blocks,
 /// and the two schedules differ by up to 9e-4 of a range over 40 steps' time (within
 /// the resume test's 1e-3, the same kind of difference).
 #[test]
 fn a_half_and_a_quarter_domain_with_mirror_planes_equal_the_full_domain() {
     for (angle, planes) in [(45.0, 2u8), (90.0, 3)] {
         for (two_level, steps, bound) in [(false, 100, 1e-5), (true, 40, 1e-3)] {
-            for (field, d) in mirror_against_full(angle, planes, steps, two_level) {
+            for (field, d) in mirror_against_full(angle, planes, steps, two_level, bound) {
                 assert!(d < bound, "{angle} deg, planes {planes}, two-level {two_level}: {field} differs by {d:e}");
             }
         }

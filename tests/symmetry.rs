@@ -147,7 +147,13 @@ fn a_half_domain_run_resumes_and_keeps_its_history() {
     assert_same_particles(&a, &b, last);
     let (ha, hb) = (History::open(&a.join("history.ejh")).unwrap(), History::open(&b.join("history.ejh")).unwrap());
     assert_eq!(ha.ids(), hb.ids());
-    assert_eq!(ha.n_frames(), hb.n_frames());
+    // A frame every step (the default), so one per log row: the stop at 2.3 us adds the
+    // step that lands on it, and the resumed history holds that frame too, none lost or
+    // doubled at the resume.
+    let rows = |r: &Path| std::fs::read_to_string(r.join("log.csv")).unwrap().lines().count() - 1;
+    assert_eq!((ha.n_frames(), hb.n_frames()), (rows(&a), rows(&b)));
+    assert_eq!(rows(&b), rows(&a) + 1);
+    assert!((1..hb.n_frames()).all(|f| hb.frame_time(f).0 > hb.frame_time(f - 1).0));
     // The default history is the lattice plane y = 0, simulated and on the mirror plane.
     let s0 = snapshot_at(&a, 0);
     let y = s0.f32("y").unwrap();
