@@ -449,8 +449,8 @@ fn write_fast_findings(md: &mut String) {
          flyer closes a large share of a lattice spacing per step (the step follows the sound speed of the \
          material at rest, not the closing speed), so the last step before the bodies are within a spacing \
          already overlaps their kernels. A step limit on closing pairs (dt <= C h / |v_ij|) lowers it (3.9 to \
-         2.9 and 0.98 GPa at 20 km/s for C = 0.3 and 0.15) and leaves the surface and the depth within 0.5%: \
-         what the table measures at the contact does not come from it.\n"
+         2.9 and 0.98 GPa at 20 km/s for C = 0.3 and 0.15) and leaves the volume form's surface against the \
+         depth where it is (+38%): the over-compression does not come from it.\n"
     );
 }
 
