@@ -537,16 +537,19 @@ mod tests {
     use super::*;
     use crate::config::InitialDensity;
 
+    /// The head-on quick case at `v_n` in `other` and in the default formulation.
+    fn against_default(v_n: f64, other: &SphSection) -> (ContactResult, ContactResult) {
+        let (case, g) = (ContactCase { v_n, v_t: 0.0 }, ContactGeometry::quick());
+        (run_contact(case, g, other).unwrap(), run_contact(case, g, &SphSection::default()).unwrap())
+    }
+
     /// The uniform start counts the flyer's arriving kernel overlap as compression: the
     /// first planes peak far above the depth and pressure appears across the gap; the
     /// kernel-sum start (the default) has neither, on the same case.
     #[test]
     fn a_uniform_start_doubles_the_contact_pressure_and_the_kernel_sum_start_does_not() {
-        let case = ContactCase { v_n: 2.0e3, v_t: 0.0 };
-        let g = ContactGeometry::quick();
         let uniform = SphSection { initial_density: InitialDensity::Uniform, ..SphSection::default() };
-        let old = run_contact(case, g, &uniform).unwrap();
-        let new = run_contact(case, g, &SphSection::default()).unwrap();
+        let (old, new) = against_default(2.0e3, &uniform);
         assert!(old.p_first / old.p_deep > 1.5, "uniform: first plane {} against depth {}", old.p_first, old.p_deep);
         assert!(old.p_early > 0.2e9, "uniform: {} Pa across the gap", old.p_early);
         assert!((new.p_surface / new.p_deep - 1.0).abs() < 0.10, "surface {} depth {}", new.p_surface, new.p_deep);
@@ -560,11 +563,8 @@ mod tests {
     #[test]
     fn the_volume_form_over_compresses_a_strong_shock_and_the_hybrid_form_does_not() {
         use crate::config::ContinuityForm;
-        let case = ContactCase { v_n: 20e3, v_t: 0.0 };
-        let g = ContactGeometry::quick();
         let volume = SphSection { continuity: ContinuityForm::Volume, ..SphSection::default() };
-        let old = run_contact(case, g, &volume).unwrap();
-        let new = run_contact(case, g, &SphSection::default()).unwrap();
+        let (old, new) = against_default(20e3, &volume);
         let p_h = new.hugoniot.p;
         assert!(old.p_deep / p_h > 1.2, "volume: depth {} against P_H {p_h}", old.p_deep);
         assert!(old.p_surface / old.p_deep > 1.2, "volume: surface {} depth {}", old.p_surface, old.p_deep);
