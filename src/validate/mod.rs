@@ -235,9 +235,11 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
     let rho0 = m.rho0().expect("solid");
     // The Hugoniot pressure at the plateau's own particle speed: what the EOS gives the
     // state the plateau's kinematics reached.
-    let p_at_up =
-        |r: &PlanarResult| hugoniot::state_from_particle_velocity(&m.eos, rho0, r.end.up).map_or(f64::NAN, |s| s.p);
-    for r in &results {
+    let at_up: Vec<f64> = results
+        .iter()
+        .map(|r| hugoniot::state_from_particle_velocity(&m.eos, rho0, r.end.up).map_or(f64::NAN, |s| s.p))
+        .collect();
+    for (r, &p_up) in results.iter().zip(&at_up) {
         let dp = r.end.p / r.hugoniot.p - 1.0;
         let dus = r.us / r.hugoniot.us - 1.0;
         let lasl = lasl_us(r.hugoniot.up);
@@ -251,8 +253,8 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
             r.end.p / 1e9,
             r.hugoniot.p / 1e9,
             100.0 * dp,
-            p_at_up(r) / 1e9,
-            100.0 * (r.end.p / p_at_up(r) - 1.0),
+            p_up / 1e9,
+            100.0 * (r.end.p / p_up - 1.0),
             r.us / 1e3,
             r.hugoniot.us / 1e3,
             100.0 * dus,
@@ -305,7 +307,7 @@ pub fn planar_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<PlanarResu
              {:.1}% below v/2; at its own u_p its pressure is within {:.1}% of the Hugoniot (the table's \
              `dP at u_p SPH`).\n",
             results.iter().map(|r| 100.0 * (1.0 - r.end.up / (0.5 * r.v))).fold(0.0, f64::max),
-            results.iter().map(|r| 100.0 * (r.end.p / p_at_up(r) - 1.0).abs()).fold(0.0, f64::max)
+            results.iter().zip(&at_up).map(|(r, p_up)| 100.0 * (r.end.p / p_up - 1.0).abs()).fold(0.0, f64::max)
         );
     }
     let path = out.join("planar.md");
