@@ -24,8 +24,8 @@ fn quick_planar_validation_writes_its_report_and_agrees_with_the_hugoniot() {
 }
 
 /// `validate contact --quick` (a = 0.15 mm): flyers that close a gap of 3a. With the
-/// default (kernel-sum) start, the first two target planes peak within 10% of the
-/// material 0.3-0.5 mm deep and nothing reaches 0.1 GPa across the gap, head-on and
+/// default (kernel-sum) start, the mean of the first two target planes' peaks is within
+/// 10% of the material 0.3-0.5 mm deep and nothing reaches 0.1 GPa across the gap, head-on and
 /// sliding, at 2, 2.52 and 4.18 km/s (the report's criteria). The depth's peak
 /// pressure is left to the report: with the paper's viscosity (alpha = 1) the shock
 /// front overshoots the Hugoniot by 10-14% at any resolution (docs/validation/contact.md).
@@ -36,7 +36,7 @@ fn quick_contact_validation_closes_gaps_without_a_pressure_spike() {
     let rows = csv_rows(&out, "contact_v_n_km_s");
     assert_eq!(rows.len(), 6);
     for row in rows {
-        let (vn, vt, surface, deep, early) = (row[0], row[1], row[4], row[5], row[6]);
+        let (vn, vt, surface, deep, early) = (row[0], row[1], row[5], row[6], row[7]);
         assert!((surface / deep - 1.0).abs() < 0.10, "{vn}/{vt} km/s: surface {surface} against depth {deep} GPa");
         assert!(early < 0.1, "{vn}/{vt} km/s: {early} GPa across the gap");
     }

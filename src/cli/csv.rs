@@ -108,15 +108,16 @@ impl CsvRow for &PlanarResult {
 }
 
 impl CsvRow for &ContactResult {
-    const HEADER: &'static str = "contact_v_n_km_s,v_t_km_s,p_hugoniot_gpa,p_first_gpa,p_surface_gpa,p_deep_gpa,\
-                                  p_early_gpa,u_first_over_u_h,wall_s";
+    const HEADER: &'static str = "contact_v_n_km_s,v_t_km_s,p_hugoniot_gpa,p_first_gpa,p_second_gpa,p_surface_gpa,\
+                                  p_deep_gpa,p_early_gpa,u_first_over_u_h,wall_s";
     fn row(&self) -> String {
         format!(
-            "{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1}",
+            "{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1}",
             self.case.v_n / 1e3,
             self.case.v_t / 1e3,
             self.hugoniot.p / 1e9,
             self.p_first / 1e9,
+            self.p_second / 1e9,
             self.p_surface / 1e9,
             self.p_deep / 1e9,
             self.p_early / 1e9,

@@ -6,9 +6,9 @@
 //! sideways at `v_t`. Inviscid theory gives the same normal state with or without the
 //! sliding: the Hugoniot state at `u_p = v_n / 2`, internal energy `u_p^2 / 2`.
 //! Measured on the target's central column (by the particles' initial positions):
-//! the median peak pressure of its first two lattice planes, of the material 0.3-0.5 mm
-//! deep, the median energy of the first plane at the end, and the highest pressure
-//! anywhere while the bodies are still more than one lattice spacing apart.
+//! the median peak pressure of each of its first two lattice planes and of the material
+//! 0.3-0.5 mm deep, the median energy of the first plane at the end, and the highest
+//! pressure anywhere while the bodies are still more than one lattice spacing apart.
 
 use super::{ValidateError, io};
 use crate::analysis::plot::{self, Series, Style};
@@ -67,10 +67,17 @@ pub struct ContactResult {
     pub case: ContactCase,
     /// The Tillotson Hugoniot state at `u_p = v_n / 2`.
     pub hugoniot: HugoniotState,
-    /// Median peak pressure of the central column's first two target planes (Pa).
+    /// The surface: the mean of the first two planes' medians, [`Self::p_first`] and
+    /// [`Self::p_second`] (Pa). The two planes peak on either side of the depth, so the
+    /// median of their particles pooled ([`Self::p_pooled`]) is one plane's value or the
+    /// midpoint as their counts in the column differ by one particle or not.
     pub p_surface: f64,
-    /// Median peak pressure of its first plane alone (Pa).
+    /// Median peak pressure of the central column's first target plane (Pa).
     pub p_first: f64,
+    /// Median peak pressure of its second plane (Pa).
+    pub p_second: f64,
+    /// Median peak pressure of the first two planes' particles pooled (Pa).
+    pub p_pooled: f64,
     /// Median peak pressure of the column 0.3-0.5 mm deep (Pa).
     pub p_deep: f64,
     /// Median specific energy of the first plane at the end (J/kg).
@@ -205,13 +212,15 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
     let deep: Vec<f64> =
         (0..planes).filter(|&k| (0.3e-3..=0.5e-3).contains(&depth(k))).flat_map(|k| by_plane[k].clone()).collect();
     let profile = (0..planes).filter(|&k| !by_plane[k].is_empty()).map(|k| (depth(k), median(by_plane[k].clone())));
-    let p_first = median(by_plane[0].clone());
-    let surface: Vec<f64> = by_plane[0].iter().chain(&by_plane[1]).copied().collect();
+    let (p_first, p_second) = (median(by_plane[0].clone()), median(by_plane[1].clone()));
+    let pooled: Vec<f64> = by_plane[0].iter().chain(&by_plane[1]).copied().collect();
     Ok(ContactResult {
         case,
         hugoniot: hug,
-        p_surface: median(surface),
+        p_surface: 0.5 * (p_first + p_second),
         p_first,
+        p_second,
+        p_pooled: median(pooled),
         p_deep: median(deep),
         u_first: median(u_first),
         p_early,
@@ -237,16 +246,14 @@ fn cases_at(speeds: &[f64]) -> Vec<ContactCase> {
     speeds.iter().flat_map(|&v| [0.0, v].map(|t| ContactCase { v_n: v, v_t: t })).collect()
 }
 
-/// The formulations of the table beyond the paper's speeds (indices into
-/// [`formulations`]): the default, the volume and standard forms, summation density.
-const FAST_FORMULATIONS: [usize; 4] = [0, 1, 2, 5];
-
 /// A formulation the report compares: its label and `[sph]` section.
 pub struct Formulation {
     /// Label in the tables.
     pub label: &'static str,
     /// The `[sph]` section.
     pub sph: SphSection,
+    /// In the table beyond the paper's speeds too (the density formulations).
+    pub fast: bool,
 }
 
 /// The candidates of the full report, the default first.
@@ -254,38 +261,57 @@ pub fn formulations() -> Vec<Formulation> {
     use crate::config::{ContinuityForm, DensityMethod, InitialDensity};
     let d = SphSection::default;
     vec![
-        Formulation { label: "default: continuity (hybrid), kernel-sum start", sph: d() },
+        Formulation { label: "default: continuity (hybrid), kernel-sum start", sph: d(), fast: true },
         Formulation {
             label: "continuity (volume), kernel-sum start",
             sph: SphSection { continuity: ContinuityForm::Volume, ..d() },
+            fast: true,
         },
         Formulation {
             label: "continuity (standard), kernel-sum start",
             sph: SphSection { continuity: ContinuityForm::Standard, ..d() },
+            fast: true,
         },
         Formulation {
             label: "continuity (volume), uniform start",
             sph: SphSection { initial_density: InitialDensity::Uniform, ..d() },
+            fast: false,
         },
         Formulation {
             label: "continuity (standard), uniform start",
             sph: SphSection { initial_density: InitialDensity::Uniform, continuity: ContinuityForm::Standard, ..d() },
+            fast: false,
         },
-        Formulation { label: "summation density", sph: SphSection { density: DensityMethod::Summation, ..d() } },
-        Formulation { label: "default with conductivity (alpha_u = 1)", sph: SphSection { conductivity: 1.0, ..d() } },
-        Formulation { label: "default with the Balsara switch", sph: SphSection { balsara: true, ..d() } },
+        Formulation {
+            label: "summation density",
+            sph: SphSection { density: DensityMethod::Summation, ..d() },
+            fast: true,
+        },
+        Formulation {
+            label: "default with conductivity (alpha_u = 1)",
+            sph: SphSection { conductivity: 1.0, ..d() },
+            fast: false,
+        },
+        Formulation { label: "default with the Balsara switch", sph: SphSection { balsara: true, ..d() }, fast: false },
         Formulation {
             label: "default with conductivity and the Balsara switch",
             sph: SphSection { conductivity: 1.0, balsara: true, ..d() },
+            fast: false,
         },
         Formulation {
             label: "default with conductivity (alpha_u = 2) and the Balsara switch",
             sph: SphSection { conductivity: 2.0, balsara: true, ..d() },
+            fast: false,
         },
-        Formulation { label: "default with alpha = 2, beta = 4", sph: SphSection { alpha: 2.0, beta: 4.0, ..d() } },
+        Formulation {
+            label: "default with alpha = 2, beta = 4",
+            sph: SphSection { alpha: 2.0, beta: 4.0, ..d() },
+            fast: false,
+        },
         Formulation {
             label: "default with a kernel-sum re-initialisation every 10 steps",
             sph: SphSection { density_reinit_steps: super::REINIT_STEPS, ..d() },
+            fast: false,
         },
     ]
 }
@@ -320,19 +346,16 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         let labels: Vec<&str> = runs.iter().map(|f| f.label).collect();
         let _ = writeln!(md, "\n## Candidates\n");
         write_table(&mut md, &contact_cases(), &labels, rows.collect());
+        write_energy_check(&mut md, &runs[1..], &candidates);
         write_findings(&mut md);
-        let fast: Vec<Vec<Result<ContactResult, ValidateError>>> = FAST_FORMULATIONS
-            .iter()
-            .map(|&k| fast_cases().into_iter().map(|c| run_contact(c, g, &all[k].sph)).collect())
-            .collect();
+        let in_fast: Vec<&Formulation> = all.iter().filter(|f| f.fast).collect();
+        let fast: Vec<Vec<Result<ContactResult, ValidateError>>> =
+            in_fast.iter().map(|f| fast_cases().into_iter().map(|c| run_contact(c, g, &f.sph)).collect()).collect();
         let _ = writeln!(md, "\n## Beyond the paper's speeds\n");
-        write_table(
-            &mut md,
-            &fast_cases(),
-            &FAST_FORMULATIONS.map(|k| all[k].label),
-            fast.iter().map(|v| as_refs(v)).collect(),
-        );
+        let labels: Vec<&str> = in_fast.iter().map(|f| f.label).collect();
+        write_table(&mut md, &fast_cases(), &labels, fast.iter().map(|v| as_refs(v)).collect());
         write_fast_findings(&mut md);
+        write_sensitivity(&mut md)?;
     }
     plot_profiles(out, g, runs, &default, &candidates)?;
     let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
@@ -351,7 +374,8 @@ fn write_intro(md: &mut String, g: ContactGeometry, quick: bool) {
          support 2h0 is 1.51a, so no pair crosses the gap at the start). Sliding cases add a sideways speed equal \
          to the normal one; inviscid theory gives them the same normal state. Measured in the target's central \
          column (|x|, |y| < {c} mm of the initial positions), once the shock is 0.75 mm deep: the median peak \
-         pressure of the first two lattice planes (surface) and of the planes 0.3-0.5 mm deep (depth), the median \
+         pressure of each of the first two lattice planes (their mean: surface) and of the planes 0.3-0.5 mm deep \
+         (depth), the median \
          energy of the first plane against the Hugoniot energy u_p^2/2, and the highest pressure anywhere while \
          the bodies are more than one lattice spacing apart (early). **Pass: surface within 10% of depth, depth \
          within 5% of the Tillotson Hugoniot, early below 0.1 GPa.** Reproduce: `ejecta validate contact{q}`.\n",
@@ -377,12 +401,13 @@ fn write_results(md: &mut String, label: &str, default: &[ContactResult]) {
     for r in default {
         let _ = writeln!(
             md,
-            "| {:.2} | {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {:.1} |",
+            "| {:.2} | {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} | {:.3} | {} | {:.2} | {:.1} |",
             r.case.v_n / 1e3,
             r.case.v_t / 1e3,
             r.particles,
             r.hugoniot.p / 1e9,
             r.p_first / 1e9,
+            r.p_second / 1e9,
             r.p_surface / 1e9,
             r.p_deep / 1e9,
             pct(r.p_surface, r.p_deep),
@@ -452,6 +477,125 @@ fn write_fast_findings(md: &mut String) {
          2.9 and 0.98 GPa at 20 km/s for C = 0.3 and 0.15) and leaves the volume form's surface against the \
          depth where it is (+38%): the over-compression does not come from it.\n"
     );
+}
+
+/// A variant of the head-on 2 km/s case: its label, size and `[sph]` section.
+struct Variant {
+    label: &'static str,
+    geometry: ContactGeometry,
+    sph: SphSection,
+}
+
+/// The variants of the sensitivity table: the default on three lattices, then one
+/// parameter changed at a time on the report's lattice.
+fn variants() -> Vec<Variant> {
+    let (g, d) = (ContactGeometry::full(), SphSection::default);
+    let on = |spacing: f64| ContactGeometry { spacing, ..g };
+    let v = |label, sph| Variant { label, geometry: g, sph };
+    vec![
+        Variant { label: "default, a = 0.15 mm", geometry: on(0.15e-3), sph: d() },
+        v("default, a = 0.1 mm (the report's)", d()),
+        Variant { label: "default, a = 0.07 mm", geometry: on(0.07e-3), sph: d() },
+        v("alpha = 1.5", SphSection { alpha: 1.5, ..d() }),
+        v("alpha = 2", SphSection { alpha: 2.0, ..d() }),
+        v("beta = 4", SphSection { beta: 4.0, ..d() }),
+        v("eta = 1.0 (about 34 neighbours)", SphSection { eta: 1.0, ..d() }),
+        v("eta = 1.5 (about 113 neighbours)", SphSection { eta: 1.5, ..d() }),
+        v("C_cfl = 0.1", SphSection { c_cfl: 0.1, ..d() }),
+        v("one step length for all (no two-level steps)", SphSection { two_level_steps: false, ..d() }),
+        v("conductivity alpha_u = 1", SphSection { conductivity: 1.0, ..d() }),
+    ]
+}
+
+/// The sensitivity table of the head-on 2 km/s case: each plane of the surface against
+/// the depth, the pooled median, the depth against the Hugoniot, under [`variants`].
+fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
+    let case = ContactCase { v_n: 2.0e3, v_t: 0.0 };
+    let _ = writeln!(md, "\n## What sets the surface and the depth: the head-on 2 km/s case\n");
+    let _ = writeln!(
+        md,
+        "| variant | particles | first plane / depth | second plane / depth | surface / depth | pooled median / depth \
+         | depth / P_H | u first / u_H |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for v in variants() {
+        let r = run_contact(case, v.geometry, &v.sph)?;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2} |",
+            v.label,
+            r.particles,
+            pct(r.p_first, r.p_deep),
+            pct(r.p_second, r.p_deep),
+            pct(r.p_surface, r.p_deep),
+            pct(r.p_pooled, r.p_deep),
+            pct(r.p_deep, r.hugoniot.p),
+            r.u_first / r.u_hugoniot(),
+        );
+        rows.push(r);
+    }
+    let range = |f: &dyn Fn(&ContactResult) -> f64| {
+        let v: Vec<f64> = rows[..3].iter().map(f).collect();
+        (v.iter().copied().fold(f64::MAX, f64::min), v.iter().copied().fold(f64::MIN, f64::max))
+    };
+    let span = |(lo, hi): (f64, f64)| format!("{:+.1}% to {:+.1}%", 100.0 * lo, 100.0 * hi);
+    let first = range(&|r| r.p_first / r.p_deep - 1.0);
+    let second = range(&|r| r.p_second / r.p_deep - 1.0);
+    let pooled = range(&|r| r.p_pooled / r.p_deep - 1.0);
+    let depth = range(&|r| r.p_deep / r.hugoniot.p - 1.0);
+    let by_alpha = [1, 3, 4].map(|k| pct(rows[k].p_deep, rows[k].hugoniot.p));
+    // beta, eta, C_cfl and the single step length: the largest shift of the depth.
+    let shift = rows[5..10].iter().map(|r| (r.p_deep - rows[1].p_deep).abs() / rows[1].hugoniot.p).fold(0.0, f64::max);
+    let cond = &rows[10];
+    let _ = writeln!(
+        md,
+        "\nWhat the table says:\n\n\
+         - **The surface is two planes on either side of the depth**, the same on every lattice: the first plane \
+         {first} against the depth, the second {second}. The first plane carries the wall heat (its energy, \
+         last column), which raises its pressure at a given density; the second swings below. Their mean (the \
+         surface) follows the depth. The median of their particles pooled ({pooled}) is one plane's value or the \
+         midpoint as the two planes' counts in the column differ by a particle or not: the report compares the \
+         mean of the two medians. Conductivity (alpha_u = 1) brings the first plane to {cf} of the depth and its \
+         energy to {cu:.2} u_H.\n\
+         - **The depth's overshoot is the viscosity's**: {depth} against the Hugoniot on the three lattices, \
+         {a1} at alpha = 1, {a15} at alpha = 1.5, {a2} at alpha = 2. The quadratic term (beta), the neighbour \
+         count (eta), the step length and the two-level steps move it by {shift:.1} points at most. The front \
+         rings at the same amplitude on every lattice, and only the linear term damps it: at the paper's \
+         alpha = 1 the running maximum keeps the first swing above the Hugoniot.\n",
+        first = span(first),
+        second = span(second),
+        pooled = span(pooled),
+        cf = pct(cond.p_first, cond.p_deep),
+        cu = cond.u_first / cond.u_hugoniot(),
+        depth = span(depth),
+        a1 = by_alpha[0],
+        a15 = by_alpha[1],
+        a2 = by_alpha[2],
+        shift = 100.0 * shift,
+    );
+    Ok(())
+}
+
+/// The energy criterion: with conductivity and the Balsara switch both on, the first
+/// plane's energy within 1.5 times the Hugoniot energy, for each such candidate.
+fn write_energy_check(md: &mut String, runs: &[Formulation], results: &[Vec<Result<ContactResult, ValidateError>>]) {
+    let _ = writeln!(
+        md,
+        "\n**Pass: with conductivity and the Balsara switch both on, the first plane's energy within 1.5 u_H.**\n"
+    );
+    for (f, rs) in runs.iter().zip(results).filter(|(f, _)| f.sph.conductivity > 0.0 && f.sph.balsara) {
+        let ratios: Vec<f64> = rs.iter().filter_map(|r| r.as_ref().ok()).map(|r| r.u_first / r.u_hugoniot()).collect();
+        let within = ratios.iter().filter(|&&x| x <= 1.5).count();
+        let worst = ratios.iter().copied().fold(f64::MIN, f64::max);
+        let _ = writeln!(
+            md,
+            "- {}: {within} of {} cases within, the largest {worst:.2} u_H: {}",
+            f.label,
+            rs.len(),
+            verdict(within == rs.len())
+        );
+    }
 }
 
 /// What the candidates' table says.
