@@ -479,31 +479,47 @@ fn write_fast_findings(md: &mut String) {
     );
 }
 
-/// A variant of the head-on 2 km/s case: its label, size and `[sph]` section.
+/// A variant of the head-on 2 km/s case: its label, size, `[sph]` section and what the
+/// findings read from it.
 struct Variant {
     label: &'static str,
     geometry: ContactGeometry,
     sph: SphSection,
+    role: Role,
+}
+
+/// What a variant of the sensitivity table stands for in its findings.
+#[derive(Clone, Copy, PartialEq)]
+enum Role {
+    /// The default on a lattice (the report's own lattice is the reference).
+    Lattice,
+    /// Another linear viscosity coefficient.
+    Alpha,
+    /// One other parameter of the shock's numerics.
+    Numerics,
+    /// The default with conductivity.
+    Conductivity,
 }
 
 /// The variants of the sensitivity table: the default on three lattices, then one
 /// parameter changed at a time on the report's lattice.
 fn variants() -> Vec<Variant> {
+    use Role::*;
     let (g, d) = (ContactGeometry::full(), SphSection::default);
     let on = |spacing: f64| ContactGeometry { spacing, ..g };
-    let v = |label, sph| Variant { label, geometry: g, sph };
+    let v = |label, sph, role| Variant { label, geometry: g, sph, role };
     vec![
-        Variant { label: "default, a = 0.15 mm", geometry: on(0.15e-3), sph: d() },
-        v("default, a = 0.1 mm (the report's)", d()),
-        Variant { label: "default, a = 0.07 mm", geometry: on(0.07e-3), sph: d() },
-        v("alpha = 1.5", SphSection { alpha: 1.5, ..d() }),
-        v("alpha = 2", SphSection { alpha: 2.0, ..d() }),
-        v("beta = 4", SphSection { beta: 4.0, ..d() }),
-        v("eta = 1.0 (about 34 neighbours)", SphSection { eta: 1.0, ..d() }),
-        v("eta = 1.5 (about 113 neighbours)", SphSection { eta: 1.5, ..d() }),
-        v("C_cfl = 0.1", SphSection { c_cfl: 0.1, ..d() }),
-        v("one step length for all (no two-level steps)", SphSection { two_level_steps: false, ..d() }),
-        v("conductivity alpha_u = 1", SphSection { conductivity: 1.0, ..d() }),
+        Variant { label: "default, a = 0.15 mm", geometry: on(0.15e-3), sph: d(), role: Lattice },
+        v("default, a = 0.1 mm (the report's)", d(), Lattice),
+        Variant { label: "default, a = 0.07 mm", geometry: on(0.07e-3), sph: d(), role: Lattice },
+        v("alpha = 1.5", SphSection { alpha: 1.5, ..d() }, Alpha),
+        v("alpha = 2", SphSection { alpha: 2.0, ..d() }, Alpha),
+        v("beta = 4", SphSection { beta: 4.0, ..d() }, Numerics),
+        v("eta = 1.0 (about 34 neighbours)", SphSection { eta: 1.0, ..d() }, Numerics),
+        v("eta = 1.5 (about 113 neighbours)", SphSection { eta: 1.5, ..d() }, Numerics),
+        v("C_cfl = 0.1", SphSection { c_cfl: 0.1, ..d() }, Numerics),
+        v("one step length for all (no two-level steps)", SphSection { two_level_steps: false, ..d() }, Numerics),
+        v("conductivity alpha_u = 1", SphSection { conductivity: 1.0, ..d() }, Conductivity),
     ]
 }
 
@@ -533,10 +549,16 @@ fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
             pct(r.p_deep, r.hugoniot.p),
             r.u_first / r.u_hugoniot(),
         );
-        rows.push(r);
+        rows.push((v, r));
     }
+    let with = |role: Role| rows.iter().filter(move |(v, _)| v.role == role);
+    let reference = with(Role::Lattice).find(|(v, _)| v.geometry == ContactGeometry::full()).map(|(_, r)| r);
+    let cond = with(Role::Conductivity).next().map(|(_, r)| r);
+    let (Some(reference), Some(cond)) = (reference, cond) else {
+        return Err(ValidateError::Case("the sensitivity table lacks its reference or conductivity row".into()));
+    };
     let range = |f: &dyn Fn(&ContactResult) -> f64| {
-        let v: Vec<f64> = rows[..3].iter().map(f).collect();
+        let v: Vec<f64> = with(Role::Lattice).map(|(_, r)| f(r)).collect();
         (v.iter().copied().fold(f64::MAX, f64::min), v.iter().copied().fold(f64::MIN, f64::max))
     };
     let span = |(lo, hi): (f64, f64)| format!("{:+.1}% to {:+.1}%", 100.0 * lo, 100.0 * hi);
@@ -544,10 +566,13 @@ fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
     let second = range(&|r| r.p_second / r.p_deep - 1.0);
     let pooled = range(&|r| r.p_pooled / r.p_deep - 1.0);
     let depth = range(&|r| r.p_deep / r.hugoniot.p - 1.0);
-    let by_alpha = [1, 3, 4].map(|k| pct(rows[k].p_deep, rows[k].hugoniot.p));
-    // beta, eta, C_cfl and the single step length: the largest shift of the depth.
-    let shift = rows[5..10].iter().map(|r| (r.p_deep - rows[1].p_deep).abs() / rows[1].hugoniot.p).fold(0.0, f64::max);
-    let cond = &rows[10];
+    let by_alpha: Vec<String> = std::iter::once((reference, 1.0))
+        .chain(with(Role::Alpha).map(|(v, r)| (r, v.sph.alpha)))
+        .map(|(r, alpha)| format!("{} at alpha = {alpha}", pct(r.p_deep, r.hugoniot.p)))
+        .collect();
+    let shift = with(Role::Numerics)
+        .map(|(_, r)| (r.p_deep - reference.p_deep).abs() / reference.hugoniot.p)
+        .fold(0.0, f64::max);
     let _ = writeln!(
         md,
         "\nWhat the table says:\n\n\
@@ -559,7 +584,7 @@ fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
          mean of the two medians. Conductivity (alpha_u = 1) brings the first plane to {cf} of the depth and its \
          energy to {cu:.2} u_H.\n\
          - **The depth's overshoot is the viscosity's**: {depth} against the Hugoniot on the three lattices, \
-         {a1} at alpha = 1, {a15} at alpha = 1.5, {a2} at alpha = 2. The quadratic term (beta), the neighbour \
+         {alphas}. The quadratic term (beta), the neighbour \
          count (eta), the step length and the two-level steps move it by {shift:.1} points at most. The front \
          rings at the same amplitude on every lattice, and only the linear term damps it: at the paper's \
          alpha = 1 the running maximum keeps the first swing above the Hugoniot.\n",
@@ -569,9 +594,7 @@ fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
         cf = pct(cond.p_first, cond.p_deep),
         cu = cond.u_first / cond.u_hugoniot(),
         depth = span(depth),
-        a1 = by_alpha[0],
-        a15 = by_alpha[1],
-        a2 = by_alpha[2],
+        alphas = by_alpha.join(", "),
         shift = 100.0 * shift,
     );
     Ok(())
