@@ -355,7 +355,11 @@ pub fn contact_report(out: &Path, quick: bool) -> Result<(std::path::PathBuf, Ve
         let labels: Vec<&str> = in_fast.iter().map(|f| f.label).collect();
         write_table(&mut md, &fast_cases(), &labels, fast.iter().map(|v| as_refs(v)).collect());
         write_fast_findings(&mut md);
-        write_sensitivity(&mut md)?;
+        let ran = default.iter().map(|r| (&runs[0].sph, r));
+        let known: Vec<(&SphSection, &ContactResult)> = ran
+            .chain(runs[1..].iter().zip(&candidates).flat_map(|(f, rs)| rs.iter().flatten().map(move |r| (&f.sph, r))))
+            .collect();
+        write_sensitivity(&mut md, &known)?;
     }
     plot_profiles(out, g, runs, &default, &candidates)?;
     let _ = writeln!(md, "\n![Peak pressure against initial depth](contact_profile.png)\n");
@@ -525,7 +529,9 @@ fn variants() -> Vec<Variant> {
 
 /// The sensitivity table of the head-on 2 km/s case: each plane of the surface against
 /// the depth, the pooled median, the depth against the Hugoniot, under [`variants`].
-fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
+/// `known` holds the report's results on its own lattice, each with its `[sph]`
+/// section: a variant that one of them already ran is taken from it, not run again.
+fn write_sensitivity(md: &mut String, known: &[(&SphSection, &ContactResult)]) -> Result<(), ValidateError> {
     let case = ContactCase { v_n: 2.0e3, v_t: 0.0 };
     let _ = writeln!(md, "\n## What sets the surface and the depth: the head-on 2 km/s case\n");
     let _ = writeln!(
@@ -536,7 +542,12 @@ fn write_sensitivity(md: &mut String) -> Result<(), ValidateError> {
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for v in variants() {
-        let r = run_contact(case, v.geometry, &v.sph)?;
+        let ran =
+            known.iter().find(|(sph, r)| v.geometry == ContactGeometry::full() && **sph == v.sph && r.case == case);
+        let r = match ran {
+            Some((_, r)) => (*r).clone(),
+            None => run_contact(case, v.geometry, &v.sph)?,
+        };
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} | {} | {} | {} | {:.2} |",
