@@ -62,6 +62,23 @@ fn every_subcommand_writes_its_tables_and_figures() {
     );
     ok(&["analyze", "peak-pressure", r]);
     assert_files(&run, &["peak_pressure.csv", "peak_pressure.png"]);
+    ok(&["analyze", "surface", r]);
+    assert_files(&run, &["surface_peak.csv", "surface_peak.png"]);
+    // The 45-degree contact's surface pressure is highest downrange of the impact point,
+    // where the projectile slides on; the impact point itself is struck.
+    let csv = std::fs::read_to_string(run.join("analysis/surface_peak.csv")).unwrap();
+    let rows: Vec<[f64; 3]> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let top = rows.iter().max_by(|a, b| a[1].total_cmp(&b[1])).unwrap();
+    assert!(top[0] > 0.0 && top[1] > 1.0, "highest surface peak at s = {} mm, {} GPa", top[0], top[1]);
+    let centre = rows.iter().find(|r| r[0].abs() < 1e-6).expect("a bin at the impact point");
+    assert!(centre[1] > 0.0 && centre[2] > 0.0, "{centre:?}");
     let a = run.join("analysis/image_t3.00us_processed.png");
     let same = ok(&["analyze", "ncc", a.to_str().unwrap(), a.to_str().unwrap()]);
     assert_eq!(same.trim(), "1.000000");
@@ -105,6 +122,11 @@ fn bad_requests_give_clear_errors() {
         assert_one_line_error(&ejecta(args), &["exceeds Gamma = 3", "--gamma"]);
     }
     assert_one_line_error(&ejecta(&["analyze", "edges", r]), &["no survey line crosses", "--gamma", "--fov-mm"]);
+    // The surface profile takes the lattice positions from a snapshot before the contact.
+    for k in 0..2 {
+        std::fs::remove_file(run.join(format!("snapshots/snap_{k:05}.ejs"))).unwrap();
+    }
+    assert_one_line_error(&ejecta(&["analyze", "surface", r]), &["before the contact", "0.200 us"]);
 }
 
 #[test]

@@ -8,6 +8,7 @@ pub mod image;
 pub mod plot;
 pub mod report;
 pub mod resolution;
+pub mod surface;
 pub mod symmetry;
 pub mod velocities;
 

@@ -154,6 +154,11 @@ pub enum Analyze {
         /// The run directory.
         run: PathBuf,
     },
+    /// Peak pressure along the target's surface through the impact point, downrange, at the last snapshot.
+    Surface {
+        /// The run directory.
+        run: PathBuf,
+    },
     /// Ejection velocity against peak pressure with the Hugoniot lines.
     PeakPressure {
         /// The run directory.
@@ -223,6 +228,7 @@ pub fn analyze(what: Analyze, lib: &MaterialLibrary, out: &mut impl Write) -> Re
             vec![report::slice(&open_run(&run, lib)?, t_us, &field, zoom, view == "xy")?]
         }
         Analyze::Pressure { run } => report::pressure(&open_run(&run, lib)?)?,
+        Analyze::Surface { run } => ejecta::analysis::surface::surface_peak(&open_run(&run, lib)?)?,
         Analyze::PeakPressure { run, v_min } => report::peak_pressure(&open_run(&run, lib)?, v_min * 1e3)?,
     };
     for f in &files {
