@@ -12,7 +12,8 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-/// The planes measured: the top plane (`z = -a/4`) and the one below it (`-3a/4`).
+/// The planes measured: the target's top lattice plane (`a/4` below its flat face) and
+/// the one below it.
 const PLANES: usize = 2;
 
 /// A target particle of the measured line: its plane and its distance bin.
@@ -42,13 +43,14 @@ fn line_sites(run: &Run, first: &Snapshot) -> Result<(HashMap<u32, Site>, usize)
     let a = run.setup.spacing as f32;
     let target = &run.bodies[1];
     let ids = target.first_id as u32..(target.first_id + target.count) as u32;
-    let n = (run.setup.bodies[1].radius / run.setup.spacing).ceil();
+    // The target's lattice origin is a site of its top plane.
+    let (top, n) = (run.setup.bodies[1].origin.z as f32, (run.setup.bodies[1].radius / run.setup.spacing).ceil());
     let (x, y, z, id) = (first.f32("x")?, first.f32("y")?, first.f32("z")?, first.u32("id")?);
     // Downrange is the trajectory's horizontal direction; a vertical impact has none.
     let downrange = if dir.x == 0.0 { 0.0 } else { dir.x.signum() as f32 };
     let mut sites = HashMap::new();
     for k in 0..id.len() {
-        let depth = (-0.25 * a - z[k]) / (0.5 * a);
+        let depth = (top - z[k]) / (0.5 * a);
         let plane = depth.round();
         if !ids.contains(&id[k]) || y[k].abs() > 0.125 * a || (depth - plane).abs() > 0.25 || plane < 0.0 {
             continue;

@@ -213,6 +213,9 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
         (0..planes).filter(|&k| (0.3e-3..=0.5e-3).contains(&depth(k))).flat_map(|k| by_plane[k].clone()).collect();
     let profile = (0..planes).filter(|&k| !by_plane[k].is_empty()).map(|k| (depth(k), median(by_plane[k].clone())));
     let (p_first, p_second) = (median(by_plane[0].clone()), median(by_plane[1].clone()));
+    let wall_s = clock.elapsed().as_secs_f64();
+    let what = format_args!("v_n = {:.2}, v_t = {:.2} km/s on a = {:.3} mm", case.v_n / 1e3, case.v_t / 1e3, a * 1e3);
+    super::progress("contact", what, s.p.len(), wall_s);
     let pooled: Vec<f64> = by_plane[0].iter().chain(&by_plane[1]).copied().collect();
     Ok(ContactResult {
         case,
@@ -226,7 +229,7 @@ pub fn run_contact(case: ContactCase, g: ContactGeometry, sph: &SphSection) -> R
         p_early,
         profile: profile.collect(),
         particles: s.p.len(),
-        wall_s: clock.elapsed().as_secs_f64(),
+        wall_s,
     })
 }
 

@@ -165,6 +165,12 @@ pub struct PlanarResult {
     pub wall_s: f64,
 }
 
+/// A line on stderr as each simulation of a report ends: the reports run for minutes
+/// (`validate contact` about 15, `noh` about 20) and say how far they have got.
+fn progress(case: &str, what: std::fmt::Arguments<'_>, particles: usize, wall_s: f64) {
+    eprintln!("{case}: {what} done ({particles} particles, {wall_s:.0} s)");
+}
+
 /// Runs one planar case.
 pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<PlanarResult, ValidateError> {
     let lib = MaterialLibrary::builtin();
@@ -195,7 +201,9 @@ pub fn run_planar(v_km_s: f64, spacing_mm: f64, lateral_mm: f64) -> Result<Plana
     let fit = crate::analysis::edges::weighted_fit(&ts, &zs, &vec![1.0; ts.len()])
         .ok_or_else(|| ValidateError::Case("too few steps to fit U_s".into()))?;
     let us = -fit.slope;
-    Ok(PlanarResult { v, hugoniot: h, end, us, particles: s.p.len(), wall_s: clock.elapsed().as_secs_f64() })
+    let wall_s = clock.elapsed().as_secs_f64();
+    progress("planar", format_args!("{v_km_s} km/s on a = {spacing_mm} mm"), s.p.len(), wall_s);
+    Ok(PlanarResult { v, hugoniot: h, end, us, particles: s.p.len(), wall_s })
 }
 
 /// The LASL fit of the polycarbonate Hugoniot: `U_s = 2.33 km/s + 1.57 u_p`.
@@ -515,6 +523,7 @@ pub fn run_sedov(a_m: f64, form: SedovForm) -> Result<SedovResult, ValidateError
     }
     let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
     let wall_s = clock.elapsed().as_secs_f64();
+    progress("sedov", format_args!("{form:?} formulation on a = {:.0} mm", a_m * 1e3), s.p.len(), wall_s);
     Ok(SedovResult { points, profile, energy_drift, particles: s.p.len(), h0, wall_s, form })
 }
 

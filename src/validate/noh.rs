@@ -32,6 +32,10 @@ pub struct NohCase {
     pub times: [f64; 3],
 }
 
+/// The finer lattices of the report's convergence section (m): the impact default with
+/// conductivity on a = 28 and 20 mm, 2.9 and 7.9 times the particles of 40 mm.
+const REFINED_A_M: [f64; 2] = [0.028, 0.02];
+
 impl NohCase {
     /// The report's case: a = 40 mm, radius 1.5 m, t = 0.4, 0.6, 0.8 s (the shock at
     /// 0.13-0.27 m, 13-27 compressed spacings); `quick`: a = 60 mm, radius 1 m,
@@ -153,6 +157,19 @@ pub struct NohResult {
     pub wall_s: f64,
 }
 
+impl NohResult {
+    /// The jump across the SPH front at the last time: the front's speed `D` between the
+    /// first and last times, the inflow density `rho1 = rho0 (1 + v0 t / R_sph)^2` where
+    /// the front is (ahead of or behind the exact one), and the post-shock density that
+    /// mass conservation across the moving front implies, `rho1 (1 + v0 / D)`.
+    pub fn front_jump(&self) -> (f64, f64, f64) {
+        let (first, last) = (self.points[0], self.points[self.points.len() - 1]);
+        let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
+        let rho1 = NOH.rho0 * (1.0 + NOH.v0 * last.t / last.r_sph).powi(2);
+        (speed, rho1, rho1 * (1.0 + NOH.v0 / speed))
+    }
+}
+
 /// The plateau of a radial profile: its density bins between `lo` (outside the
 /// wall-heating zone) and `0.75 r_exact`.
 fn plateau_bins(profile: &[[f64; 4]], lo: f64, r_exact: f64) -> Option<Plateau> {
@@ -229,6 +246,12 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
     };
     let energy_drift = s.diagnostics().e_tot() / e0 - 1.0;
     let wall_s = clock.elapsed().as_secs_f64();
+    super::progress(
+        "noh",
+        format_args!("{form:?} formulation on a = {:.0} mm", case.a_m * 1e3),
+        s.real_count(),
+        wall_s,
+    );
     Ok(NohResult { form, points, profile, kernel_sum_plateau, energy_drift, particles: s.real_count(), wall_s })
 }
 
@@ -266,11 +289,9 @@ fn noh_table(md: &mut String, r: &NohResult) {
             if p.passes() { "pass" } else { "**fail**" }
         );
     }
-    let (first, last) = (r.points[0], r.points[r.points.len() - 1]);
-    let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
+    let last = r.points[r.points.len() - 1];
+    let (speed, rho1, rho2) = r.front_jump();
     let exact = NOH.shock_radius(1.0);
-    // The inflow's density where the SPH front is, ahead of or behind the exact one.
-    let rho1 = NOH.rho0 * (1.0 + NOH.v0 * last.t / last.r_sph).powi(2);
     let _ = writeln!(
         md,
         "\n{} simulated particles (a quarter). Shock speed from the SPH radii at {:.1} and {:.1} s: {:.4} m/s \
@@ -278,13 +299,13 @@ fn noh_table(md: &mut String, r: &NohResult) {
          with the inflow density rho0 (1 + t/r)^2 = {:.1} at the SPH front, implies a post-shock density of {:.1}. \
          Total energy change over the run: {:+.2e}. Wall time {:.0} s.",
         r.particles,
-        first.t,
+        r.points[0].t,
         last.t,
         speed,
         exact,
         100.0 * (speed / exact - 1.0),
         rho1,
-        rho1 * (1.0 + NOH.v0 / speed),
+        rho2,
         r.energy_drift,
         r.wall_s
     );
@@ -320,9 +341,49 @@ fn noh_table(md: &mut String, r: &NohResult) {
     }
 }
 
-/// Runs the Noh case in its three formulations (the impact default first) and writes
-/// `noh.md`, `noh_profile.csv` (the impact default's) and `noh_rho.png` (the last time
-/// of each) into `out`.
+/// The convergence section: the impact default with conductivity on the report's lattice
+/// and the finer ones, at the last time.
+fn convergence_table(md: &mut String, runs: &[(f64, &NohResult)]) {
+    let _ = writeln!(md, "\n## Convergence: {}, the lattice refined\n", NohForm::ImpactConductivity.label());
+    let _ = writeln!(
+        md,
+        "At the last time. The front's post-shock density is what mass conservation across the SPH front implies \
+         (rho1 (1 + v0/D), the inflow density rho1 at the SPH radius, D the front's speed between the first and \
+         last times): a front ahead of t/3 meets thinner inflow, and the gas behind it is that much less dense.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| a (mm) | particles | R SPH vs t/3 | plateau rho: mean (bins) | vs 64 | densest bin | front's post-shock density | pass | wall (s) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    for (a, r) in runs {
+        let p = r.points[r.points.len() - 1];
+        let (mean, bins) = p.plateau.map_or(("-".into(), "-".into()), |q| {
+            (
+                format!("{:.1} ({:.1}-{:.1})", q.mean, q.lowest, q.highest),
+                format!("{:+.1}%", 100.0 * (q.mean / NOH.plateau() - 1.0)),
+            )
+        });
+        let _ = writeln!(
+            md,
+            "| {:.0} | {} | {:+.1}% | {} | {} | {:.1} | {:.1} | {} | {:.0} |",
+            a * 1e3,
+            r.particles,
+            100.0 * p.radius_error(),
+            mean,
+            bins,
+            p.peak,
+            r.front_jump().2,
+            if p.passes() { "pass" } else { "**fail**" },
+            r.wall_s
+        );
+    }
+}
+
+/// Runs the Noh case in its three formulations (the impact default first) and, unless
+/// `quick`, the impact default on the finer lattices [`REFINED_A_M`]; writes `noh.md`,
+/// `noh_profile.csv` (the impact default's), `noh_rho.png` (the last time of each
+/// formulation) and `noh_rho_convergence.png` (of each lattice) into `out`.
 pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), ValidateError> {
     let case = NohCase::new(quick);
     std::fs::create_dir_all(out).map_err(io(out))?;
@@ -348,16 +409,27 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     for r in &runs {
         noh_table(&mut md, r);
     }
+    // The quick report keeps to its one lattice.
+    let refined: Vec<NohResult> = if quick {
+        Vec::new()
+    } else {
+        REFINED_A_M
+            .iter()
+            .map(|&a_m| run_noh(&NohCase { a_m, ..case }, NohForm::ImpactConductivity))
+            .collect::<Result<_, _>>()?
+    };
     let t = case.times[2];
     write_profile(&out.join("noh_profile.csv"), &runs[0].profile, |rr| NOH.state(t, rr))?;
     let r_max = 2.0 * NOH.shock_radius(t);
     let exact: Vec<(f64, f64)> =
         (1..=400).map(|k| r_max * k as f64 / 400.0).map(|rr| (rr, NOH.state(t, rr).0)).collect();
-    let mut series = vec![Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 }];
+    let profile_points = |r: &NohResult| r.profile.iter().filter(|b| b[0] < r_max).map(|b| (b[0], b[1])).collect();
+    let exact = Series { label: "exact".into(), points: exact, style: Style::Line, color: 0 };
+    let mut series = vec![exact.clone()];
     for (k, r) in runs.iter().enumerate() {
         series.push(Series {
             label: r.form.label().split(" (").next().unwrap_or_default().into(),
-            points: r.profile.iter().filter(|b| b[0] < r_max).map(|b| (b[0], b[1])).collect(),
+            points: profile_points(r),
             style: Style::Points,
             color: k + 1,
         });
@@ -366,6 +438,20 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     plot::xy(&out.join("noh_rho.png"), &title, "r (m)", "density (kg/m^3)", &series)?;
     let _ =
         writeln!(md, "\nThe profile of the impact default's run is in `noh_profile.csv`.\n\n![density](noh_rho.png)\n");
+    if !refined.is_empty() {
+        let rows: Vec<(f64, &NohResult)> =
+            std::iter::once((case.a_m, &runs[0])).chain(REFINED_A_M.iter().copied().zip(&refined)).collect();
+        convergence_table(&mut md, &rows);
+        // The impact default on each lattice, beside the exact profile.
+        let mut by_a = vec![exact];
+        for (k, (a_m, r)) in rows.iter().enumerate() {
+            let label = format!("a = {:.0} mm", a_m * 1e3);
+            by_a.push(Series { label, points: profile_points(r), style: Style::Points, color: k + 1 });
+        }
+        let title = format!("Noh implosion at t = {t:.2} s: the impact default with conductivity, lattice refined");
+        plot::xy(&out.join("noh_rho_convergence.png"), &title, "r (m)", "density (kg/m^3)", &by_a)?;
+        let _ = writeln!(md, "\n![density on three lattices](noh_rho_convergence.png)\n");
+    }
     let path = out.join("noh.md");
     std::fs::write(&path, md).map_err(io(&path))?;
     Ok((path, runs))
