@@ -27,18 +27,41 @@ pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64
     let mut s = 0.0;
     let mut run: Option<(f64, f64)> = None; // the current run of samples on the contour
     let mut last: Option<(f64, f64)> = None; // the farthest finished (or current) run
+    let mut before: Option<(u32, u32)> = None; // the previous sample's pixel
+    let across = (fov.px() / dx.abs()).min(fov.pz() / dz.abs()); // the line's length through a pixel
     loop {
         let (x, z) = (s * dx, s * dz);
         let inside = x >= fov.x0 && x < fov.x1 && z >= fov.z0 && z < fov.z1;
-        let hit = fov.pixel(x, z).is_some_and(|p| on.contains(&p));
+        let pixel = fov.pixel(x, z);
+        // The traced contour is 8-connected: a line that passes from one pixel to its
+        // diagonal neighbour goes through their shared corner, and meets the contour
+        // there if either of the corner's other two pixels is on it. A 45 or 135
+        // degree line from the impact point, which lies on a pixel corner, passes
+        // through a corner at every step, and would otherwise cross a diagonal step of
+        // the contour without a sample on it. Such a crossing counts as one across a
+        // pixel of the contour: the length `across` about the corner, the uncertainty a
+        // crossing through a pixel has.
+        let corner = match (before, pixel) {
+            (Some(b), Some(p)) if b.0 != p.0 && b.1 != p.1 => on.contains(&(b.0, p.1)) || on.contains(&(p.0, b.1)),
+            _ => false,
+        };
+        let hit = if pixel.is_some_and(|p| on.contains(&p)) {
+            Some((s, s))
+        } else if corner {
+            let c = s - 0.5 * step;
+            Some((c - 0.5 * across, c + 0.5 * across))
+        } else {
+            None
+        };
+        before = pixel;
         match (hit, run) {
-            (true, None) => run = Some((s, s)),
-            (true, Some((a, _))) => run = Some((a, s)),
-            (false, Some(r)) => {
+            (Some(h), None) => run = Some(h),
+            (Some(h), Some((a, b))) => run = Some((a.min(h.0), b.max(h.1))),
+            (None, Some(r)) => {
                 last = Some(r);
                 run = None;
             }
-            (false, None) => {}
+            (None, None) => {}
         }
         if s > reach
             || (!inside
@@ -94,6 +117,7 @@ pub fn weighted_fit(t: &[f64], d: &[f64], sigma: &[f64]) -> Option<Fit> {
 mod tests {
     use super::super::image::{binarize, edge_from_binary, project};
     use super::*;
+    use ::image::{GrayImage, Luma};
 
     #[test]
     fn weighted_fit_recovers_a_line_and_its_error() {
@@ -155,6 +179,28 @@ mod tests {
             }
         }
         per_angle.iter().map(|(t, d, s)| weighted_fit(t, d, s).unwrap().slope / speed).collect()
+    }
+
+    /// A block whose outer contour is a staircase across the 45 and 135 degree lines,
+    /// which pass through pixel corners: each line crosses it at a corner between two
+    /// of its pixels, and finds the edge there, not at the impact point.
+    #[test]
+    fn a_line_through_pixel_corners_meets_a_diagonal_contour() {
+        let fov = Fov::paper();
+        // The pixels at column and row offsets i, j >= 1 from the impact point (on
+        // either side) with i + j <= 41: a roof whose slopes are staircases.
+        let binary = GrayImage::from_fn(fov.nx, fov.nz, |c, r| {
+            let (x, z) = fov.centre(c as f64, r as f64);
+            Luma([if (x.abs() + z) / fov.px() < 40.5 { 255 } else { 0 }])
+        });
+        let edge = edge_from_binary(binary);
+        // The lines meet the staircase at the corner 20 pixels along each axis.
+        let exact = 20.0 * fov.px() * 2f64.sqrt();
+        for angle in [45.0, 135.0] {
+            let (d, s) = edge_distance(&edge, &fov, angle).expect("the roof crosses the line");
+            assert!((d - exact).abs() < 0.5 * fov.px(), "{angle} deg: {d} m against {exact} m");
+            assert!(s >= fov.px() && s < 3.0 * fov.px(), "{angle} deg: uncertainty {s} m");
+        }
     }
 
     /// A hemispherical shell expanding at 8 km/s: every survey line gives its speed
