@@ -12,6 +12,23 @@
 use super::image::{Edge, Fov};
 use std::collections::HashSet;
 
+/// Where the line `s (dx, dz)` goes from pixel `b` to its diagonal neighbour `p`: the
+/// distance along it and the pixels it passes through there, the one whose column or
+/// row it enters first, or both at their shared corner.
+fn between(fov: &Fov, (dx, dz): (f64, f64), b: (u32, u32), p: (u32, u32)) -> (f64, [Option<(u32, u32)>; 2]) {
+    let s_column = (fov.x0 + b.0.max(p.0) as f64 * fov.px()) / dx;
+    let s_row = (fov.z1 - b.1.max(p.1) as f64 * fov.pz()) / dz;
+    let (new_column, new_row) = ((p.0, b.1), (b.0, p.1));
+    let pixels = if (s_column - s_row).abs() < 1e-9 * fov.px().min(fov.pz()) {
+        [Some(new_column), Some(new_row)]
+    } else if s_column < s_row {
+        [Some(new_column), None]
+    } else {
+        [Some(new_row), None]
+    };
+    (0.5 * (s_column + s_row), pixels)
+}
+
 /// Distance (m) and uncertainty (m) of the edge along the survey line at `angle_deg`,
 /// or `None` if the ray never meets the contour inside the field of view.
 pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64)> {
@@ -33,25 +50,23 @@ pub fn edge_distance(edge: &Edge, fov: &Fov, angle_deg: f64) -> Option<(f64, f64
         let (x, z) = (s * dx, s * dz);
         let inside = x >= fov.x0 && x < fov.x1 && z >= fov.z0 && z < fov.z1;
         let pixel = fov.pixel(x, z);
-        // The traced contour is 8-connected: a line that passes from one pixel to its
-        // diagonal neighbour goes through their shared corner, and meets the contour
-        // there if either of the corner's other two pixels is on it. A 45 or 135
-        // degree line from the impact point, which lies on a pixel corner, passes
-        // through a corner at every step, and would otherwise cross a diagonal step of
-        // the contour without a sample on it. Such a crossing counts as one across a
-        // pixel of the contour: the length `across` about the corner, the uncertainty a
-        // crossing through a pixel has.
-        let corner = match (before, pixel) {
-            (Some(b), Some(p)) if b.0 != p.0 && b.1 != p.1 => on.contains(&(b.0, p.1)) || on.contains(&(p.0, b.1)),
-            _ => false,
+        // Between two samples in diagonal neighbours the line passes through one of the
+        // corner's other two pixels, or through the corner itself, and no sample lands
+        // there. The traced contour is 8-connected, so such a pixel can be the contour's
+        // own step: a 45 or 135 degree line from the impact point, which lies on a
+        // pixel corner, passes through a corner at every step, and would cross a
+        // diagonal step of the contour unseen. A crossing there counts as one through a
+        // pixel of the contour, the length `across` about where it happens.
+        let skipped = match (before, pixel) {
+            (Some(b), Some(p)) if b.0 != p.0 && b.1 != p.1 => Some(between(fov, (dx, dz), b, p)),
+            _ => None,
         };
         let hit = if pixel.is_some_and(|p| on.contains(&p)) {
             Some((s, s))
-        } else if corner {
-            let c = s - 0.5 * step;
-            Some((c - 0.5 * across, c + 0.5 * across))
         } else {
-            None
+            skipped
+                .filter(|(_, pixels)| pixels.iter().flatten().any(|q| on.contains(q)))
+                .map(|(c, _)| (c - 0.5 * across, c + 0.5 * across))
         };
         before = pixel;
         match (hit, run) {

@@ -57,7 +57,8 @@ pub struct RunFigures {
     pub edge_v: Vec<Option<f64>>,
     /// Cumulative mass curve `(v/v_i, M(>v)/M_p)` of all ejecta.
     pub cumulative: Vec<(f64, f64)>,
-    /// Relative energy drift and momentum change (of the initial momentum) at the end of the log.
+    /// Relative energy drift and momentum change (of the initial momentum) at the
+    /// comparison's time, from the log.
     pub conservation: (f64, f64),
 }
 
@@ -101,7 +102,7 @@ fn measure(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(R
         frames.push((sf.header.time_s, snapshot_edge(&sf, fov, gamma)?.1));
     }
     let edge_v = survey(&frames, fov, &ANGLES).iter().map(|l| l.fit.map(|f| f.slope)).collect();
-    let conservation = log_conservation(&dir.join("log.csv"))?;
+    let conservation = log_conservation(&dir.join("log.csv"), t_us)?;
     let fig = RunFigures {
         dir: dir.to_owned(),
         particles: s.header.n_particles as usize,
@@ -123,8 +124,9 @@ fn measure(run: &Run, t_us: f64, fov: &Fov, gamma: u32, v_min: f64) -> Result<(R
 }
 
 /// Energy drift and momentum change (relative to the initial momentum) at the last row
-/// of a run's `log.csv` (columns: step, t_us, dt_ns, e_kin, e_int, e_tot, px, py, pz, ...).
-pub fn log_conservation(path: &Path) -> Result<(f64, f64), AnalysisError> {
+/// of a run's `log.csv` (columns: step, t_us, dt_ns, e_kin, e_int, e_tot, px, py, pz, ...)
+/// up to `t_us`, the comparison's time (a run may have gone on past it).
+pub fn log_conservation(path: &Path, t_us: f64) -> Result<(f64, f64), AnalysisError> {
     let text = std::fs::read_to_string(path).map_err(output(path))?;
     let header: Vec<&str> = text
         .lines()
@@ -138,9 +140,13 @@ pub fn log_conservation(path: &Path) -> Result<(f64, f64), AnalysisError> {
             .position(|h| *h == name)
             .ok_or_else(|| AnalysisError::Run(format!("{}: no column {name}", path.display())))
     };
-    let (e, px, py, pz) = (col("e_tot_j")?, col("px")?, col("py")?, col("pz")?);
-    let rows: Vec<Vec<f64>> =
-        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
+    let (t, e, px, py, pz) = (col("t_us")?, col("e_tot_j")?, col("px")?, col("py")?, col("pz")?);
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect::<Vec<f64>>())
+        .filter(|r| r.len() == header.len() && r[t] <= t_us + 1e-6)
+        .collect();
     let (first, last) = {
         let none = || AnalysisError::Empty(format!("{}: no rows", path.display()));
         (rows.first().ok_or_else(none)?, rows.last().ok_or_else(none)?)
