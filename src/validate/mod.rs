@@ -166,7 +166,7 @@ pub struct PlanarResult {
 }
 
 /// A line on stderr as each simulation of a report ends: the reports run for minutes
-/// (`validate contact` about 15, `noh` about 20) and say how far they have got.
+/// (`validate contact` and `noh` about 15 each) and say how far they have got.
 fn progress(case: &str, what: std::fmt::Arguments<'_>, particles: usize, wall_s: f64) {
     eprintln!("{case}: {what} done ({particles} particles, {wall_s:.0} s)");
 }
