@@ -497,7 +497,28 @@ pub fn findings_report(out: &Path, oblique: &Path, vertical: &Path) -> Result<(P
 
 #[cfg(test)]
 mod tests {
-    use super::edge_frames;
+    use super::{edge_frames, log_conservation};
+
+    /// A run that went on past the comparison's time is read at that time: the energy
+    /// and momentum of its last row up to it.
+    #[test]
+    fn conservation_is_read_at_the_comparison_time() {
+        let dir = std::env::temp_dir().join(format!("ejecta-log-conservation-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("log.csv");
+        let rows = [
+            "step,t_us,dt_ns,e_kin_j,e_int_j,e_tot_j,px,py,pz",
+            "0,-0.2,2.0,100.0,0.0,100.0,-4.0,0.0,-3.0",
+            "1,2.0,2.0,60.0,40.001,100.001,-4.0,0.0,-3.0",
+            "2,3.0,2.0,50.0,50.01,100.01,-4.0,0.0,-2.0",
+        ];
+        std::fs::write(&log, rows.join("\n")).unwrap();
+        let (drift, dp) = log_conservation(&log, 2.0).unwrap();
+        assert!((drift - 1e-5).abs() < 1e-12 && dp == 0.0, "at 2.0 us: {drift:e}, {dp:e}");
+        let (drift, dp) = log_conservation(&log, 3.0).unwrap();
+        assert!((drift - 1e-4).abs() < 1e-12 && (dp - 0.2).abs() < 1e-12, "at 3.0 us: {drift:e}, {dp:e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn edge_frames_are_the_last_microsecond_from_the_impact_on() {
