@@ -142,6 +142,8 @@ impl Plateau {
 pub struct NohResult {
     /// Its formulation.
     pub form: NohForm,
+    /// Its FCC lattice spacing (m).
+    pub a_m: f64,
     /// The three measurement times.
     pub points: Vec<NohPoint>,
     /// Final radial profile `[r, rho, v_r, P]`.
@@ -252,7 +254,8 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
         s.real_count(),
         wall_s,
     );
-    Ok(NohResult { form, points, profile, kernel_sum_plateau, energy_drift, particles: s.real_count(), wall_s })
+    let (a_m, particles) = (case.a_m, s.real_count());
+    Ok(NohResult { form, a_m, points, profile, kernel_sum_plateau, energy_drift, particles, wall_s })
 }
 
 /// The table of one run into `md`.
@@ -343,7 +346,7 @@ fn noh_table(md: &mut String, r: &NohResult) {
 
 /// The convergence section: the impact default with conductivity on the report's lattice
 /// and the finer ones, at the last time.
-fn convergence_table(md: &mut String, runs: &[(f64, &NohResult)]) {
+fn convergence_table(md: &mut String, runs: &[&NohResult]) {
     let _ = writeln!(md, "\n## Convergence: {}, the lattice refined\n", NohForm::ImpactConductivity.label());
     let _ = writeln!(
         md,
@@ -356,7 +359,7 @@ fn convergence_table(md: &mut String, runs: &[(f64, &NohResult)]) {
         "| a (mm) | particles | R SPH vs t/3 | plateau rho: mean (bins) | vs 64 | densest bin | front's post-shock density | pass | wall (s) |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
-    for (a, r) in runs {
+    for r in runs {
         let p = r.points[r.points.len() - 1];
         let (mean, bins) = p.plateau.map_or(("-".into(), "-".into()), |q| {
             (
@@ -367,7 +370,7 @@ fn convergence_table(md: &mut String, runs: &[(f64, &NohResult)]) {
         let _ = writeln!(
             md,
             "| {:.0} | {} | {:+.1}% | {} | {} | {:.1} | {:.1} | {} | {:.0} |",
-            a * 1e3,
+            r.a_m * 1e3,
             r.particles,
             100.0 * p.radius_error(),
             mean,
@@ -439,13 +442,12 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     let _ =
         writeln!(md, "\nThe profile of the impact default's run is in `noh_profile.csv`.\n\n![density](noh_rho.png)\n");
     if !refined.is_empty() {
-        let rows: Vec<(f64, &NohResult)> =
-            std::iter::once((case.a_m, &runs[0])).chain(REFINED_A_M.iter().copied().zip(&refined)).collect();
+        let rows: Vec<&NohResult> = std::iter::once(&runs[0]).chain(&refined).collect();
         convergence_table(&mut md, &rows);
         // The impact default on each lattice, beside the exact profile.
         let mut by_a = vec![exact];
-        for (k, (a_m, r)) in rows.iter().enumerate() {
-            let label = format!("a = {:.0} mm", a_m * 1e3);
+        for (k, r) in rows.iter().enumerate() {
+            let label = format!("a = {:.0} mm", r.a_m * 1e3);
             by_a.push(Series { label, points: profile_points(r), style: Style::Points, color: k + 1 });
         }
         let title = format!("Noh implosion at t = {t:.2} s: the impact default with conductivity, lattice refined");
