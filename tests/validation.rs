@@ -112,6 +112,29 @@ fn quick_noh_implosion_has_the_exact_inflow_and_shock_speed() {
     assert!(dir.join("noh_rho.png").metadata().unwrap().len() > 0);
 }
 
+/// What the Noh report's section on the under-dense core measures, at the quick
+/// lattice: the cold inflow feels only the viscosity's quadratic term, so each doubling
+/// of beta (1, 2, 4 at alpha = 1) heats the gas the shock stops first more. The plateau
+/// falls by at least 15% a doubling (measured: 27% and 36%) and the front runs at least
+/// 5 points further ahead of t/3 (measured: 11 points each), at t = 0.4 s.
+#[test]
+fn quick_noh_core_thins_as_the_quadratic_viscosity_grows() {
+    use ejecta::validate::noh::{NohCase, NohForm, run_noh};
+    let last: Vec<(f64, f64)> = [1.0, 2.0, 4.0]
+        .into_iter()
+        .map(|beta| {
+            let r = run_noh(&NohCase { beta, ..NohCase::new(true) }, NohForm::ImpactConductivity).unwrap();
+            let p = r.points[r.points.len() - 1];
+            (p.plateau.expect("a plateau at the quick case's last time").mean, p.radius_error())
+        })
+        .collect();
+    for w in last.windows(2) {
+        let ((rho_weak, ahead_weak), (rho_strong, ahead_strong)) = (w[0], w[1]);
+        assert!(rho_strong < 0.85 * rho_weak, "plateau {rho_strong} against {rho_weak} at half the beta");
+        assert!(ahead_strong > ahead_weak + 0.05, "front {ahead_strong:+.3} against {ahead_weak:+.3} at half the beta");
+    }
+}
+
 /// Run outside the repository without --out, validate asks for a directory instead of
 /// making a docs/ wherever it runs.
 #[test]

@@ -30,11 +30,18 @@ pub struct NohCase {
     pub radius_m: f64,
     /// The measurement times (s).
     pub times: [f64; 3],
+    /// The viscosity's quadratic coefficient `beta` (2, the paper's).
+    pub beta: f64,
 }
 
 /// The finer lattices of the report's convergence section (m): the impact default with
 /// conductivity on a = 28 and 20 mm, 2.9 and 7.9 times the particles of 40 mm.
 const REFINED_A_M: [f64; 2] = [0.028, 0.02];
+
+/// The viscosity's quadratic coefficients of the report's section on the under-dense
+/// core, beside the paper's 2: the impact default with conductivity on the report's
+/// lattice.
+const SCANNED_BETA: [f64; 2] = [1.0, 4.0];
 
 impl NohCase {
     /// The report's case: a = 40 mm, radius 1.5 m, t = 0.4, 0.6, 0.8 s (the shock at
@@ -42,9 +49,9 @@ impl NohCase {
     /// t = 0.2, 0.3, 0.4 s.
     pub fn new(quick: bool) -> Self {
         if quick {
-            NohCase { a_m: 0.06, radius_m: 1.0, times: [0.2, 0.3, 0.4] }
+            NohCase { a_m: 0.06, radius_m: 1.0, times: [0.2, 0.3, 0.4], beta: 2.0 }
         } else {
-            NohCase { a_m: 0.04, radius_m: 1.5, times: [0.4, 0.6, 0.8] }
+            NohCase { a_m: 0.04, radius_m: 1.5, times: [0.4, 0.6, 0.8], beta: 2.0 }
         }
     }
 }
@@ -144,6 +151,8 @@ pub struct NohResult {
     pub form: NohForm,
     /// Its FCC lattice spacing (m).
     pub a_m: f64,
+    /// Its viscosity's quadratic coefficient.
+    pub beta: f64,
     /// The three measurement times.
     pub points: Vec<NohPoint>,
     /// Final radial profile `[r, rho, v_r, P]`.
@@ -216,6 +225,7 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
             cfg.0.sph.density_reinit_steps = super::REINIT_STEPS;
         }
     }
+    cfg.0.sph.beta = case.beta;
     cfg.0.validate(&cfg.1)?;
     let clock = std::time::Instant::now();
     let mut s = gas_solver(cfg, Planes(3), |p| {
@@ -250,12 +260,12 @@ pub fn run_noh(case: &NohCase, form: NohForm) -> Result<NohResult, ValidateError
     let wall_s = clock.elapsed().as_secs_f64();
     super::progress(
         "noh",
-        format_args!("{form:?} formulation on a = {:.0} mm", case.a_m * 1e3),
+        format_args!("{form:?} formulation on a = {:.0} mm, beta = {}", case.a_m * 1e3, case.beta),
         s.real_count(),
         wall_s,
     );
-    let (a_m, particles) = (case.a_m, s.real_count());
-    Ok(NohResult { form, a_m, points, profile, kernel_sum_plateau, energy_drift, particles, wall_s })
+    let (a_m, beta, particles) = (case.a_m, case.beta, s.real_count());
+    Ok(NohResult { form, a_m, beta, points, profile, kernel_sum_plateau, energy_drift, particles, wall_s })
 }
 
 /// The table of one run into `md`.
@@ -325,9 +335,8 @@ fn noh_table(md: &mut String, r: &NohResult) {
             q.mean / own
         );
     }
-    // The wall heating: the specific energy u = P/((gamma-1) rho) of the innermost bin
-    // and of the densest one, against the exact v0^2/2.
-    let u_of = |b: &[f64; 4]| b[3] / ((NOH.gamma - 1.0) * b[1]);
+    // The wall heating: the specific energy of the innermost bin and of the densest one,
+    // against the exact v0^2/2.
     if let (Some(centre), Some(front)) = (r.profile.first(), r.profile.iter().max_by(|a, b| a[1].total_cmp(&b[1]))) {
         let _ = writeln!(
             md,
@@ -336,10 +345,10 @@ fn noh_table(md: &mut String, r: &NohResult) {
             last.t,
             centre[0],
             centre[1],
-            u_of(centre),
+            bin_energy(centre),
             front[0],
             front[1],
-            u_of(front)
+            bin_energy(front)
         );
     }
 }
@@ -354,27 +363,55 @@ fn convergence_table(md: &mut String, runs: &[&NohResult]) {
          (rho1 (1 + v0/D), the inflow density rho1 at the SPH radius, D the front's speed between the first and \
          last times): a front ahead of t/3 meets thinner inflow, and the gas behind it is that much less dense.\n"
     );
+    last_time_table(md, "a (mm)", |r| format!("{:.0}", r.a_m * 1e3), runs);
+}
+
+/// The section on the under-dense core: the impact default with conductivity on the
+/// report's lattice for each quadratic coefficient of `runs`, at the last time.
+fn beta_table(md: &mut String, runs: &[&NohResult]) {
+    let _ = writeln!(md, "\n## What sets the under-dense core: the viscosity's quadratic term\n");
     let _ = writeln!(
         md,
-        "| a (mm) | particles | R SPH vs t/3 | plateau rho: mean (bins) | vs 64 | densest bin | front's post-shock density | pass | wall (s) |"
+        "Runs of the {} on the report's lattice, the quadratic coefficient beta varied at alpha = 1, at the last \
+         time. The cold inflow has no sound speed, so the linear term leaves it alone and the quadratic one acts \
+         on every pair the convergence closes, ahead of the shock as well as in it, with mu about h v0 / r: most \
+         on the gas nearest the centre, the gas the shock stops first. That gas ends hotter and less dense than \
+         v0^2/2 and 64 at the common pressure, and its excess volume pushes the front ahead of t/3.\n",
+        NohForm::ImpactConductivity.label()
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    last_time_table(md, "beta", |r| format!("{}", r.beta), runs);
+}
+
+/// The specific energy `u = P / ((gamma - 1) rho)` of a profile bin `[r, rho, v_r, P]`.
+fn bin_energy(b: &[f64; 4]) -> f64 {
+    b[3] / ((NOH.gamma - 1.0) * b[1])
+}
+
+/// A row for each of `runs` at its last time, the first cell `what` of the run.
+fn last_time_table(md: &mut String, header: &str, what: impl Fn(&NohResult) -> String, runs: &[&NohResult]) {
+    let _ = writeln!(
+        md,
+        "| {header} | particles | R SPH vs t/3 | plateau rho: mean (bins) | vs 64 | innermost bin: rho, u (J/kg) | densest bin | front's post-shock density | pass | wall (s) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     for r in runs {
         let p = r.points[r.points.len() - 1];
-        let (mean, bins) = p.plateau.map_or(("-".into(), "-".into()), |q| {
+        let (mean, off) = p.plateau.map_or(("-".into(), "-".into()), |q| {
             (
                 format!("{:.1} ({:.1}-{:.1})", q.mean, q.lowest, q.highest),
                 format!("{:+.1}%", 100.0 * (q.mean / NOH.plateau() - 1.0)),
             )
         });
+        let centre = r.profile.first().map_or("-".into(), |b| format!("{:.1}, {:.2}", b[1], bin_energy(b)));
         let _ = writeln!(
             md,
-            "| {:.0} | {} | {:+.1}% | {} | {} | {:.1} | {:.1} | {} | {:.0} |",
-            r.a_m * 1e3,
+            "| {} | {} | {:+.1}% | {} | {} | {} | {:.1} | {:.1} | {} | {:.0} |",
+            what(r),
             r.particles,
             100.0 * p.radius_error(),
             mean,
-            bins,
+            off,
+            centre,
             p.peak,
             r.front_jump().2,
             if p.passes() { "pass" } else { "**fail**" },
@@ -384,7 +421,8 @@ fn convergence_table(md: &mut String, runs: &[&NohResult]) {
 }
 
 /// Runs the Noh case in its three formulations (the impact default first) and, unless
-/// `quick`, the impact default on the finer lattices [`REFINED_A_M`]; writes `noh.md`,
+/// `quick`, the impact default on the finer lattices [`REFINED_A_M`] and with the
+/// quadratic coefficients [`SCANNED_BETA`]; writes `noh.md`,
 /// `noh_profile.csv` (the impact default's), `noh_rho.png` (the last time of each
 /// formulation) and `noh_rho_convergence.png` (of each lattice) into `out`.
 pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), ValidateError> {
@@ -412,15 +450,13 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     for r in &runs {
         noh_table(&mut md, r);
     }
-    // The quick report keeps to its one lattice.
-    let refined: Vec<NohResult> = if quick {
-        Vec::new()
-    } else {
-        REFINED_A_M
-            .iter()
-            .map(|&a_m| run_noh(&NohCase { a_m, ..case }, NohForm::ImpactConductivity))
-            .collect::<Result<_, _>>()?
+    // The quick report keeps to its one lattice and viscosity.
+    let variants = |cases: Vec<NohCase>| -> Result<Vec<NohResult>, ValidateError> {
+        let cases = if quick { Vec::new() } else { cases };
+        cases.iter().map(|c| run_noh(c, NohForm::ImpactConductivity)).collect()
     };
+    let scanned = variants(SCANNED_BETA.iter().map(|&beta| NohCase { beta, ..case }).collect())?;
+    let refined = variants(REFINED_A_M.iter().map(|&a_m| NohCase { a_m, ..case }).collect())?;
     let t = case.times[2];
     write_profile(&out.join("noh_profile.csv"), &runs[0].profile, |rr| NOH.state(t, rr))?;
     let r_max = 2.0 * NOH.shock_radius(t);
@@ -453,6 +489,11 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
         let title = format!("Noh implosion at t = {t:.2} s: the impact default with conductivity, lattice refined");
         plot::xy(&out.join("noh_rho_convergence.png"), &title, "r (m)", "density (kg/m^3)", &by_a)?;
         let _ = writeln!(md, "\n![density on three lattices](noh_rho_convergence.png)\n");
+    }
+    if !scanned.is_empty() {
+        let mut rows: Vec<&NohResult> = std::iter::once(&runs[0]).chain(&scanned).collect();
+        rows.sort_by(|a, b| a.beta.total_cmp(&b.beta));
+        beta_table(&mut md, &rows);
     }
     let path = out.join("noh.md");
     std::fs::write(&path, md).map_err(io(&path))?;
