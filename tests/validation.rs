@@ -124,7 +124,7 @@ fn quick_noh_core_thins_as_the_quadratic_viscosity_grows() {
         .into_iter()
         .map(|beta| {
             let r = run_noh(&NohCase { beta, ..NohCase::new(true) }, NohForm::ImpactConductivity).unwrap();
-            let p = r.points[r.points.len() - 1];
+            let p = r.last();
             (p.plateau.expect("a plateau at the quick case's last time").mean, p.radius_error())
         })
         .collect();

@@ -135,6 +135,13 @@ pub struct Plateau {
     pub highest: f64,
 }
 
+/// `mean (lowest-highest)`, as the report's tables give it.
+impl std::fmt::Display for Plateau {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.1} ({:.1}-{:.1})", self.mean, self.lowest, self.highest)
+    }
+}
+
 impl Plateau {
     /// The plateau of `bins`, none if there are none.
     fn of(bins: &[f64]) -> Option<Plateau> {
@@ -169,12 +176,17 @@ pub struct NohResult {
 }
 
 impl NohResult {
+    /// The measurement at the last time.
+    pub fn last(&self) -> NohPoint {
+        self.points[self.points.len() - 1]
+    }
+
     /// The jump across the SPH front at the last time: the front's speed `D` between the
     /// first and last times, the inflow density `rho1 = rho0 (1 + v0 t / R_sph)^2` where
     /// the front is (ahead of or behind the exact one), and the post-shock density that
     /// mass conservation across the moving front implies, `rho1 (1 + v0 / D)`.
     pub fn front_jump(&self) -> (f64, f64, f64) {
-        let (first, last) = (self.points[0], self.points[self.points.len() - 1]);
+        let (first, last) = (self.points[0], self.last());
         let speed = (last.r_sph - first.r_sph) / (last.t - first.t);
         let rho1 = NOH.rho0 * (1.0 + NOH.v0 * last.t / last.r_sph).powi(2);
         (speed, rho1, rho1 * (1.0 + NOH.v0 / speed))
@@ -280,10 +292,9 @@ fn noh_table(md: &mut String, r: &NohResult) {
     for p in &r.points {
         let pct = |rho: f64| 100.0 * (rho / NOH.plateau() - 1.0);
         let (plateau, off) = match p.plateau {
-            Some(q) => (
-                format!("{:.1} ({:.1}-{:.1})", q.mean, q.lowest, q.highest),
-                format!("{:+.1}% ({:+.1}% to {:+.1}%)", pct(q.mean), pct(q.lowest), pct(q.highest)),
-            ),
+            Some(q) => {
+                (q.to_string(), format!("{:+.1}% ({:+.1}% to {:+.1}%)", pct(q.mean), pct(q.lowest), pct(q.highest)))
+            }
             None => ("zone reaches 0.75 R".into(), "-".into()),
         };
         let _ = writeln!(
@@ -302,7 +313,7 @@ fn noh_table(md: &mut String, r: &NohResult) {
             if p.passes() { "pass" } else { "**fail**" }
         );
     }
-    let last = r.points[r.points.len() - 1];
+    let last = r.last();
     let (speed, rho1, rho2) = r.front_jump();
     let exact = NOH.shock_radius(1.0);
     let _ = writeln!(
@@ -327,11 +338,9 @@ fn noh_table(md: &mut String, r: &NohResult) {
         let _ = writeln!(
             md,
             "At t = {:.1} s the kernel sum of the positions (`Solver::kernel_sum_density`) gives the same plateau bins \
-             a mean density of {:.1} ({:.1}-{:.1}), {:.3} times the continuity density's.",
+             a mean density of {}, {:.3} times the continuity density's.",
             last.t,
-            q.mean,
-            q.lowest,
-            q.highest,
+            q,
             q.mean / own
         );
     }
@@ -395,12 +404,9 @@ fn last_time_table(md: &mut String, header: &str, what: impl Fn(&NohResult) -> S
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     for r in runs {
-        let p = r.points[r.points.len() - 1];
+        let p = r.last();
         let (mean, off) = p.plateau.map_or(("-".into(), "-".into()), |q| {
-            (
-                format!("{:.1} ({:.1}-{:.1})", q.mean, q.lowest, q.highest),
-                format!("{:+.1}%", 100.0 * (q.mean / NOH.plateau() - 1.0)),
-            )
+            (q.to_string(), format!("{:+.1}%", 100.0 * (q.mean / NOH.plateau() - 1.0)))
         });
         let centre = r.profile.first().map_or("-".into(), |b| format!("{:.1}, {:.2}", b[1], bin_energy(b)));
         let _ = writeln!(
@@ -452,7 +458,9 @@ pub fn noh_report(out: &Path, quick: bool) -> Result<(PathBuf, Vec<NohResult>), 
     }
     // The quick report keeps to its one lattice and viscosity.
     let variants = |cases: Vec<NohCase>| -> Result<Vec<NohResult>, ValidateError> {
-        let cases = if quick { Vec::new() } else { cases };
+        if quick {
+            return Ok(Vec::new());
+        }
         cases.iter().map(|c| run_noh(c, NohForm::ImpactConductivity)).collect()
     };
     let scanned = variants(SCANNED_BETA.iter().map(|&beta| NohCase { beta, ..case }).collect())?;
